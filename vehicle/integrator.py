@@ -1,0 +1,73 @@
+"""Classic fixed-step fourth-order Runge-Kutta over state tuples (MODEL.md section 5).
+
+Each of the four stages is a full model evaluation. After each step the rotor speeds are kept in
+[0, Wmax] and the quaternion is renormalised.
+"""
+from __future__ import annotations
+
+import functools
+
+from .model import Backend, attitude_size, make_derivative, motor_drive
+from .params import Params
+
+
+@functools.cache
+def _tuple_ops(n: int):
+    """axpy(s, k, c) = s + c k and rk4_sum(s, c, k1..k4) = s + c (k1 + 2 k2 + 2 k3 + k4) over
+    n-tuples, generated unrolled (a comprehension over 17 components costs twice as much)."""
+    def unpack(name):
+        return f"    {', '.join(f'{name}{i}' for i in range(n))}, = {name}\n"
+    src = ("def axpy(s, k, c):\n" + unpack("s") + unpack("k")
+           + f"    return ({', '.join(f's{i} + c * k{i}' for i in range(n))},)\n"
+           + "def rk4_sum(s, c, a, b, d, e):\n" + "".join(unpack(x) for x in "sabde")
+           + f"    return ({', '.join(f's{i} + c * (a{i} + 2.0 * b{i} + 2.0 * d{i} + e{i})' for i in range(n))},)\n")
+    ns: dict = {}
+    exec(src, ns)  # generated from the two templates above only
+    return ns["axpy"], ns["rk4_sum"]
+
+
+def rk4_step(f, s, h, drive, force):
+    """One RK4 step of length h [s] of ds/dt = f(s, drive, force), inputs held over the step."""
+    axpy, rk4_sum = _tuple_ops(len(s))
+    hh = 0.5 * h
+    k1 = f(s, drive, force)
+    k2 = f(axpy(s, k1, hh), drive, force)
+    k3 = f(axpy(s, k2, hh), drive, force)
+    k4 = f(axpy(s, k3, h), drive, force)
+    return rk4_sum(s, h / 6.0, k1, k2, k3, k4)
+
+
+def make_frame_stepper(params: Params, be: Backend):
+    """step(s, volts, t_s, wind) -> state after one frame of dt_s in equal substeps <= h_s.
+
+    `volts` are the four clamped motor voltages, held over the frame; `wind` is a WindField (or
+    None), whose force is held over each substep and advanced after it.
+    """
+    f = make_derivative(params, be)
+    n = params.integration.substeps
+    h = params.integration.dt_s / n
+    quaternion = params.integration.attitude == "quaternion"
+    na = attitude_size(params.integration.attitude)
+    wmax = params.airframe.wmax_radps
+    lo, hi = be.maximum, be.minimum
+    still = (0.0, 0.0, 0.0)
+
+    def step(s, volts, t_s, wind=None):
+        drive = motor_drive(params, volts)
+        for i in range(n):
+            s = rk4_step(f, s, h, drive, wind.force_enu(t_s + i * h) if wind else still)
+            if wind:
+                wind.advance()
+            head = s[:6]
+            att = s[6:6 + na]
+            if quaternion:
+                qw, qx, qy, qz = att
+                norm = be.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+                att = (qw / norm, qx / norm, qy / norm, qz / norm)
+            rates = s[6 + na:9 + na]
+            w1, w2, w3, w4 = s[9 + na:]
+            s = (*head, *att, *rates,
+                 hi(lo(w1, 0.0), wmax), hi(lo(w2, 0.0), wmax), hi(lo(w3, 0.0), wmax), hi(lo(w4, 0.0), wmax))
+        return s
+
+    return step

@@ -1,0 +1,247 @@
+"""Every parameter of the model (MODEL.md sections 6 and 7), typed, with units in the names.
+
+The defaults are the paper's values (Tables 1-4 and 6); `vehicle/params/paper.toml` holds the same
+numbers for users to copy and edit. `load_params(path)` reads such a file and validates it: an
+unknown key, a wrong type, a non-finite or out-of-range value is a `ParamError` naming the key and
+the file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+FRAMES = ("plus", "x")
+ATTITUDE_FORMS = ("quaternion", "euler")
+
+
+class ParamError(ValueError):
+    """A parameter file or value that cannot be used; the message names the key and the file."""
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """Rigid body, rotors and motors (paper Tables 1-3). Body frame FLU."""
+
+    mass_kg: float = 0.468
+    gravity_mps2: float = 9.81
+    ixx_kgm2: float = 4.856e-3
+    iyy_kgm2: float = 4.856e-3
+    izz_kgm2: float = 8.801e-3
+    arm_length_m: float = 0.225
+    thrust_coeff_b: float = 2.98e-6
+    """b: rotor thrust F = b W^2, N/(rad/s)^2."""
+    drag_coeff_d: float = 1.14e-7
+    """d: rotor drag torque d W^2, N m/(rad/s)^2."""
+    rotor_inertia_kgm2: float = 3.36e-5
+    """Jr: rotor inertia about its axis, for the gyroscopic torque."""
+    motor_am2_per_rad: float = 0.005
+    """Am2 of dW/dt = -Am2 W^2 + Bm V, 1/rad."""
+    motor_bm_radps2_per_v: float = 900.0
+    """Bm of dW/dt = -Am2 W^2 + Bm V, rad/(s^2 V)."""
+    vmin_v: float = 0.0
+    vmax_v: float = 16.8
+    wmax_radps: float = 1300.0
+    frame: str = "plus"
+    """'plus' (the paper's rotors 1..4) or 'x' (PX4 quad-x rotors 0..3)."""
+
+
+@dataclass(frozen=True)
+class Ground:
+    """Ground contact with the plane z = 0 of ENU: spring-damper normal force, regularised friction.
+
+    The force acts only while z < 0, so anything flying above the plane is untouched. At rest the
+    vehicle sinks m g / k (0.9 mm with the defaults). The critical damping of the default spring is
+    2 sqrt(k m) = 96.7 N s/m; the default gives a damping ratio of about 0.7.
+    """
+
+    enabled: bool = True
+    stiffness_npm: float = 5000.0
+    damping_nspm: float = 68.0
+    friction_mu: float = 0.5
+    """Coulomb coefficient of the horizontal friction, regularised below `friction_v0_mps`."""
+    friction_v0_mps: float = 0.05
+    rot_damping_nms_per_n: float = 0.05
+    """Angular-rate damping torque per newton of normal force while in contact, N m s / N."""
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Wind as a force the air applies to the vehicle, in ENU (paper Table 6, MODEL.md section 7)."""
+
+    enabled: bool = False
+    random_enabled: bool = True
+    gust_enabled: bool = True
+    seed: int = 0
+    sigma_n: float = 0.04
+    """Stationary standard deviation of each axis of the Gauss-Markov force, N."""
+    tau_s: float = 0.7
+    gust_t0_s: float = 6.0
+    gust_t1_s: float = 10.0
+    gust_x_n: float = 0.18
+    gust_y_n: float = -0.08
+    gust_z_n: float = 0.03
+
+
+@dataclass(frozen=True)
+class Integration:
+    """A frame of dt_s is integrated in equal RK4 substeps no longer than h_s."""
+
+    dt_s: float = 0.01
+    h_s: float = 0.01
+    attitude: str = "quaternion"
+    """'quaternion' (default) or 'euler' (the paper's Euler-rate kinematics, singular at 90 deg)."""
+
+    @property
+    def substeps(self) -> int:
+        return max(1, math.ceil(self.dt_s / self.h_s - 1e-9))
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """State at t = 0 in ENU/FLU: m, m/s, rad (Z-Y-X Euler roll, pitch, yaw), rad/s, rotor rad/s."""
+
+    pos_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vel_enu_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    euler_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rates_radps_flu: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotor_radps: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Params:
+    airframe: Airframe = field(default_factory=Airframe)
+    ground: Ground = field(default_factory=Ground)
+    wind: Wind = field(default_factory=Wind)
+    integration: Integration = field(default_factory=Integration)
+    initial: InitialState = field(default_factory=InitialState)
+
+    def replace(self, section: str, **changes) -> "Params":
+        """A copy with some fields of one section changed, validated."""
+        new = dataclasses.replace(self, **{section: dataclasses.replace(getattr(self, section), **changes)})
+        validate(new)
+        return new
+
+
+def hover_rotor_speed_radps(a: Airframe) -> float:
+    """W_h = sqrt(m g / (4 b)): each rotor's speed when thrust equals weight (620.61 rad/s)."""
+    return math.sqrt(a.mass_kg * a.gravity_mps2 / (4.0 * a.thrust_coeff_b))
+
+
+def hover_voltage_v(a: Airframe) -> float:
+    """V_h = Am2 W_h^2 / Bm: the steady voltage holding W_h (2.1398 V)."""
+    return a.motor_am2_per_rad * hover_rotor_speed_radps(a) ** 2 / a.motor_bm_radps2_per_v
+
+
+# --- validation -------------------------------------------------------------------------------
+
+_POSITIVE = {
+    "airframe": ("mass_kg", "gravity_mps2", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "arm_length_m",
+                 "thrust_coeff_b", "motor_am2_per_rad", "motor_bm_radps2_per_v", "wmax_radps"),
+    "ground": ("stiffness_npm", "friction_v0_mps"),
+    "wind": ("tau_s",),
+    "integration": ("dt_s", "h_s"),
+}
+_NON_NEGATIVE = {
+    "airframe": ("drag_coeff_d", "rotor_inertia_kgm2", "vmin_v"),
+    "ground": ("damping_nspm", "friction_mu", "rot_damping_nms_per_n"),
+    "wind": ("sigma_n", "gust_t0_s"),
+}
+
+
+def validate(p: Params, source: str = "<params>") -> None:
+    """Raise ParamError for the first value that is non-finite or out of its range."""
+    for section in dataclasses.fields(p):
+        sec = getattr(p, section.name)
+        for f in dataclasses.fields(sec):
+            value = getattr(sec, f.name)
+            for v in (value if isinstance(value, tuple) else (value,)):
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ParamError(f"{source}: {section.name}.{f.name} must be finite, got {v}")
+    for sec_name, names in _POSITIVE.items():
+        for n in names:
+            if not getattr(getattr(p, sec_name), n) > 0:
+                raise ParamError(f"{source}: {sec_name}.{n} must be > 0, got {getattr(getattr(p, sec_name), n)}")
+    for sec_name, names in _NON_NEGATIVE.items():
+        for n in names:
+            if not getattr(getattr(p, sec_name), n) >= 0:
+                raise ParamError(f"{source}: {sec_name}.{n} must be >= 0, got {getattr(getattr(p, sec_name), n)}")
+    a, w, i = p.airframe, p.wind, p.integration
+    if not a.vmin_v < a.vmax_v:
+        raise ParamError(f"{source}: airframe.vmin_v ({a.vmin_v}) must be < airframe.vmax_v ({a.vmax_v})")
+    if a.frame not in FRAMES:
+        raise ParamError(f"{source}: airframe.frame must be one of {FRAMES}, got {a.frame!r}")
+    if i.attitude not in ATTITUDE_FORMS:
+        raise ParamError(f"{source}: integration.attitude must be one of {ATTITUDE_FORMS}, got {i.attitude!r}")
+    if not w.gust_t0_s < w.gust_t1_s:
+        raise ParamError(f"{source}: wind.gust_t0_s ({w.gust_t0_s}) must be < wind.gust_t1_s ({w.gust_t1_s})")
+    if not 0 <= w.seed < 2**32:
+        raise ParamError(f"{source}: wind.seed must be in [0, 2^32), got {w.seed}")
+    if i.h_s > i.dt_s * (1 + 1e-12):
+        raise ParamError(f"{source}: integration.h_s ({i.h_s}) must be <= integration.dt_s ({i.dt_s})")
+    if any(r < 0 or r > a.wmax_radps for r in p.initial.rotor_radps):
+        raise ParamError(f"{source}: initial.rotor_radps must lie in [0, airframe.wmax_radps]")
+
+
+def _coerce(value, default, where: str):
+    """Value of a TOML entry, checked against the type of the field's default."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ParamError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParamError(f"{where} must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ParamError(f"{where} must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or len(value) != len(default):
+            raise ParamError(f"{where} must be a list of {len(default)} numbers, got {value!r}")
+        return tuple(_coerce(v, d, f"{where}[{k}]") for k, (v, d) in enumerate(zip(value, default)))
+    raise AssertionError(f"unhandled field type at {where}")
+
+
+def params_from_dict(data: dict, source: str = "<dict>", base: Params | None = None) -> Params:
+    """Params from nested {section: {key: value}}, starting from `base` (the paper's by default)."""
+    base = base or Params()
+    sections = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    for sec_name, entries in data.items():
+        if sec_name not in sections:
+            raise ParamError(f"{source}: unknown section [{sec_name}] (known: {', '.join(sections)})")
+        if not isinstance(entries, dict):
+            raise ParamError(f"{source}: [{sec_name}] must be a table")
+        sec = sections[sec_name]
+        known = {f.name: getattr(sec, f.name) for f in dataclasses.fields(sec)}
+        changes = {}
+        for key, value in entries.items():
+            if key not in known:
+                raise ParamError(f"{source}: unknown key {sec_name}.{key} (known: {', '.join(known)})")
+            changes[key] = _coerce(value, known[key], f"{source}: {sec_name}.{key}")
+        sections[sec_name] = dataclasses.replace(sec, **changes)
+    p = Params(**sections)
+    validate(p, source)
+    return p
+
+
+def load_params(path: str | Path) -> Params:
+    """Read and validate a TOML parameter file (see vehicle/params/paper.toml)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise ParamError(f"{path}: cannot read: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ParamError(f"{path}: not valid TOML: {e}") from None
+    return params_from_dict(data, str(path))
+
+
+PAPER_TOML = Path(__file__).with_name("params") / "paper.toml"

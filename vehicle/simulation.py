@@ -1,0 +1,146 @@
+"""A running simulation of one vehicle or of a batch of N, one frame per `step`.
+
+Time is t_k = k dt_s, k counted as an integer so that it never drifts. Views return tuples of
+components (floats for one vehicle, (N,) arrays for a batch), in ENU/FLU unless named otherwise.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import frames
+from .integrator import make_frame_stepper
+from .model import FLOAT, NUMPY, attitude_size
+from .params import Params, validate
+from .wind import WindField
+
+_RESET_ONLY = ("integration",)
+
+
+class Simulation:
+    def __init__(self, params: Params, n: int | None = None, seeds=None):
+        """n None: one vehicle (float components); n an int: a batch of n vehicles.
+
+        seeds: the wind seed of each vehicle (default: params.wind.seed for one vehicle,
+        params.wind.seed + i for vehicle i of a batch).
+        """
+        validate(params)
+        self.n = n
+        self.params = params
+        self._be = FLOAT if n is None else NUMPY
+        if seeds is None:
+            seeds = params.wind.seed if n is None else [params.wind.seed + i for i in range(n)]
+        self._seeds = seeds
+        self.reset()
+
+    # --- running -----------------------------------------------------------------------------
+
+    def reset(self, params: Params | None = None) -> None:
+        """Back to the initial state at t = 0, the wind generators reseeded."""
+        if params is not None:
+            validate(params)
+            self.params = params
+        p = self.params
+        self._stepper = make_frame_stepper(p, self._be)
+        self._na = attitude_size(p.integration.attitude)
+        rngs = (np.random.default_rng(self._seeds) if self.n is None
+                else [np.random.default_rng(s) for s in self._seeds])
+        self.wind = WindField(p.wind, p.integration.dt_s / p.integration.substeps, rngs)
+        self.k = 0
+        self.state = self._initial_state()
+        self.volts_v = self._broadcast((p.airframe.vmin_v,) * 4)
+        self._before = None
+
+    def set_params(self, params: Params) -> None:
+        """Airframe, ground and wind parameters from the next step on (integration ones need a reset)."""
+        validate(params)
+        if params.integration != self.params.integration or params.airframe.frame != self.params.airframe.frame:
+            raise ValueError("frame, dt, h and attitude form change only with reset(params)")
+        self.params = params
+        self._stepper = make_frame_stepper(params, self._be)
+        self.wind.set_params(params.wind, params.integration.dt_s / params.integration.substeps)
+
+    def step(self, volts_v) -> None:
+        """Advance one frame with the four motor voltages (each clamped to [Vmin, Vmax]), held over it."""
+        a = self.params.airframe
+        lo, hi = self._be.maximum, self._be.minimum
+        volts = tuple(hi(lo(v, a.vmin_v), a.vmax_v) for v in volts_v)
+        self._before = self.state
+        self.state = self._stepper(self.state, volts, self.t_s, self.wind)
+        self.k += 1
+        self.volts_v = volts
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.params.integration.dt_s
+
+    @property
+    def t_us(self) -> int:
+        return round(self.k * self.params.integration.dt_s * 1e6)
+
+    # --- views -----------------------------------------------------------------------------------
+
+    @property
+    def pos_enu_m(self):
+        return self.state[0:3]
+
+    @property
+    def vel_enu_mps(self):
+        return self.state[3:6]
+
+    @property
+    def quat_wxyz_enu_flu(self):
+        return self.state_quat(self.state)
+
+    @property
+    def euler_rad(self):
+        """(roll, pitch, yaw) Z-Y-X, ENU/FLU."""
+        att = self.state[6:6 + self._na]
+        return att if self._na == 3 else frames.quat_to_euler(att)
+
+    @property
+    def rates_radps_flu(self):
+        return self.state[6 + self._na:9 + self._na]
+
+    @property
+    def rotor_radps(self):
+        return self.state[9 + self._na:]
+
+    @property
+    def specific_force_flu(self):
+        """Body specific force averaged over the last frame, m/s^2, FLU: (delta v / dt + g e3)
+        rotated into the body at the frame's mid attitude. Before the first frame: the vehicle
+        taken as at rest (g e3)."""
+        g = self.params.airframe.gravity_mps2
+        q_after = self.quat_wxyz_enu_flu
+        if self._before is None:
+            return self._broadcast(frames.quat_rotate_inverse(q_after, (0.0, 0.0, g)))
+        dt = self.params.integration.dt_s
+        v0, v1 = self._before[3:6], self.state[3:6]
+        f_world = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + g)
+        q_before = self.state_quat(self._before)
+        q_mid = frames.quat_normalise(tuple(a + b for a, b in zip(q_before, q_after)), self._be.sqrt)
+        return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
+
+    def state_quat(self, state):
+        """The attitude quaternion (w, x, y, z), ENU/FLU, of a state tuple."""
+        att = state[6:6 + self._na]
+        return att if self._na == 4 else frames.euler_to_quat(*att)
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def _broadcast(self, comps):
+        if self.n is None:
+            return tuple(float(c) for c in comps)
+        return tuple(np.full(self.n, c, dtype=float) if np.ndim(c) == 0 else np.array(c, dtype=float)
+                     for c in comps)
+
+    def _initial_state(self):
+        ini = self.params.initial
+        att = (frames.euler_to_quat(*ini.euler_rad) if self._na == 4 else ini.euler_rad)
+        return self._broadcast((*ini.pos_enu_m, *ini.vel_enu_mps, *att, *ini.rates_radps_flu, *ini.rotor_radps))
+
+    def set_state(self, state) -> None:
+        """Replace the state tuple (same layout and component kind as `state`)."""
+        if len(state) != len(self.state):
+            raise ValueError(f"state has {len(state)} components, expected {len(self.state)}")
+        self.state = self._broadcast(state)
