@@ -9,6 +9,7 @@ import numpy as np
 
 from . import frames
 from .integrator import make_frame_stepper
+from .mixer import mixer_matrix, rotor_layout
 from .model import FLOAT, NUMPY, attitude_size
 from .params import Params, validate
 from .wind import WindField
@@ -20,15 +21,13 @@ class Simulation:
     def __init__(self, params: Params, n: int | None = None, seeds=None):
         """n None: one vehicle (float components); n an int: a batch of n vehicles.
 
-        seeds: the wind seed of each vehicle (default: params.wind.seed for one vehicle,
-        params.wind.seed + i for vehicle i of a batch).
+        seeds: the wind seed of each vehicle (default, read at each reset: params.wind.seed for one
+        vehicle, params.wind.seed + i for vehicle i of a batch).
         """
         validate(params)
         self.n = n
         self.params = params
         self._be = FLOAT if n is None else NUMPY
-        if seeds is None:
-            seeds = params.wind.seed if n is None else [params.wind.seed + i for i in range(n)]
         self._seeds = seeds
         self.reset()
 
@@ -40,10 +39,12 @@ class Simulation:
             validate(params)
             self.params = params
         p = self.params
-        self._stepper = make_frame_stepper(p, self._be)
+        self._build(p)
         self._na = attitude_size(p.integration.attitude)
-        rngs = (np.random.default_rng(self._seeds) if self.n is None
-                else [np.random.default_rng(s) for s in self._seeds])
+        seeds = self._seeds
+        if seeds is None:
+            seeds = p.wind.seed if self.n is None else [p.wind.seed + i for i in range(self.n)]
+        rngs = np.random.default_rng(seeds) if self.n is None else [np.random.default_rng(s) for s in seeds]
         self.wind = WindField(p.wind, p.integration.dt_s / p.integration.substeps, rngs)
         self.k = 0
         self.state = self._initial_state()
@@ -56,8 +57,13 @@ class Simulation:
         if params.integration != self.params.integration or params.airframe.frame != self.params.airframe.frame:
             raise ValueError("frame, dt, h and attitude form change only with reset(params)")
         self.params = params
-        self._stepper = make_frame_stepper(params, self._be)
+        self._build(params)
         self.wind.set_params(params.wind, params.integration.dt_s / params.integration.substeps)
+
+    def _build(self, p: Params) -> None:
+        a = p.airframe
+        self._stepper = make_frame_stepper(p, self._be)
+        self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
     def step(self, volts_v) -> None:
         """Advance one frame with the four motor voltages (each clamped to [Vmin, Vmax]), held over it."""
@@ -120,6 +126,11 @@ class Simulation:
         q_before = self.state_quat(self._before)
         q_mid = frames.quat_normalise(tuple(a + b for a, b in zip(q_before, q_after)), self._be.sqrt)
         return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
+
+    def rotor_inputs(self):
+        """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (MODEL.md section 2)."""
+        sq = [w * w for w in self.rotor_radps]
+        return tuple(sum(c * w2 for c, w2 in zip(row, sq)) for row in self._mixer)
 
     def state_quat(self, state):
         """The attitude quaternion (w, x, y, z), ENU/FLU, of a state tuple."""
