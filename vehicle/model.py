@@ -87,9 +87,9 @@ def make_derivative(params: Params, be: Backend = FLOAT):
     kinematics = _quat_kinematics if params.integration.attitude == "quaternion" else _euler_kinematics
     na = attitude_size(params.integration.attitude)
     ground = g.enabled
-    k_g, c_g, mu, v0sq, k_rot = (g.stiffness_npm, g.damping_nspm, g.friction_mu,
-                                 g.friction_v0_mps ** 2, g.rot_damping_nms_per_n)
-    maximum, sqrt = be.maximum, be.sqrt
+    k_g, c_g, mu, c_slide, c_rot = (g.stiffness_npm, g.damping_nspm, g.friction_mu,
+                                    g.friction_viscous_nspm, g.rot_damping_nms)
+    maximum, minimum, sqrt = be.maximum, be.minimum, be.sqrt
 
     def derivative(s, drive, force_enu):
         x, y, z, vx, vy, vz = s[:6]
@@ -106,12 +106,15 @@ def make_derivative(params: Params, be: Backend = FLOAT):
         (c13, c23, c33), att_rate = kinematics(att, p, q, r, be)
         if ground:
             pen = maximum(-z, 0.0)
-            fn = maximum(k_g * pen - c_g * vz * (pen > 0.0), 0.0)
-            fr = mu * fn / sqrt(vx * vx + vy * vy + v0sq)
+            touching = pen > 0.0
+            fn = maximum(k_g * pen - c_g * vz * touching, 0.0)
+            # friction per unit slip speed: viscous c_slide below the slip speed mu fn / c_slide,
+            # Coulomb mu fn above it (bounded by c_slide, so that RK4 stays stable)
+            fr = minimum(c_slide * touching, mu * fn / sqrt(vx * vx + vy * vy + 1e-12))
             fx = fx - fr * vx
             fy = fy - fr * vy
             fz = fz + fn
-            damp = k_rot * fn
+            damp = c_rot * touching
             u2 = u2 - damp * p
             u3 = u3 - damp * q
             u4 = u4 - damp * r

@@ -50,21 +50,24 @@ class Airframe:
 
 @dataclass(frozen=True)
 class Ground:
-    """Ground contact with the plane z = 0 of ENU: spring-damper normal force, regularised friction.
+    """Ground contact with the plane z = 0 of ENU, at the centre of mass: a spring-damper normal
+    force, horizontal friction and a body-rate damping torque while touching.
 
-    The force acts only while z < 0, so anything flying above the plane is untouched. At rest the
-    vehicle sinks m g / k (0.9 mm with the defaults). The critical damping of the default spring is
-    2 sqrt(k m) = 96.7 N s/m; the default gives a damping ratio of about 0.7.
+    Nothing acts while z >= 0, so a vehicle flying above the plane is untouched. At rest the
+    vehicle sinks m g / k (0.46 mm with the defaults); the default damping is 0.7 of critical
+    (2 sqrt(k m) = 137 N s/m), and the natural frequency sqrt(k / m) = 146 rad/s keeps RK4 stable
+    for h <= 0.01 s. A touchdown at 1 m/s sinks about 3 mm.
     """
 
     enabled: bool = True
-    stiffness_npm: float = 5000.0
-    damping_nspm: float = 68.0
+    stiffness_npm: float = 10000.0
+    damping_nspm: float = 96.0
     friction_mu: float = 0.5
-    """Coulomb coefficient of the horizontal friction, regularised below `friction_v0_mps`."""
-    friction_v0_mps: float = 0.05
-    rot_damping_nms_per_n: float = 0.05
-    """Angular-rate damping torque per newton of normal force while in contact, N m s / N."""
+    """Coulomb coefficient of the horizontal friction."""
+    friction_viscous_nspm: float = 20.0
+    """Friction per unit slip speed below the slip speed mu F_n / this (0.11 m/s at rest), N s/m."""
+    rot_damping_nms: float = 0.02
+    """Damping torque per unit body rate while touching, N m s (0.24 s for roll at the paper's inertia)."""
 
 
 @dataclass(frozen=True)
@@ -139,14 +142,14 @@ def hover_voltage_v(a: Airframe) -> float:
 
 _POSITIVE = {
     "airframe": ("mass_kg", "gravity_mps2", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "arm_length_m",
-                 "thrust_coeff_b", "motor_am2_per_rad", "motor_bm_radps2_per_v", "wmax_radps"),
-    "ground": ("stiffness_npm", "friction_v0_mps"),
+                 "thrust_coeff_b", "wmax_radps"),
+    "ground": ("stiffness_npm",),
     "wind": ("tau_s",),
     "integration": ("dt_s", "h_s"),
 }
 _NON_NEGATIVE = {
-    "airframe": ("drag_coeff_d", "rotor_inertia_kgm2", "vmin_v"),
-    "ground": ("damping_nspm", "friction_mu", "rot_damping_nms_per_n"),
+    "airframe": ("drag_coeff_d", "rotor_inertia_kgm2", "vmin_v", "motor_am2_per_rad", "motor_bm_radps2_per_v"),
+    "ground": ("damping_nspm", "friction_mu", "friction_viscous_nspm", "rot_damping_nms"),
     "wind": ("sigma_n", "gust_t0_s"),
 }
 
