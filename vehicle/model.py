@@ -72,12 +72,20 @@ def motor_drive(params: Params, volts_v):
     return tuple(bm * v for v in volts_v)
 
 
+def _torque_mixer(mix) -> Callable:
+    """torques(sq1, sq2, sq3, sq4) -> (U2, U3, U4), rows 2-4 of the mixer matrix, generated without
+    its zero terms (the plus frame has two per row: a third of the batch cost of the mixer)."""
+    rows = [" + ".join(f"{c!r} * sq{i + 1}" for i, c in enumerate(row) if c != 0.0) or "0.0 * sq1" for row in mix[1:]]
+    ns: dict = {}
+    exec(f"def torques(sq1, sq2, sq3, sq4):\n    return ({rows[0]}, {rows[1]}, {rows[2]})\n", ns)
+    return ns["torques"]
+
+
 def make_derivative(params: Params, be: Backend = FLOAT):
     """f(state, drive, force_enu) -> d(state)/dt for the airframe, ground and attitude form of params."""
     a, g = params.airframe, params.ground
     rotors = rotor_layout(a.frame, a.arm_length_m)
-    mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d).tolist()
-    (_, _, _, _), (m21, m22, m23, m24), (m31, m32, m33, m34), (m41, m42, m43, m44) = mix
+    torques = _torque_mixer(mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d).tolist())
     s1, s2, s3, s4 = (float(r.spin) for r in rotors)
     b = a.thrust_coeff_b
     inv_m, grav = 1.0 / a.mass_kg, a.gravity_mps2
@@ -99,9 +107,7 @@ def make_derivative(params: Params, be: Backend = FLOAT):
         fx, fy, fz = force_enu
         sq1, sq2, sq3, sq4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
         u1 = b * (sq1 + sq2 + sq3 + sq4)
-        u2 = m21 * sq1 + m22 * sq2 + m23 * sq3 + m24 * sq4
-        u3 = m31 * sq1 + m32 * sq2 + m33 * sq3 + m34 * sq4
-        u4 = m41 * sq1 + m42 * sq2 + m43 * sq3 + m44 * sq4
+        u2, u3, u4 = torques(sq1, sq2, sq3, sq4)
         wr = s1 * w1 + s2 * w2 + s3 * w3 + s4 * w4
         (c13, c23, c33), att_rate = kinematics(att, p, q, r, be)
         if ground:
