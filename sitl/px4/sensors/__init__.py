@@ -1,0 +1,70 @@
+"""The sensors PX4 flies on, read from the true state of a vehicle.Simulation.
+
+Each sensor is its own module with its parameters (noise as a density, so that the per-sample
+standard deviation follows the sample period, and a constant bias) and a seeded numpy Generator
+of its own, spawned from one seed: the same seed gives the same readings, and no global random
+state is touched.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sitl.geo import Home
+from vehicle import frames
+
+from .accel import Accelerometer, AccelParams
+from .baro import Barometer, BaroParams, BaroReading
+from .gps import Gps, GpsParams, GpsReading
+from .gyro import Gyroscope, GyroParams
+from .mag import Magnetometer, MagParams
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    seed: int = 0
+    accel: AccelParams = field(default_factory=AccelParams)
+    gyro: GyroParams = field(default_factory=GyroParams)
+    mag: MagParams = field(default_factory=MagParams)
+    baro: BaroParams = field(default_factory=BaroParams)
+    gps: GpsParams = field(default_factory=GpsParams)
+
+
+@dataclass(frozen=True)
+class ImuReading:
+    """One HIL_SENSOR's worth: accelerometer, gyroscope, magnetometer and barometer."""
+
+    accel_mps2_frd: tuple[float, float, float]
+    gyro_radps_frd: tuple[float, float, float]
+    mag_ga_frd: tuple[float, float, float]
+    baro: BaroReading
+
+
+class SensorSuite:
+    def __init__(self, params: SensorParams, home: Home):
+        self.params = params
+        self.home = home
+        rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(params.seed).spawn(5)]
+        self.accel = Accelerometer(params.accel, rngs[0])
+        self.gyro = Gyroscope(params.gyro, rngs[1])
+        self.mag = Magnetometer(params.mag, rngs[2])
+        self.baro = Barometer(params.baro, rngs[3])
+        self.gps = Gps(params.gps, home, rngs[4])
+
+    def read_imu(self, sim) -> ImuReading:
+        """The readings for the state of `sim` (a single-vehicle vehicle.Simulation), sampled once
+        per frame of sim.params.integration.dt_s."""
+        dt_s = sim.params.integration.dt_s
+        return ImuReading(self.accel.sample_mps2_frd(sim.specific_force_flu, dt_s),
+                          self.gyro.sample_radps_frd(sim.rates_radps_flu, dt_s),
+                          self.mag.sample_ga_frd(sim.quat_wxyz_enu_flu, dt_s),
+                          self.baro.sample(self.home.alt_m + sim.pos_enu_m[2], dt_s))
+
+    def read_gps(self, sim, time_utc_us: int) -> GpsReading:
+        """A GPS fix for the state of `sim`; call it once per GPS period (params.gps.rate_hz)."""
+        return self.gps.sample(frames.enu_to_ned(sim.pos_enu_m), frames.enu_to_ned(sim.vel_enu_mps), time_utc_us)
+
+
+__all__ = ["AccelParams", "BaroParams", "BaroReading", "GpsParams", "GpsReading", "GyroParams", "ImuReading",
+           "MagParams", "SensorParams", "SensorSuite"]
