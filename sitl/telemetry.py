@@ -6,7 +6,13 @@ The loop calls a `Telemetry` after every frame and reset, on every event and on 
 from __future__ import annotations
 
 import argparse
+import logging
 from typing import Protocol
+
+from .zenoh_session import add_session_arguments, describe, open_session, session_config
+from .zenoh_telemetry import DEFAULT_PREFIX, ZenohTelemetry, key_prefix
+
+log = logging.getLogger(__name__)
 
 
 class Telemetry(Protocol):
@@ -40,9 +46,27 @@ class NullTelemetry:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Telemetry options of `python -m sitl` (none yet: the Zenoh issue adds them)."""
+    """Telemetry options of `python -m sitl` (docs/zenoh.md)."""
+    group = parser.add_argument_group("Zenoh telemetry (docs/zenoh.md)")
+    group.add_argument("--no-zenoh", action="store_true", help="publish nothing on Zenoh")
+    add_session_arguments(group)
+    group.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
+                       help=f"keys are PREFIX/ID/state, ... (default {DEFAULT_PREFIX})")
+    group.add_argument("--vehicle-id", metavar="ID", help="the ID of the keys (default: the MAVLink system id)")
+    group.add_argument("--zenoh-every", type=int, default=1, metavar="K",
+                       help="publish state, motors and wind every K-th frame (default 1: every frame)")
 
 
 def from_args(args: argparse.Namespace, vehicle_id: int) -> Telemetry:
-    """The telemetry the parsed options ask for; raises ValueError with a one-line message."""
-    return NullTelemetry()
+    """The telemetry the parsed options ask for, its Zenoh session open; raises ValueError with a
+    one-line message (bad option, endpoint or config file, port in use, no router in client mode)."""
+    if args.no_zenoh:
+        return NullTelemetry()
+    if args.zenoh_every < 1:
+        raise ValueError(f"--zenoh-every {args.zenoh_every}: must be at least 1")
+    vid = args.vehicle_id if args.vehicle_id is not None else str(vehicle_id)
+    base = key_prefix(args.zenoh_prefix, vid)
+    config = session_config(args, serves=True)
+    session = open_session(config)
+    log.info("Zenoh telemetry on %s/*: %s", base, describe(config))
+    return ZenohTelemetry(session, args.zenoh_prefix, vid, args.zenoh_every)

@@ -1,0 +1,73 @@
+"""The JSON samples the SITL publishes on Zenoh (schema version SCHEMA_VERSION), as dicts.
+
+Each sample starts with "schema_version" and "vehicle_id" (a string, the key's <id>). Field names
+carry frame and unit: world vectors <quantity>_<frame>_<unit> (pos_enu_m: ENU, metres), body
+vectors <quantity>_<unit>_<frame> (rates_radps_flu: rad/s in FLU). Vectors are JSON arrays in
+full double precision; t_us (int, microseconds) identifies the frame, as time_usec does on MAVLink.
+Frame conversions all go through vehicle.frames. docs/zenoh.md shows an example of each sample.
+"""
+from __future__ import annotations
+
+from vehicle import frames
+from vehicle.wind import gust_force_enu
+
+SCHEMA_VERSION = 1
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def state_sample(sim, vehicle_id: str) -> dict:
+    """Kinematic state at t_k in ENU/FLU (the model's frames) and in NED/FRD (MAVLink's)."""
+    pos, vel, quat = sim.pos_enu_m, sim.vel_enu_mps, sim.quat_wxyz_enu_flu
+    euler, rates, force = sim.euler_rad, sim.rates_radps_flu, sim.specific_force_flu
+    return {
+        "schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "t_us": sim.t_us, "t_s": sim.t_s,
+        "pos_enu_m": list(pos),
+        "vel_enu_mps": list(vel),
+        "quat_wxyz_enu_flu": list(quat),
+        "euler_rad_enu": list(euler),
+        "rates_radps_flu": list(rates),
+        "specific_force_mps2_flu": list(force),
+        "pos_ned_m": list(frames.enu_to_ned(pos)),
+        "vel_ned_mps": list(frames.enu_to_ned(vel)),
+        "quat_wxyz_ned_frd": list(frames.quat_enu_flu_to_ned_frd(quat)),
+        "euler_rad_ned": list(frames.euler_enu_to_ned(*euler)),
+        "rates_radps_frd": list(frames.flu_to_frd(rates)),
+        "specific_force_mps2_frd": list(frames.flu_to_frd(force)),
+    }
+
+
+def motors_sample(sim, vehicle_id: str) -> dict:
+    """Rotor speeds and applied voltages (rotor i of the frame's numbering at index i), and the
+    rotor inputs: U1 the total thrust, U2..U4 the roll, pitch and yaw torques about FLU x, y, z."""
+    u1, u2, u3, u4 = sim.rotor_inputs()
+    return {
+        "schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "t_us": sim.t_us,
+        "rotor_radps": list(sim.rotor_radps),
+        "volts_v": list(sim.volts_v),
+        "thrust_n": u1,
+        "torque_nm_flu": [u2, u3, u4],
+    }
+
+
+def wind_sample(sim, vehicle_id: str) -> dict:
+    """The wind force on the vehicle from t_k on, N, ENU: its random (Gauss-Markov) part, held
+    over the next integration step, plus the deterministic gust at t_k; zero with wind disabled."""
+    p = sim.params.wind
+    random = sim.wind.random_enu if p.enabled and p.random_enabled else _ZERO3
+    gust = gust_force_enu(p, sim.t_s) if p.enabled else _ZERO3
+    return {
+        "schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "t_us": sim.t_us,
+        "force_enu_n": list(sim.wind.force_enu(sim.t_s)),
+        "random_enu_n": list(random),
+        "gust_enu_n": list(gust),
+    }
+
+
+def event_sample(vehicle_id: str, t_us: int, kind: str, text: str) -> dict:
+    """kind: 'reset', 'rejected', 'statustext', ...; t_us: the sim time of the frame it follows."""
+    return {"schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "t_us": t_us, "kind": kind, "text": text}
+
+
+def params_sample(vehicle_id: str, values: dict[str, float]) -> dict:
+    """All MAVLink parameters of the vehicle, name -> value (units in the README's parameter table)."""
+    return {"schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "params": dict(values)}

@@ -1,0 +1,98 @@
+"""Opening a Zenoh session from command-line options: shared by the SITL and `sitl.watch`.
+
+Precedence: built-in defaults < the `--zenoh-config` file < the other command-line options.
+Built-in defaults keep everything on this machine: peer mode, multicast scouting off, and
+LOCAL_ENDPOINT as the meeting point (the SITL listens there, a subscriber connects there; in
+client mode both connect there, where a zenohd router is expected). Every failure is a ValueError
+with a one-line message.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+
+import zenoh
+
+LOCAL_ENDPOINT = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client")
+
+
+def add_session_arguments(group) -> None:
+    """The options that say how to join the Zenoh network (an argparse parser or group)."""
+    group.add_argument("--zenoh-mode", choices=MODES, default=None,
+                       help="Zenoh mode (default peer, or the config file's)")
+    group.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                       help="connect to this Zenoh endpoint, e.g. tcp/192.168.1.10:7447 (repeatable)")
+    group.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                       help="listen on this Zenoh endpoint, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    group.add_argument("--zenoh-config", metavar="FILE",
+                       help="a Zenoh JSON5 configuration file for everything else")
+
+
+def session_config(args: argparse.Namespace, *, serves: bool) -> zenoh.Config:
+    """The Zenoh configuration the options ask for.
+
+    serves: True for the SITL (in peer mode it listens on LOCAL_ENDPOINT unless told otherwise),
+    False for a subscriber (it connects to LOCAL_ENDPOINT unless told otherwise, listens nowhere).
+    """
+    config = _load_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
+    from_file = args.zenoh_config is not None
+    mode = args.zenoh_mode or _configured(config, "mode") or "peer"
+    _insert(config, "mode", mode)
+    if _configured(config, "scouting/multicast/enabled") is None:
+        _insert(config, "scouting/multicast/enabled", False)
+    listen = args.zenoh_listen or ([LOCAL_ENDPOINT] if serves and mode == "peer" else [])
+    if args.zenoh_listen or not (from_file and _file_sets_listen(config)):
+        _insert(config, "listen/endpoints", listen)
+    connect = args.zenoh_connect or ([] if serves and mode == "peer" else [LOCAL_ENDPOINT])
+    if args.zenoh_connect or not (from_file and _configured(config, "connect/endpoints")):
+        _insert(config, "connect/endpoints", connect)
+    return config
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """zenoh.open, its errors (port in use, no router in client mode, ...) as ValueError."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as e:
+        where = describe(config)
+        raise ValueError(f"cannot open the Zenoh session ({where}): {zenoh_message(e)}") from None
+
+
+def describe(config: zenoh.Config) -> str:
+    """'mode peer, listen [...], connect [...], multicast scouting off': for errors and the log."""
+    multicast = "off" if _configured(config, "scouting/multicast/enabled") is False else "on"
+    return (f"mode {_configured(config, 'mode')}, listen {_configured(config, 'listen/endpoints')}, "
+            f"connect {_configured(config, 'connect/endpoints')}, multicast scouting {multicast}")
+
+
+def zenoh_message(error: Exception) -> str:
+    """A ZError's text on one line, without the Rust source locations it carries."""
+    text = re.sub(r" at /\S+\.rs:\d+\.?", "", str(error))
+    text = re.sub(r'Json5Err\(Message \{ msg: "(.*?)".*', r"\1", text)
+    return " ".join(text.split())
+
+
+def _load_file(path: str) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(path)
+    except zenoh.ZError as e:
+        raise ValueError(f"--zenoh-config {path}: {zenoh_message(e)}") from None
+
+
+def _configured(config: zenoh.Config, key: str):
+    """The value at key, or None where nothing set it (Zenoh reports unset keys as null)."""
+    return json.loads(config.get_json(key))
+
+
+def _file_sets_listen(config: zenoh.Config) -> bool:
+    """Zenoh's default listen endpoints are a per-mode map; a file that sets them gives a list."""
+    return _configured(config, "listen/endpoints") != _configured(zenoh.Config(), "listen/endpoints")
+
+
+def _insert(config: zenoh.Config, key: str, value) -> None:
+    try:
+        config.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as e:
+        raise ValueError(f"Zenoh {key} {json.dumps(value)}: {zenoh_message(e)}") from None
