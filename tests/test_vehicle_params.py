@@ -35,7 +35,7 @@ def test_partial_file_keeps_other_defaults(tmp_path):
     ("[airframe]\nvmin_v = 17.0\n", ["airframe.vmin_v", "vmax_v"]),
     ("[airframe]\nframe = \"hexa\"\n", ["airframe.frame"]),
     ("[integration]\nattitude = \"matrix\"\n", ["integration.attitude"]),
-    ("[integration]\nh_s = 0.02\n", ["integration.h_s"]),
+    ("[integration]\nh_s = 0\n", ["integration.h_s"]),
     ("[integration]\ndt_s = -0.01\n", ["integration.dt_s"]),
     ("[wind]\ngust_t0_s = 11.0\n", ["wind.gust_t0_s"]),
     ("[wind]\ntau_s = 0.0\n", ["wind.tau_s"]),

@@ -229,3 +229,17 @@ def test_ground_contact_is_absent_in_flight(hover_params):
     assert max(np.abs(on.euler_rad)) > 0.05
     assert min(on.pos_enu_m[2], off.pos_enu_m[2]) > 0.1
     assert on.state == off.state
+
+
+def test_non_finite_voltage_is_refused_and_changes_nothing(hover_params):
+    sim = Simulation(hover_params)
+    before = sim.state
+    with pytest.raises(ValueError, match="finite"):
+        sim.step((float("nan"), 2.0, 2.0, 2.0))
+    assert sim.state == before and sim.k == 0
+
+
+def test_frame_longer_than_substep_is_split_evenly(hover_params):
+    """dt = 0.01 s with h = 0.004 s runs three substeps of 1/300 s; h >= dt runs one."""
+    assert hover_params.replace("integration", h_s=0.004).integration.substeps == 3
+    assert hover_params.replace("integration", dt_s=0.004).integration.substeps == 1

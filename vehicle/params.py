@@ -90,7 +90,7 @@ class Wind:
 
 @dataclass(frozen=True)
 class Integration:
-    """A frame of dt_s is integrated in equal RK4 substeps no longer than h_s."""
+    """A frame of dt_s is integrated in ceil(dt_s / h_s) equal RK4 substeps (one when h_s >= dt_s)."""
 
     dt_s: float = 0.01
     h_s: float = 0.01
@@ -182,8 +182,6 @@ def validate(p: Params, source: str = "<params>") -> None:
         raise ParamError(f"{source}: wind.gust_t0_s ({w.gust_t0_s}) must be < wind.gust_t1_s ({w.gust_t1_s})")
     if not 0 <= w.seed < 2**32:
         raise ParamError(f"{source}: wind.seed must be in [0, 2^32), got {w.seed}")
-    if i.h_s > i.dt_s * (1 + 1e-12):
-        raise ParamError(f"{source}: integration.h_s ({i.h_s}) must be <= integration.dt_s ({i.dt_s})")
     if any(r < 0 or r > a.wmax_radps for r in p.initial.rotor_radps):
         raise ParamError(f"{source}: initial.rotor_radps must lie in [0, airframe.wmax_radps]")
 

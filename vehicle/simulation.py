@@ -5,6 +5,8 @@ components (floats for one vehicle, (N,) arrays for a batch), in ENU/FLU unless 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import frames
@@ -66,7 +68,10 @@ class Simulation:
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
     def step(self, volts_v) -> None:
-        """Advance one frame with the four motor voltages (each clamped to [Vmin, Vmax]), held over it."""
+        """Advance one frame with the four motor voltages (each clamped to [Vmin, Vmax]), held over it.
+        A non-finite voltage is a ValueError and changes nothing."""
+        if not (all(map(math.isfinite, volts_v)) if self.n is None else np.all(np.isfinite(volts_v))):
+            raise ValueError(f"motor voltages must be finite, got {volts_v}")
         a = self.params.airframe
         lo, hi = self._be.maximum, self._be.minimum
         volts = tuple(hi(lo(v, a.vmin_v), a.vmax_v) for v in volts_v)

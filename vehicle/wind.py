@@ -69,7 +69,9 @@ class WindField:
         return (rx + gx, ry + gy, rz + gz)
 
     def advance(self) -> None:
-        """Move the random part on by one integration step."""
+        """Move the random part on by one integration step (nothing to do while it is switched off)."""
+        if not (self.p.enabled and self.p.random_enabled):
+            return
         n = self._next_noise()
         a, b = self._a, self._b
         rx, ry, rz = self.random_enu
