@@ -16,6 +16,7 @@ import zenoh
 
 LOCAL_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client")
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic")
 
 
 def add_session_arguments(group) -> None:
@@ -42,6 +43,8 @@ def session_config(args: argparse.Namespace, *, serves: bool) -> zenoh.Config:
     _insert(config, "mode", mode)
     if _configured(config, "scouting/multicast/enabled") is None:
         _insert(config, "scouting/multicast/enabled", False)
+    for endpoint in (*args.zenoh_listen, *args.zenoh_connect):
+        _check_endpoint(endpoint)
     listen = args.zenoh_listen or ([LOCAL_ENDPOINT] if serves and mode == "peer" else [])
     if args.zenoh_listen or not (from_file and _file_sets_listen(config)):
         _insert(config, "listen/endpoints", listen)
@@ -70,8 +73,19 @@ def describe(config: zenoh.Config) -> str:
 def zenoh_message(error: Exception) -> str:
     """A ZError's text on one line, without the Rust source locations it carries."""
     text = re.sub(r" at /\S+\.rs:\d+\.?", "", str(error))
-    text = re.sub(r'Json5Err\(Message \{ msg: "(.*?)".*', r"\1", text)
+    text = re.sub(r'(Json5Err\(|JSON error: )?Message \{ msg: "(.*?)".*', r"\2", text)
     return " ".join(text.split())
+
+
+def _check_endpoint(endpoint: str) -> None:
+    """IP endpoints need HOST:PORT: Zenoh finds that out only when it uses one, and a peer does
+    not fail on an endpoint it cannot connect to (it keeps trying, as it should for a router
+    that is not up yet)."""
+    protocol, _, locator = endpoint.partition("/")
+    address = re.split(r"[?#]", locator)[0]
+    _, colon, port = address.rpartition(":")
+    if protocol in _IP_PROTOCOLS and not (colon and port.isdigit() and int(port) <= 65535):
+        raise ValueError(f"Zenoh endpoint {endpoint!r}: expected {protocol}/HOST:PORT, PORT 0..65535")
 
 
 def _load_file(path: str) -> zenoh.Config:
