@@ -1,0 +1,99 @@
+"""MAVLink messages of the vehicle's state (NED/FRD, MODEL.md section 1, via vehicle.frames only).
+
+`state_bundle` is the lock-step bundle of t_k, in the contract's order: LOCAL_POSITION_NED,
+ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION. time_boot_ms fields carry sim
+time (t_k in ms, truncated); time_usec fields t_k in us.
+
+Units on the wire: HIL_STATE_QUATERNION lat/lon degE7, alt mm above mean sea level, velocities
+cm/s, accelerations mG (the body specific force, 1 mG = 9.80665e-3 m/s^2, as the MAVLink message
+definition says); integer fields are rounded and saturated to their type's range.
+"""
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from vehicle import frames
+
+from .geo import Home
+
+G0_MPS2 = 9.80665
+"""Standard gravity: 1 mG = G0_MPS2 / 1000 m/s^2."""
+
+_I16 = (-32768, 32767)
+_I32 = (-2 ** 31, 2 ** 31 - 1)
+_U16 = (0, 65535)
+
+
+def _sat(x: float, lim: tuple[int, int]) -> int:
+    """x rounded and saturated to [lo, hi]; NaN -> 0."""
+    if x != x:
+        return 0
+    lo, hi = lim
+    return lo if x <= lo else hi if x >= hi else int(round(x))
+
+
+class VehicleState:
+    """The state of t_k in MAVLink's frames and units, computed once per frame."""
+
+    __slots__ = ("t_us", "time_boot_ms", "pos_ned_m", "vel_ned_mps", "quat_ned_frd", "rates_frd_radps",
+                 "accel_frd_mps2", "volts_v", "rotor_radps", "lat_deg", "lon_deg", "alt_m", "euler_ned_rad")
+
+    def __init__(self, sim, home: Home, projection):
+        self.t_us = sim.t_us
+        self.time_boot_ms = (self.t_us // 1000) & 0xFFFFFFFF
+        self.pos_ned_m = frames.enu_to_ned(sim.pos_enu_m)
+        self.vel_ned_mps = frames.enu_to_ned(sim.vel_enu_mps)
+        self.quat_ned_frd = frames.quat_enu_flu_to_ned_frd(sim.quat_wxyz_enu_flu)
+        self.rates_frd_radps = frames.flu_to_frd(sim.rates_radps_flu)
+        self.accel_frd_mps2 = frames.flu_to_frd(sim.specific_force_flu)
+        self.volts_v = tuple(sim.volts_v)
+        self.rotor_radps = tuple(sim.rotor_radps)
+        n, e, d = self.pos_ned_m
+        self.lat_deg, self.lon_deg = projection.reproject(n, e) if math.isfinite(n + e) else (math.nan, math.nan)
+        self.alt_m = home.alt_m - d
+        self.euler_ned_rad = frames.euler_enu_to_ned(*sim.euler_rad)
+
+
+def state_bundle(s: VehicleState) -> list:
+    """The four messages of the lock-step bundle of t_k, in order."""
+    vx, vy, vz = s.vel_ned_mps
+    q = list(s.quat_ned_frd)
+    p, qr, r = s.rates_frd_radps
+    ax, ay, az = (a / G0_MPS2 * 1000.0 for a in s.accel_frd_mps2)
+    speed_cms = math.sqrt(vx * vx + vy * vy + vz * vz) * 100.0
+    return [
+        local_position_ned(s),
+        mavlink2.MAVLink_attitude_quaternion_message(s.time_boot_ms, *q, p, qr, r, [0.0, 0.0, 0.0, 0.0]),
+        mavlink2.MAVLink_actuator_output_status_message(s.t_us, 0xFF, [*s.volts_v, *s.rotor_radps] + [0.0] * 24),
+        mavlink2.MAVLink_hil_state_quaternion_message(
+            s.t_us, q, p, qr, r,
+            _sat(s.lat_deg * 1e7, _I32), _sat(s.lon_deg * 1e7, _I32), _sat(s.alt_m * 1000.0, _I32),
+            _sat(vx * 100.0, _I16), _sat(vy * 100.0, _I16), _sat(vz * 100.0, _I16),
+            _sat(speed_cms, _U16), _sat(speed_cms, _U16),
+            _sat(ax, _I16), _sat(ay, _I16), _sat(az, _I16)),
+    ]
+
+
+def attitude(s: VehicleState):
+    roll, pitch, yaw = s.euler_ned_rad
+    p, q, r = s.rates_frd_radps
+    return mavlink2.MAVLink_attitude_message(s.time_boot_ms, roll, pitch, yaw, p, q, r)
+
+
+def local_position_ned(s: VehicleState):
+    x, y, z = s.pos_ned_m
+    vx, vy, vz = s.vel_ned_mps
+    return mavlink2.MAVLink_local_position_ned_message(s.time_boot_ms, x, y, z, vx, vy, vz)
+
+
+def global_position_int(s: VehicleState, home: Home):
+    """Altitudes in mm (MSL and above home), velocities cm/s NED, heading cdeg in [0, 36000)."""
+    vx, vy, vz = s.vel_ned_mps
+    yaw = s.euler_ned_rad[2]
+    hdg = _sat(math.degrees(yaw) % 360.0 * 100.0, _U16) % 36000 if math.isfinite(yaw) else 65535
+    return mavlink2.MAVLink_global_position_int_message(
+        s.time_boot_ms, _sat(s.lat_deg * 1e7, _I32), _sat(s.lon_deg * 1e7, _I32),
+        _sat(s.alt_m * 1000.0, _I32), _sat((s.alt_m - home.alt_m) * 1000.0, _I32),
+        _sat(vx * 100.0, _I16), _sat(vy * 100.0, _I16), _sat(vz * 100.0, _I16), hdg)

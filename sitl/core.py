@@ -1,0 +1,226 @@
+"""The vehicle core: one Simulation and its MAVLink services, independent of any transport.
+
+A link (the UDP lock-step link of sitl.server, the PX4 TCP link of sitl.px4) owns the sockets and
+its own lock-step rule, and uses the core for everything else:
+
+    core = VehicleCore(params, home, sysid, telemetry)
+    core.accepts(msg)              # False (and counted) for messages addressed to another system
+    core.step(volts_v)             # one frame; telemetry.frame(sim) is called
+    core.volts_from_controls(c)    # controls[0..3] in [0, 1] -> volts, float64
+    core.bundle()                  # the state bundle of t_k (list of pymavlink messages)
+    core.handle(msg, stream)       # parameters, commands, stream requests -> replies to the sender
+    core.stream_messages(stream, now_s)  # the ground-station messages due for one peer
+    core.heartbeat(active)
+    core.reset_listeners.append(f)  # called after every reset (MAV_CMD_USER_1 or core.reset())
+    core.drops                      # Counter of what was dropped and why (links add theirs)
+
+Messages come back unpacked; the link packs them (sitl.mavio.Encoder) for its peer.
+"""
+from __future__ import annotations
+
+import logging
+from collections import Counter
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from vehicle import ParamError, Params, Simulation
+
+from . import bundle, param_table
+from .gcs_stream import STREAMABLE, GcsStream
+from .geo import Home
+
+log = logging.getLogger("sitl")
+
+MAV_CMD_USER_1 = mavlink2.MAV_CMD_USER_1  # 31010: reset
+MAV_CMD_USER_2 = mavlink2.MAV_CMD_USER_2  # 31011: report the drop counters as STATUSTEXTs
+_STATUSTEXT_LEN = 50
+
+
+class VehicleCore:
+    def __init__(self, params: Params, home: Home, sysid: int, telemetry, compid: int = 1):
+        self.requested = params
+        """The parameters as set (what PARAM_VALUE reports); reset-time ones act at the next reset."""
+        self.sim = Simulation(params)
+        self.home = home
+        self._projection = home.projection
+        self.sysid = sysid
+        self.compid = compid
+        self.telemetry = telemetry
+        self.reset_listeners: list = []
+        self.drops: Counter[str] = Counter()
+        self._state = None
+        telemetry.params(param_table.values(self.requested))
+        telemetry.frame(self.sim)
+
+    # --- time and stepping -----------------------------------------------------------------------
+
+    @property
+    def t_us(self) -> int:
+        return self.sim.t_us
+
+    @property
+    def t_prev_us(self) -> int | None:
+        """t_(k-1) in us, None at k = 0."""
+        k = self.sim.k
+        return None if k == 0 else round((k - 1) * self.sim.params.integration.dt_s * 1e6)
+
+    def volts_from_controls(self, controls) -> tuple[float, float, float, float]:
+        """V_i = Vmin + c_i (Vmax - Vmin), c_i = controls[i] clamped to [0, 1], in float64."""
+        a = self.sim.params.airframe
+        span = a.vmax_v - a.vmin_v
+        return tuple(a.vmin_v + min(1.0, max(0.0, float(c))) * span for c in controls[:4])
+
+    def step(self, volts_v) -> None:
+        self.sim.step(volts_v)
+        self._state = None
+        self.telemetry.frame(self.sim)
+
+    def reset(self) -> None:
+        """Back to the INIT_* state at t = 0 with all requested parameters, wind reseeded."""
+        self.sim.reset(self.requested)
+        self._state = None
+        for listener in self.reset_listeners:
+            listener()
+        self.telemetry.frame(self.sim)
+        self.telemetry.event("reset", "reset to t=0")
+
+    # --- messages of the state -------------------------------------------------------------------
+
+    def state(self) -> bundle.VehicleState:
+        """The state of t_k in MAVLink's frames and units (cached until the next step or reset)."""
+        if self._state is None:
+            self._state = bundle.VehicleState(self.sim, self.home, self._projection)
+        return self._state
+
+    def bundle(self) -> list:
+        return bundle.state_bundle(self.state())
+
+    def heartbeat(self, active: bool):
+        status = mavlink2.MAV_STATE_ACTIVE if active else mavlink2.MAV_STATE_STANDBY
+        return mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_GENERIC, mavlink2.MAV_MODE_FLAG_HIL_ENABLED,
+            0, status, 3)
+
+    def statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_WARNING, kind: str = "statustext"):
+        """A STATUSTEXT (cut to 50 characters); the telemetry hook sees it as an event of `kind`."""
+        log.info("%s: %s", kind, text)
+        self.telemetry.event(kind, text)
+        return mavlink2.MAVLink_statustext_message(severity, text[:_STATUSTEXT_LEN].encode("ascii", "replace"))
+
+    def message(self, msgid: int):
+        """One message by id (streamable ones, HEARTBEAT, AUTOPILOT_VERSION), None if not offered."""
+        s = self.state()
+        if msgid == mavlink2.MAVLINK_MSG_ID_ATTITUDE:
+            return bundle.attitude(s)
+        if msgid == mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return bundle.global_position_int(s, self.home)
+        if msgid == mavlink2.MAVLINK_MSG_ID_SYS_STATUS:
+            return self._sys_status()
+        if msgid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat(False)
+        if msgid == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        for m in bundle.state_bundle(s):
+            if m.id == msgid:
+                return m
+        return None
+
+    def stream_messages(self, stream: GcsStream, now_s: float) -> list:
+        return [self.message(m) for m in stream.due(now_s)]
+
+    def _sys_status(self):
+        errors = min(65535, sum(self.drops.values()))
+        return mavlink2.MAVLink_sys_status_message(0, 0, 0, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0)
+
+    def _autopilot_version(self):
+        caps = mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        return mavlink2.MAVLink_autopilot_version_message(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+    # --- services --------------------------------------------------------------------------------
+
+    def accepts(self, msg) -> bool:
+        """False for a message addressed to another system (counted as 'foreign_target')."""
+        target = getattr(msg, "target_system", 0)
+        if target in (0, self.sysid):
+            return True
+        self.drops["foreign_target"] += 1
+        return False
+
+    def handle(self, msg, stream: GcsStream, now_s: float = 0.0) -> list:
+        """Replies to the sender of a ground-station message (parameters, commands, streams);
+        [] for messages that need no answer."""
+        mid = msg.id
+        if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            return [self._param_value(s.name) for s in param_table.TABLE]
+        if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            return self._param_read(msg)
+        if mid == mavlink2.MAVLINK_MSG_ID_PARAM_SET:
+            return self._param_set(msg)
+        if mid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
+            return self._command(msg, stream, now_s)
+        if mid == mavlink2.MAVLINK_MSG_ID_COMMAND_INT:
+            return [self._ack(msg.command, mavlink2.MAV_RESULT_UNSUPPORTED)]
+        if mid == mavlink2.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
+            if msg.req_stream_id == mavlink2.MAV_DATA_STREAM_ALL:
+                stream.set_all_rate_hz(msg.req_message_rate if msg.start_stop else 0, now_s)
+            return []
+        return []
+
+    def _param_value(self, name: str):
+        spec = param_table.BY_NAME[name]
+        return mavlink2.MAVLink_param_value_message(
+            name.encode("ascii"), param_table.value_of(self.requested, spec), mavlink2.MAV_PARAM_TYPE_REAL32,
+            len(param_table.TABLE), param_table.INDEX[name])
+
+    def _param_read(self, msg) -> list:
+        if msg.param_index >= 0:
+            if msg.param_index < len(param_table.TABLE):
+                return [self._param_value(param_table.TABLE[msg.param_index].name)]
+            return [self.statustext(f"PARAM_REQUEST_READ: no index {msg.param_index}", kind="rejected")]
+        if msg.param_id in param_table.BY_NAME:
+            return [self._param_value(msg.param_id)]
+        return [self.statustext(f"PARAM_REQUEST_READ: unknown {msg.param_id}", kind="rejected")]
+
+    def _param_set(self, msg) -> list:
+        name = msg.param_id
+        if name not in param_table.BY_NAME:
+            return [self.statustext(f"PARAM_SET: unknown {name}", kind="rejected")]
+        value = param_table.from_float32(msg.param_value)
+        try:
+            requested = param_table.with_value(self.requested, name, value)
+            active = param_table.split_active(requested, self.sim.params)
+        except ParamError as e:
+            self.drops["param_refused"] += 1
+            return [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]
+        self.requested = requested
+        if active != self.sim.params:
+            self.sim.set_params(active)
+        self.telemetry.params(param_table.values(self.requested))
+        return [self._param_value(name)]
+
+    def _ack(self, command: int, result: int):
+        return mavlink2.MAVLink_command_ack_message(command, result)
+
+    def _command(self, msg, stream: GcsStream, now_s: float) -> list:
+        cmd = msg.command
+        if cmd == MAV_CMD_USER_1:
+            self.reset()
+            return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *self.bundle()]
+        if cmd == MAV_CMD_USER_2:
+            lines = [f"DROP {reason} {n}" for reason, n in sorted(self.drops.items())]
+            return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED),
+                    *(self.statustext(t, mavlink2.MAV_SEVERITY_INFO) for t in lines or ["DROP none 0"])]
+        if cmd == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = msg.param1 == msg.param1 and stream.set_interval_us(int(msg.param1), msg.param2, now_s)
+            return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED)]
+        if cmd in (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msgid = (mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd != mavlink2.MAV_CMD_REQUEST_MESSAGE
+                     else int(msg.param1) if msg.param1 == msg.param1 and 0 <= msg.param1 < 2 ** 24 else -1)
+            reply = self.message(msgid)
+            if reply is None:
+                return [self._ack(cmd, mavlink2.MAV_RESULT_DENIED)]
+            return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), reply]
+        return [self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED)]
+
+
+__all__ = ["VehicleCore", "STREAMABLE", "GcsStream", "MAV_CMD_USER_1", "MAV_CMD_USER_2"]

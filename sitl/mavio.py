@@ -1,0 +1,115 @@
+"""MAVLink framing for the SITL's links: an Encoder (everything sent is MAVLink 2, signed when a key
+is set) and a Decoder that never raises and names why it dropped what it dropped.
+
+pymavlink's parser reads MAVLink 1 and 2. With a signing key, only correctly signed MAVLink 2
+frames pass; the signature is checked before the replay timestamp is recorded, so a forged frame
+cannot move a stream's timestamp (pymavlink records it first).
+"""
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import Counter
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+SIGNING_EPOCH_S = 1420070400  # 2015-01-01, the MAVLink signing timestamp origin (10 us units)
+
+
+class _Parser(mavlink2.MAVLink):
+    def check_signature(self, msgbuf, srcSystem, srcComponent):  # noqa: N803 (pymavlink's names)
+        """Signature first, then the replay rule of the MAVLink spec (one minute of slack)."""
+        h = hashlib.new("sha256")
+        h.update(self.signing.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != msgbuf[-6:]:
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        key = (msgbuf[-13], srcSystem, srcComponent)
+        last = self.signing.stream_timestamps.get(key)
+        if last is not None and timestamp <= last:
+            return False
+        if last is None and timestamp + 6000 * 1000 < self.signing.timestamp:
+            return False
+        self.signing.stream_timestamps[key] = timestamp
+        self.signing.timestamp = max(self.signing.timestamp, timestamp)
+        return True
+
+
+def _setup_signing(mav: mavlink2.MAVLink, key: bytes | None, sign_outgoing: bool) -> None:
+    if key is None:
+        return
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = sign_outgoing
+    mav.signing.link_id = 0
+    mav.signing.timestamp = int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
+
+
+def _drop_reason(bad: mavlink2.MAVLink_bad_data) -> str:
+    reason = str(bad.reason)
+    if reason.startswith("Bad prefix"):
+        return "garbage"
+    if "CRC" in reason:
+        return "bad_crc"
+    if "signature" in reason:
+        data = bad.data
+        signed = len(data) > 2 and data[0] == mavlink2.PROTOCOL_MARKER_V2 and data[2] & mavlink2.MAVLINK_IFLAG_SIGNED
+        return "bad_signature" if signed else "unsigned"
+    if "length" in reason:
+        return "bad_length"
+    return "malformed"
+
+
+class Decoder:
+    """Datagrams (or stream chunks) in, valid messages out; `drops` counts the rest by reason."""
+
+    def __init__(self, signing_key: bytes | None = None, drops: Counter | None = None):
+        self._mav = _Parser(None)
+        self._mav.robust_parsing = True
+        _setup_signing(self._mav, signing_key, sign_outgoing=False)
+        self.drops: Counter[str] = Counter() if drops is None else drops
+
+    def decode(self, data: bytes, datagram: bool = True) -> list:
+        """The valid messages in `data`. datagram=True: a frame left incomplete at the end is
+        dropped as 'truncated' (UDP); False: it waits for the next chunk (TCP)."""
+        out = []
+        mav = self._mav
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raising on hostile input must not stop the link
+            msgs = []
+            self.drops["malformed"] += 1
+            self._clear()
+        for m in msgs:
+            if isinstance(m, mavlink2.MAVLink_bad_data):
+                self.drops[_drop_reason(m)] += 1
+            elif isinstance(m, mavlink2.MAVLink_unknown):
+                self.drops["unknown_id"] += 1
+            else:
+                out.append(m)
+        if datagram and mav.buf_len() > 0:
+            self.drops["truncated"] += 1
+            self._clear()
+        return out
+
+    def _clear(self) -> None:
+        mav = self._mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+
+class Encoder:
+    """Messages out as MAVLink 2 frames from (sysid, compid), signed when a key is given."""
+
+    def __init__(self, sysid: int, compid: int = 1, signing_key: bytes | None = None):
+        self._mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        _setup_signing(self._mav, signing_key, sign_outgoing=True)
+
+    def encode(self, msg) -> bytes:
+        mav = self._mav
+        frame = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return frame

@@ -1,0 +1,180 @@
+"""The MAVLink parameter table: the one place that maps MAVLink names to `vehicle.Params` fields.
+
+Every value travels as MAV_PARAM_TYPE_REAL32. Booleans and enumerations are 0/1; WIND_SEED is an
+integer in [0, 2^24] (exact in float32). A float32 value from the wire is read as the shortest
+decimal that rounds to the same float32 (so 0.468f sets 0.468, not 0.46799999475...), then checked
+against the range below and against `vehicle.params.validate`.
+
+`apply` says when a change acts: 'step' (from the next frame) or 'reset' (at the next reset).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicle import ParamError, Params
+from vehicle.params import validate
+
+FRAME_CODES = ("plus", "x")
+ATTITUDE_CODES = ("quaternion", "euler")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    section: str
+    field: str
+    index: int | None
+    """Component of a tuple field (initial state), None for a scalar field."""
+    unit: str
+    lo: float
+    hi: float
+    kind: str
+    """'float', 'int', 'bool' or 'enum' (see `codes`)."""
+    apply: str
+    doc: str
+    codes: tuple[str, ...] = ()
+
+
+def _f(name, section, field, unit, lo, hi, apply, doc, index=None):
+    return ParamSpec(name, section, field, index, unit, lo, hi, "float", apply, doc)
+
+
+def _b(name, section, field, apply, doc):
+    return ParamSpec(name, section, field, None, "0/1", 0, 1, "bool", apply, doc)
+
+
+_INF = math.inf
+_INIT = [
+    *(_f(f"INIT_{a}", "initial", "pos_enu_m", "m", -1e6, 1e6, "reset", f"initial position {a.lower()}, ENU", i)
+      for i, a in enumerate("XYZ")),
+    *(_f(f"INIT_V{a}", "initial", "vel_enu_mps", "m/s", -1e3, 1e3, "reset", f"initial velocity {a.lower()}, ENU", i)
+      for i, a in enumerate("XYZ")),
+    *(_f(f"INIT_{a}", "initial", "euler_rad", "rad", -2 * math.pi, 2 * math.pi, "reset",
+         f"initial {a.lower()} (Z-Y-X Euler, ENU/FLU)", i) for i, a in enumerate(("ROLL", "PITCH", "YAW"))),
+    *(_f(f"INIT_{a}", "initial", "rates_radps_flu", "rad/s", -100, 100, "reset", f"initial body rate {a.lower()}, FLU", i)
+      for i, a in enumerate("PQR")),
+    *(_f(f"INIT_W{i + 1}", "initial", "rotor_radps", "rad/s", 0, 1e4, "reset", f"initial speed of rotor {i + 1}", i)
+      for i in range(4)),
+]
+
+TABLE: tuple[ParamSpec, ...] = (
+    _f("SIM_MASS", "airframe", "mass_kg", "kg", 1e-3, 1e3, "step", "mass m"),
+    _f("SIM_IXX", "airframe", "ixx_kgm2", "kg m^2", 1e-7, 1e3, "step", "inertia Ixx"),
+    _f("SIM_IYY", "airframe", "iyy_kgm2", "kg m^2", 1e-7, 1e3, "step", "inertia Iyy"),
+    _f("SIM_IZZ", "airframe", "izz_kgm2", "kg m^2", 1e-7, 1e3, "step", "inertia Izz"),
+    _f("SIM_ARM_L", "airframe", "arm_length_m", "m", 1e-3, 10, "step", "arm length l"),
+    _f("SIM_KT", "airframe", "thrust_coeff_b", "N/(rad/s)^2", 1e-12, 1, "step", "thrust coefficient b"),
+    _f("SIM_KD", "airframe", "drag_coeff_d", "N m/(rad/s)^2", 0, 1, "step", "drag coefficient d"),
+    _f("SIM_JR", "airframe", "rotor_inertia_kgm2", "kg m^2", 0, 1, "step", "rotor inertia Jr"),
+    _f("SIM_MOT_AM2", "airframe", "motor_am2_per_rad", "1/rad", 1e-9, 10, "step", "motor Am2"),
+    _f("SIM_MOT_BM", "airframe", "motor_bm_radps2_per_v", "rad/(s^2 V)", 1e-6, 1e6, "step", "motor Bm"),
+    _f("SIM_VMIN", "airframe", "vmin_v", "V", 0, 1e3, "step", "lowest motor voltage Vmin"),
+    _f("SIM_VMAX", "airframe", "vmax_v", "V", 0, 1e3, "step", "highest motor voltage Vmax"),
+    _f("SIM_WMAX", "airframe", "wmax_radps", "rad/s", 1, 1e5, "step", "highest rotor speed Wmax"),
+    _f("SIM_GRAVITY", "airframe", "gravity_mps2", "m/s^2", 1e-3, 100, "step", "gravity g"),
+    _f("SIM_DT", "integration", "dt_s", "s", 1e-4, 1.0, "reset", "frame dt (one lock-step)"),
+    _f("SIM_H", "integration", "h_s", "s", 1e-5, 1.0, "reset", "RK4 step h, at most SIM_DT"),
+    ParamSpec("SIM_FRAME", "airframe", "frame", None, "0/1", 0, 1, "enum", "reset",
+              "rotor layout: 0 plus (paper), 1 X (PX4 quad-x)", FRAME_CODES),
+    ParamSpec("SIM_ATT_EULER", "integration", "attitude", None, "0/1", 0, 1, "enum", "reset",
+              "attitude kinematics: 0 quaternion, 1 the paper's Euler rates", ATTITUDE_CODES),
+    _b("SIM_GROUND", "ground", "enabled", "step", "ground contact with z = 0 on"),
+    _f("GND_STIFF", "ground", "stiffness_npm", "N/m", 1e-3, 1e7, "step", "ground spring stiffness"),
+    _f("GND_DAMP", "ground", "damping_nspm", "N s/m", 0, 1e6, "step", "ground damping"),
+    _f("GND_MU", "ground", "friction_mu", "1", 0, 10, "step", "ground Coulomb friction coefficient"),
+    _f("GND_VISC", "ground", "friction_viscous_nspm", "N s/m", 1e-6, 1e6, "step", "friction per unit slip speed below slip"),
+    _f("GND_ROT_DAMP", "ground", "rot_damping_nms", "N m s", 0, 10, "step", "body-rate damping torque while touching"),
+    _b("WIND_ENABLE", "wind", "enabled", "step", "wind on"),
+    _b("WIND_RAND_EN", "wind", "random_enabled", "step", "random (Gauss-Markov) part on"),
+    _b("WIND_GUST_EN", "wind", "gust_enabled", "step", "gust part on"),
+    ParamSpec("WIND_SEED", "wind", "seed", None, "1", 0, 2 ** 24, "int", "reset", "seed of the random wind"),
+    _f("WIND_SIGMA", "wind", "sigma_n", "N", 0, 1e3, "step", "random force standard deviation per axis"),
+    _f("WIND_TAU", "wind", "tau_s", "s", 1e-3, 1e4, "step", "random force time constant"),
+    _f("WIND_GUST_T0", "wind", "gust_t0_s", "s", 0, 1e6, "step", "gust start time"),
+    _f("WIND_GUST_T1", "wind", "gust_t1_s", "s", 0, 1e6, "step", "gust end time"),
+    _f("WIND_GUST_X", "wind", "gust_x_n", "N", -1e3, 1e3, "step", "gust peak force x, ENU"),
+    _f("WIND_GUST_Y", "wind", "gust_y_n", "N", -1e3, 1e3, "step", "gust peak force y, ENU"),
+    _f("WIND_GUST_Z", "wind", "gust_z_n", "N", -1e3, 1e3, "step", "gust peak force z, ENU"),
+    *_INIT,
+)
+
+BY_NAME: dict[str, ParamSpec] = {s.name: s for s in TABLE}
+INDEX: dict[str, int] = {s.name: i for i, s in enumerate(TABLE)}
+assert all(len(s.name) <= 16 for s in TABLE)
+
+
+def value_of(params: Params, spec: ParamSpec) -> float:
+    """The parameter's MAVLink value (a float; 0/1 for booleans and enumerations)."""
+    v = getattr(getattr(params, spec.section), spec.field)
+    if spec.index is not None:
+        v = v[spec.index]
+    if spec.kind == "enum":
+        return float(spec.codes.index(v))
+    return float(v)
+
+
+def values(params: Params) -> dict[str, float]:
+    """Every parameter, name -> value, in table order."""
+    return {s.name: value_of(params, s) for s in TABLE}
+
+
+def from_float32(x: float) -> float:
+    """The shortest decimal that rounds to the same float32 as x (x a float32 from the wire)."""
+    return float(repr(np.float32(x))) if math.isfinite(x) else x
+
+
+def with_value(params: Params, name: str, value: float) -> Params:
+    """A validated copy of `params` with one parameter set; ParamError names the refusal."""
+    spec = BY_NAME.get(name)
+    if spec is None:
+        raise ParamError(f"unknown parameter {name}")
+    if not math.isfinite(value):
+        raise ParamError(f"{name}: must be finite, got {value}")
+    if not spec.lo <= value <= spec.hi:
+        raise ParamError(f"{name}: {value:g} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+    if spec.kind != "float" and value != int(value):
+        raise ParamError(f"{name}: must be an integer, got {value:g}")
+    if spec.kind == "bool":
+        typed = bool(value)
+    elif spec.kind == "int":
+        typed = int(value)
+    elif spec.kind == "enum":
+        typed = spec.codes[int(value)]
+    else:
+        typed = float(value)
+    if spec.index is not None:
+        old = getattr(getattr(params, spec.section), spec.field)
+        typed = tuple(typed if i == spec.index else c for i, c in enumerate(old))
+    try:
+        return params.replace(spec.section, **{spec.field: typed})
+    except ParamError as e:
+        raise ParamError(f"{name}: {str(e).split(': ', 1)[-1]}") from None
+
+
+def split_active(requested: Params, active: Params) -> Params:
+    """What acts from the next step: `requested` with its reset-time parts taken from `active`
+    (integration, initial state, frame, wind seed). Raises ParamError if that mix is invalid."""
+    mixed = dataclasses.replace(
+        requested,
+        integration=active.integration,
+        initial=active.initial,
+        airframe=dataclasses.replace(requested.airframe, frame=active.airframe.frame),
+        wind=dataclasses.replace(requested.wind, seed=active.wind.seed))
+    validate(mixed, "active parameters")
+    return mixed
+
+
+def parse_assignment(text: str) -> tuple[str, float]:
+    """'NAME=VALUE' of the command line -> (NAME, value); ParamError if malformed."""
+    name, sep, raw = text.partition("=")
+    name = name.strip().upper()
+    if not sep or name not in BY_NAME:
+        raise ParamError(f"--param {text!r}: expected NAME=VALUE with NAME one of the MAVLink parameters")
+    try:
+        return name, float(raw)
+    except ValueError:
+        raise ParamError(f"--param {text!r}: {raw!r} is not a number") from None
