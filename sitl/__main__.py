@@ -21,10 +21,11 @@ log = logging.getLogger("sitl")
 
 
 def _px4_module():
-    """sitl.px4 if it exists, else None."""
+    """sitl.px4 if it exists and offers run(core, opts), else None."""
     if importlib.util.find_spec("sitl.px4") is None:
         return None
-    return importlib.import_module("sitl.px4")
+    module = importlib.import_module("sitl.px4")
+    return module if hasattr(module, "run") else None
 
 
 def _fail(message: str) -> int:
