@@ -14,7 +14,8 @@ import numpy as np
 from vehicle import Params, Simulation
 from vehicle.wind import WindField
 
-from .wire import volts_from_controls
+from .client import SitlError
+from .wire import SCENARIO_SET, sitl_params, volts_from_controls
 
 
 @dataclass(frozen=True)
@@ -98,3 +99,28 @@ def wind_force_enu(params: Params, n_frames: int) -> np.ndarray:
         for _ in range(n):
             wind.advance()
     return out
+
+
+def fly_mavlink(plan: Plan, client, progress=None) -> History:
+    """Fly the plan through a SITL with a connected gcs_scripts.client.LockstepClient.
+
+    Sets INIT_* (the plan's initial state), WIND_ENABLE and WIND_SEED, checks that every other
+    model and wind parameter the SITL holds equals the plan's (the commands invert that model;
+    a different one raises client.SitlError), resets, then steps once per frame."""
+    wanted = sitl_params(plan.params)
+    for name, value in wanted.items():
+        if name.startswith("INIT_") or name in SCENARIO_SET:
+            client.set_param(name, value)
+        elif client.get_param(name) != float(np.float32(value)):
+            raise SitlError(f"the SITL's {name} = {client.get_param(name):g} differs from the model the commands "
+                            f"were computed for ({value:g}); start it with the same parameters")
+    rows = [_state_row(client.reset())]
+    for controls in plan.controls:
+        rows.append(_state_row(client.step_controls(controls)))
+        if progress:
+            progress()
+    return History.from_rows(rows)
+
+
+def _state_row(s) -> tuple:
+    return (s.t_s, *s.pos_enu_m, *s.vel_enu_mps, *s.euler_rad, *s.rates_radps_flu, *s.rotor_radps, *s.volts_v)

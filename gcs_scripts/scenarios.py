@@ -3,7 +3,10 @@
 - thrust: from hover at 1 m, all four voltages step up 10 % at 0.5 s (3 s);
 - roll, pitch, yaw: from hover, a torque pulse of 0.2 s about x_B, y_B or z_B at 0.5 s, made from
   the inverse mixer and the steady motor map V = Am2 W^2 / Bm (2 s);
-- line, circle: MODEL.md section 8's references, flown with the flatness feedforward.
+- line, circle: MODEL.md section 8's references, flown with the flatness feedforward, in free air
+  as the paper's model has it: the ground contact is switched off (SIM_GROUND 0), because with the
+  wind about a quarter of the open-loop flights sink below z = 0 before the end, where the ground
+  would end the comparison in a landing.
 
 Each natural-response scenario has a verdict: a sentence that checks the flown history against
 what the model predicts (signs from MODEL.md section 1, magnitudes from its equations).
@@ -40,6 +43,7 @@ def build(name: str, params: Params | None = None, wind: bool = False, seed: int
     params = (params or Params()).replace("wind", enabled=wind, seed=seed)
     if name in REFERENCES:
         ref = REFERENCES[name]
+        params = params.replace("ground", enabled=False)
         n = round(ref.duration_s / params.integration.dt_s)
         ff = feedforward(ref, params, n)
         return Plan(name, ff.params, ff.controls, ff.reference_enu_m, ff.clamped_frames)
