@@ -3,6 +3,7 @@
     python -m sitl.watch                       a live table, one row per vehicle, refreshed in place
     python -m sitl.watch --json                every state sample as one JSON line, for piping
     python -m sitl.watch --json --topic '*'    every sample of every topic
+    python -m sitl.watch --get --topic params  one query: every vehicle's parameters, then exit
 
 By default it joins the Zenoh network the way a default SITL offers it (it connects to
 sitl.zenoh_session.LOCAL_ENDPOINT, no multicast); the connect options are the SITL's.
@@ -21,6 +22,7 @@ import zenoh
 from .zenoh_session import add_session_arguments, open_session, session_config
 from .zenoh_telemetry import DEFAULT_PREFIX, TOPICS
 
+QUERY_TIMEOUT_S = 5.0
 _CLEAR = "\x1b[H\x1b[2J"
 _HEADER = (f"{'vehicle':<10} {'t [s]':>9}  {'x':>8} {'y':>8} {'z [m ENU]':>10}  "
            f"{'roll':>6} {'pitch':>6} {'yaw [deg ENU]':>13}  {'rotors [rad/s]':>23}")
@@ -36,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--topic", default="state", choices=(*TOPICS, "*"),
                         help="with --json: the topic to print (default state; '*' for all)")
     parser.add_argument("--count", type=int, metavar="N", help="with --json: exit after N samples")
+    parser.add_argument("--get", action="store_true",
+                        help="query the latest sample of --topic (state or params) once, print the replies, exit")
     parser.add_argument("--refresh-hz", type=float, default=10.0, help="table refresh rate (default 10)")
     args = parser.parse_args(argv)
     try:
@@ -43,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         parser.exit(2, f"{parser.prog}: error: {e}\n")
     try:
-        if args.json:
+        if args.get:
+            print_replies(session, f"{args.zenoh_prefix}/{args.vehicle}/{args.topic}")
+        elif args.json:
             print_samples(session, f"{args.zenoh_prefix}/{args.vehicle}/{args.topic}", args.count)
         else:
             show_table(session, f"{args.zenoh_prefix}/{args.vehicle}", 1.0 / args.refresh_hz)
@@ -65,6 +71,13 @@ def print_samples(session: zenoh.Session, key: str, count: int | None) -> None:
         printed += 1
 
 
+def print_replies(session: zenoh.Session, key: str) -> None:
+    """The answers of the queryables matching key (the SITLs': state and params), one a line."""
+    for reply in session.get(key, timeout=QUERY_TIMEOUT_S):
+        if reply.ok is not None:
+            sys.stdout.write(reply.ok.payload.to_string() + "\n")
+
+
 def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> None:
     """The latest state and motors of every vehicle, redrawn every period_s until interrupted."""
     latest: dict[str, dict[str, dict]] = {}
@@ -76,6 +89,9 @@ def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> No
         with lock:
             latest.setdefault(data["vehicle_id"], {})[topic] = data
 
+    for reply in session.get(f"{vehicles_key}/state", timeout=QUERY_TIMEOUT_S):  # vehicles standing still
+        if reply.ok is not None:
+            keep(reply.ok)
     for topic in ("state", "motors"):
         session.declare_subscriber(f"{vehicles_key}/{topic}", keep)  # runs until the session closes
     clear = _CLEAR if sys.stdout.isatty() else ""

@@ -1,0 +1,225 @@
+"""Zenoh telemetry of the real SITL process (`python -m sitl`), watched by `python -m sitl.watch`.
+
+Every process is started here on free loopback ports (MAVLink UDP port 0, explicit Zenoh TCP
+endpoints, no multicast), bounded in time, and killed at the end.
+"""
+import json
+import math
+import queue
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from conftest import free_tcp_port
+
+DEADLINE_S = 30.0
+STEPS = 1000
+DT_US = 10000
+MAV_CMD_USER_1 = 31010
+BUNDLE = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION")
+
+
+class Process:
+    """A child process whose stdout lines are read into a queue by a thread."""
+
+    def __init__(self, *argv: str):
+        self.proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.put(line)
+
+    def line(self, timeout_s: float = DEADLINE_S) -> str:
+        try:
+            return self.lines.get(timeout=timeout_s)
+        except queue.Empty:
+            raise AssertionError(f"no output from {self.proc.args[1:4]} within {timeout_s} s") from None
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=DEADLINE_S)
+
+
+@pytest.fixture
+def spawn():
+    """spawn(*argv) -> a started Process; all are killed after the test."""
+    started: list[Process] = []
+
+    def make(*argv: str) -> Process:
+        started.append(Process(*argv))
+        return started[-1]
+    yield make
+    for p in started:
+        p.kill()
+
+
+class Driver:
+    """The lock-step driver: pymavlink HIL_ACTUATOR_CONTROLS in, the state bundle of t_(k+1) out."""
+
+    def __init__(self, sitl: Process):
+        port = int(re.search(r"listening on udp:127\.0\.0\.1:(\d+)", sitl.line()).group(1))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect(("127.0.0.1", port))
+        self.sock.settimeout(DEADLINE_S)
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+    def send(self, msg) -> None:
+        self.sock.send(msg.pack(self.mav))
+
+    def bundle(self) -> dict:
+        """The bundle's messages up to the next HIL_STATE_QUATERNION, by type (others skipped)."""
+        got = {}
+        while "HIL_STATE_QUATERNION" not in got:
+            for msg in self.mav.parse_buffer(self.sock.recv(65535)) or []:
+                if msg.get_type() in BUNDLE:
+                    got[msg.get_type()] = msg
+        return got
+
+    def reset(self, sysid: int = 1) -> None:
+        self.send(mavlink.MAVLink_command_long_message(sysid, 1, MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def step(self, t_us: int, controls) -> dict:
+        self.send(mavlink.MAVLink_hil_actuator_controls_message(t_us, [*controls] + [0.0] * 12, 0, 0))
+        bundle = self.bundle()
+        assert bundle["HIL_STATE_QUATERNION"].time_usec == t_us + DT_US
+        return bundle
+
+    def run(self, steps: int) -> dict[int, dict]:
+        """Reset, then `steps` frames of varying controls: the bundles by time_usec."""
+        self.reset()
+        bundles = {0: self.bundle()}
+        for k in range(steps):
+            controls = [0.135 + 0.02 * math.sin(k / 40.0 + i) for i in range(4)]
+            bundle = self.step(k * DT_US, controls)
+            bundles[bundle["HIL_STATE_QUATERNION"].time_usec] = bundle
+        return bundles
+
+
+def sitl(spawn, *zenoh_options: str) -> tuple[Process, Driver]:
+    proc = spawn("-m", "sitl", "--listen", "udp:127.0.0.1:0", *zenoh_options)
+    return proc, Driver(proc)
+
+
+def watch(spawn, endpoints, *options: str) -> Process:
+    connect = [arg for endpoint in endpoints for arg in ("--zenoh-connect", endpoint)]
+    return spawn("-m", "sitl.watch", *connect, "--json", *options)
+
+
+def synchronise(driver: Driver, watchers: list[Process], sysid: int = 1) -> None:
+    """Resets until every watcher printed a sample of t_0: the subscribers are known to the SITL."""
+    pending = list(watchers)
+    deadline = time.monotonic() + DEADLINE_S
+    while pending:
+        assert time.monotonic() < deadline, "a watcher never saw the SITL"
+        driver.reset(sysid)
+        driver.bundle()
+        for w in list(pending):
+            try:
+                w.line(timeout_s=0.3)
+                pending.remove(w)
+            except AssertionError:
+                pass
+
+
+def samples_until(w: Process, last_t_us: int) -> list[dict]:
+    """A watcher's samples up to and including the one of last_t_us."""
+    out = [json.loads(w.line())]
+    while out[-1]["t_us"] != last_t_us:
+        out.append(json.loads(w.line()))
+    return out
+
+
+def run_samples(samples: list[dict]) -> list[dict]:
+    """The samples of one reset-and-run: the last t_0 sample (resets of the sync may still trail) on."""
+    starts = [i for i, s in enumerate(samples) if s["t_us"] == 0]
+    assert starts, "no sample of t_0"
+    return samples[starts[-1]:]
+
+
+def f32(values) -> list[float]:
+    return [float(np.float32(v)) for v in values]
+
+
+def test_every_state_sample_of_a_lockstep_run_equals_its_bundle_and_get_answers(spawn):
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    _, driver = sitl(spawn, "--zenoh-listen", endpoint, "--param", "SIM_MASS=0.5")
+    states, motors = watch(spawn, [endpoint]), watch(spawn, [endpoint], "--topic", "motors")
+    synchronise(driver, [states, motors])
+    bundles = driver.run(STEPS)
+    last = STEPS * DT_US
+    state_run = run_samples(samples_until(states, last))
+    motors_run = run_samples(samples_until(motors, last))
+    assert [s["t_us"] for s in state_run] == [m["t_us"] for m in motors_run] == sorted(bundles)
+
+    for s, m in zip(state_run, motors_run):
+        b = bundles[s["t_us"]]
+        lp, aq, hil, act = (b[t] for t in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION",
+                                          "ACTUATOR_OUTPUT_STATUS"))
+        assert [lp.x, lp.y, lp.z] == f32(s["pos_ned_m"])
+        assert [lp.vx, lp.vy, lp.vz] == f32(s["vel_ned_mps"])
+        assert [aq.q1, aq.q2, aq.q3, aq.q4] == list(hil.attitude_quaternion) == f32(s["quat_wxyz_ned_frd"])
+        assert [aq.rollspeed, aq.pitchspeed, aq.yawspeed] == f32(s["rates_radps_frd"])
+        assert lp.time_boot_ms == s["t_us"] // 1000 and act.time_usec == s["t_us"]
+        assert list(act.actuator[:8]) == f32(m["volts_v"] + m["rotor_radps"])
+        assert s["t_s"] == pytest.approx(s["t_us"] * 1e-6, abs=1e-12)
+
+    reply = subprocess.run([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--get"],
+                           capture_output=True, text=True, timeout=DEADLINE_S)
+    assert [json.loads(line) for line in reply.stdout.splitlines()] == [state_run[-1]]
+    reply = subprocess.run([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--get",
+                            "--topic", "params"], capture_output=True, text=True, timeout=DEADLINE_S)
+    params = json.loads(reply.stdout)
+    assert params["vehicle_id"] == "1" and params["params"]["SIM_MASS"] == pytest.approx(0.5)
+    assert len(params["params"]) >= 40
+
+
+def test_one_wildcard_subscriber_sees_two_sitls(spawn):
+    endpoints = [f"tcp/127.0.0.1:{free_tcp_port()}" for _ in range(2)]
+    drivers = [sitl(spawn, "--sysid", str(n + 1), "--zenoh-listen", e)[1] for n, e in enumerate(endpoints)]
+    watcher = watch(spawn, endpoints)
+    for n, driver in enumerate(drivers):
+        synchronise(driver, [watcher], sysid=n + 1)
+    for n, driver in enumerate(drivers):
+        driver.reset(n + 1)
+        driver.bundle()
+        for k in range(5):
+            driver.step(k * DT_US, [0.2] * 4)
+    seen: dict[str, int] = {}
+    deadline = time.monotonic() + DEADLINE_S
+    while seen != {"1": 5 * DT_US, "2": 5 * DT_US}:
+        assert time.monotonic() < deadline, seen
+        sample = json.loads(watcher.line())
+        seen[sample["vehicle_id"]] = sample["t_us"]
+
+
+def test_without_zenoh_the_sitl_is_unchanged(spawn):
+    _, with_zenoh = sitl(spawn, "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+    _, without = sitl(spawn, "--no-zenoh")
+    runs = [{t: {name: m.to_dict() for name, m in bundle.items()} for t, bundle in driver.run(100).items()}
+            for driver in (with_zenoh, without)]
+    assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("options, named", [
+    (["--zenoh-listen", "garbage"], "garbage"),
+    (["--zenoh-connect", "tcp/127.0.0.1"], "tcp/127.0.0.1"),
+    (["--zenoh-config", "/nonexistent/zenoh.json5"], "zenoh.json5"),
+    (["--zenoh-mode", "router"], "--zenoh-mode"),
+    (["--zenoh-every", "0"], "--zenoh-every"),
+])
+def test_bad_zenoh_options_exit_2_with_one_line(options, named):
+    done = subprocess.run([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", *options],
+                          capture_output=True, text=True, timeout=DEADLINE_S)
+    assert done.returncode == 2 and done.stdout == ""
+    assert len(done.stderr.splitlines()) == 1 and named in done.stderr, done.stderr
