@@ -58,6 +58,8 @@ def _drop_reason(bad: mavlink2.MAVLink_bad_data) -> str:
         return "bad_signature" if signed else "unsigned"
     if "length" in reason:
         return "bad_length"
+    if "incompat_flags" in reason:
+        return "bad_incompat_flags"
     return "malformed"
 
 

@@ -25,6 +25,7 @@ START_TIMEOUT_S = 20.0
 class SitlProcess:
     def __init__(self, *args: str):
         cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", *args]
+        self._err = None
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready, _, _ = select.select([self.proc.stdout], [], [], START_TIMEOUT_S)
         line = self.proc.stdout.readline() if ready else ""
@@ -43,10 +44,11 @@ class SitlProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
-        err = self.proc.stderr.read()
-        self.proc.stdout.close()
-        self.proc.stderr.close()
-        return self.proc.returncode, err
+        if self._err is None:
+            self._err = self.proc.stderr.read()
+            self.proc.stdout.close()
+            self.proc.stderr.close()
+        return self.proc.returncode, self._err
 
 
 @contextlib.contextmanager
@@ -135,9 +137,9 @@ class Client:
     def controls(self, time_usec: int, c4, mode: int = 0, flags: int = 0) -> None:
         self.send(mavlink2.MAVLink_hil_actuator_controls_message(time_usec, list(c4) + [0.0] * 12, mode, flags))
 
-    def step(self, time_usec: int, c4, dt_us: int = 10_000) -> list:
+    def step(self, time_usec: int, c4, dt_us: int = 10_000, timeout_s: float = 5.0) -> list:
         self.controls(time_usec, c4)
-        return self.bundle(time_usec=time_usec + dt_us)
+        return self.bundle(timeout_s, time_usec=time_usec + dt_us)
 
     def command(self, command: int, *params: float, target: int = 1):
         p = list(params) + [0.0] * (7 - len(params))
