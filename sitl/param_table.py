@@ -124,7 +124,7 @@ def values(params: Params) -> dict[str, float]:
 
 def from_float32(x: float) -> float:
     """The shortest decimal that rounds to the same float32 as x (x a float32 from the wire)."""
-    return float(repr(np.float32(x))) if math.isfinite(x) else x
+    return float(str(np.float32(x))) if math.isfinite(x) else x
 
 
 def with_value(params: Params, name: str, value: float) -> Params:

@@ -108,7 +108,11 @@ class UdpLink:
                 continue
             peer = self._peer(addr, now_s)
             peer.sysid = msg.get_srcSystem()
-            self.on_message(msg, peer, now_s)
+            try:
+                self.on_message(msg, peer, now_s)
+            except Exception:  # a bug on one message must not take the vehicle down
+                log.exception("internal error on %s", msg.get_type())
+                self.core.drops["internal_error"] += 1
 
     def _peer(self, addr, now_s: float) -> Peer:
         peer = self.peers.get(addr)
