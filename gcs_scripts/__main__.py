@@ -44,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--connect", metavar="udp:HOST:PORT", help="use a running SITL instead of starting one")
         if wind:
             p.add_argument("--wind", action="store_true", help="fly with the paper's wind (Table 6)")
+            p.add_argument("--frames", type=int, help="fly only the first N frames (quick checks)")
 
     for name in scenarios.SCENARIOS:
         common(sub.add_parser(name, help=f"the {name} scenario"), wind=True)
@@ -56,6 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("--out", type=Path, default=DEFAULT_OUT)
     demo = sub.add_parser("demo", help="the line with and without wind through a SITL started here")
     demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo")
+    demo.add_argument("--frames", type=int, help="fly only the first N frames (quick checks)")
     return parser
 
 
@@ -79,9 +81,13 @@ def _case(wind: bool) -> str:
     return "wind" if wind else "no_wind"
 
 
-def run_scenario(name: str, wind: bool, seed: int, out: Path, client) -> tuple[dict, History, Plan]:
-    """Fly one scenario; write its CSV, metrics JSON and figures into out; return (metrics, history, plan)."""
+def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None
+                 ) -> tuple[dict, History, Plan]:
+    """Fly one scenario (its first `frames` frames if given); write its CSV, metrics JSON and
+    figures into out; return (metrics, history, plan)."""
     plan = scenarios.build(name, wind=wind, seed=seed)
+    if frames is not None:
+        plan = plan.shortened(frames)
     h = fly(plan, client)
     stem = out / f"{name}_{_case(wind)}"
     out.mkdir(parents=True, exist_ok=True)
@@ -92,7 +98,6 @@ def run_scenario(name: str, wind: bool, seed: int, out: Path, client) -> tuple[d
     else:
         ok, text = scenarios.verdict(plan, h)
         result.update(as_predicted=bool(ok), verdict=text)
-    Path(f"{stem}_metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     title = f"{name}, {_case(wind).replace('_', ' ')}"
     figs = [plots.path_3d(Path(f"{stem}_path3d.png"), title, plan.reference_enu_m, {title: h}),
             plots.positions(Path(f"{stem}_xyz.png"), title, plan.reference_enu_m, {title: h}),
@@ -103,6 +108,7 @@ def run_scenario(name: str, wind: bool, seed: int, out: Path, client) -> tuple[d
         figs.append(plots.wind_force(Path(f"{stem}_wind.png"), f"wind force, seed {seed}", h.t_s,
                                      wind_force_enu(plan.params, plan.n_frames)))
     result["figures"] = [str(f) for f in figs]
+    Path(f"{stem}_metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     return result, h, plan
 
 
@@ -122,11 +128,12 @@ def _errors_only(result: dict) -> dict:
     return {k: result[k] for k in keep}
 
 
-def run_tracking_pair(name: str, seed: int, out: Path, client) -> tuple[dict, list[Path]]:
+def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | None = None
+                      ) -> tuple[dict, list[Path]]:
     """Both cases of a tracking scenario and the paper-style combined figures."""
     results, runs, plan = {}, {}, None
     for wind in (False, True):
-        result, h, plan = run_scenario(name, wind, seed, out, client)
+        result, h, plan = run_scenario(name, wind, seed, out, client, frames)
         results[_case(wind)] = _errors_only(result)
         runs[_case(wind).replace("_", " ")] = h
     figs = [plots.path_3d(out / f"{name}_path3d.png", f"{name}: reference and flown paths", plan.reference_enu_m, runs),
@@ -181,7 +188,7 @@ def cmd_paper(args) -> None:
 
 def cmd_demo(args) -> None:
     with _client(None) as client:
-        results, figs = run_tracking_pair("line", 0, args.out, client)
+        results, figs = run_tracking_pair("line", 0, args.out, client, args.frames)
     print(report.error_table("line", results))
     print(f"plot: {figs[0]}")
 
@@ -199,7 +206,7 @@ def main(argv=None) -> int:
             print(f"histogram: {figs[0]}")
         else:
             with _client(args.connect) as client:
-                result, _, _ = run_scenario(args.command, args.wind, args.seed, args.out, client)
+                result, _, _ = run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
             _print_scenario(result)
             print(f"files: {args.out}/{args.command}_{_case(args.wind)}.csv, _metrics.json, *.png")
     except (SitlError, LimitError, ValueError, OSError) as e:

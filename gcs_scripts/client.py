@@ -262,51 +262,55 @@ def _state_from(hsq, parts: dict) -> State | None:
         rotor_radps=tuple(float(w) for w in aos.actuator[4:8]))
 
 
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port on host that nothing is bound to right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
 class SitlProcess:
-    """`python -m sitl` on a free loopback port as a child process; killed on exit. The client
-    imports nothing of sitl/: it only starts the program, as a user would."""
+    """`python -m sitl` on a loopback port the OS picks, as a child process; stopped on exit.
 
-    def __init__(self, port: int | None = None, extra_args=(), start_timeout_s: float = 20.0):
-        self.port = port or free_udp_port()
-        self.address = f"udp:127.0.0.1:{self.port}"
-        self._args = [sys.executable, "-m", "sitl", "--listen", self.address, *extra_args]
+    The client imports nothing of sitl/: it starts the program as a user would, reads the one
+    line it prints ("quadsitl: listening on udp:127.0.0.1:PORT sysid N") and checks it answers."""
+
+    def __init__(self, extra_args=(), start_timeout_s: float = 20.0):
+        self._args = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", *extra_args]
         self._start_timeout_s = start_timeout_s
         self.proc: subprocess.Popen | None = None
+        self.address = ""
 
     def __enter__(self) -> "SitlProcess":
         self._log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty SITL never blocks on it
-        self.proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._log)
+        try:
+            self.address = self._listening_line().split("listening on ")[1].split()[0]
+            with LockstepClient(self.address, timeout_s=1.0, retries=max(1, int(self._start_timeout_s))) as probe:
+                probe.connect()
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def _listening_line(self) -> str:
         deadline = time.monotonic() + self._start_timeout_s
-        with LockstepClient(self.address, timeout_s=0.2, retries=1) as probe:
-            while True:
-                if self.proc.poll() is not None:
-                    self._log.seek(0)
-                    err = self._log.read().decode(errors="replace").strip().splitlines()
-                    raise SitlError(f"the SITL exited with code {self.proc.returncode}: "
-                                    f"{err[-1] if err else 'no message'}")
-                try:
-                    probe.connect()
-                    return self
-                except NoAnswer:
-                    if time.monotonic() > deadline:
-                        self.__exit__()
-                        raise NoAnswer(f"the SITL started at {self.address} did not answer within "
-                                       f"{self._start_timeout_s:g} s") from None
+        while time.monotonic() < deadline:
+            if select.select([self.proc.stdout], [], [], 0.1)[0]:
+                line = self.proc.stdout.readline().decode(errors="replace")
+                if "listening on " in line:
+                    return line
+                if not line:  # end of output: the program stopped
+                    break
+            elif self.proc.poll() is not None:
+                break
+        self._log.seek(0)
+        err = self._log.read().decode(errors="replace").strip().splitlines()
+        raise SitlError(f"the SITL ({' '.join(self._args[1:])}) did not start: "
+                        f"{err[-1] if err else 'no listening line within %g s' % self._start_timeout_s}")
 
     def __exit__(self, *exc) -> None:
-        if self.proc is not None and self.proc.poll() is None:
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
             self.proc.terminate()
             try:
                 self.proc.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
-        if self.proc is not None:
-            self._log.close()
+        self.proc.stdout.close()
+        self._log.close()

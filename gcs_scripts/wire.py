@@ -2,7 +2,8 @@
 
 HIL_ACTUATOR_CONTROLS carries normalised controls as float32; the SITL clamps each to [0, 1] and
 drives the motor with V = Vmin + c (Vmax - Vmin), computed in float64 from the float32 value.
-PARAM_SET carries float32 too, so an INIT_* value reaches the SITL rounded to float32. The
+PARAM_SET carries float32 too: the SITL reads the value as the shortest decimal that rounds to
+the same float32 (0.468f sets 0.468), so an INIT_* value reaches it rounded that way. The
 offline paths (feedforward, Monte Carlo) apply the same round trips, so that they fly exactly the
 numbers the SITL flies.
 """
@@ -32,8 +33,8 @@ def wire_volts(volts_v, airframe: Airframe) -> np.ndarray:
 
 
 def wire_float(values) -> tuple[float, ...]:
-    """Each value rounded to float32 and back, as a PARAM_SET delivers it."""
-    return tuple(float(v) for v in np.asarray(values, dtype=float).astype(np.float32))
+    """Each value as a PARAM_SET delivers it: the shortest decimal of its float32, read as float64."""
+    return tuple(float(str(v)) for v in np.asarray(values, dtype=float).astype(np.float32))
 
 
 def sitl_params(params) -> dict[str, float]:
