@@ -45,8 +45,9 @@ class Peer:
     sysid: int = 0
 
 
-class Stop(Exception):
-    """Raised (from a signal handler) to leave serve_forever."""
+class Stop(BaseException):
+    """Raised from the SIGINT/SIGTERM handler to leave the loop; a BaseException, so that the
+    per-message safety net (`except Exception`) lets it through."""
 
 
 class UdpLink:

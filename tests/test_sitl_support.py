@@ -53,11 +53,13 @@ class SitlProcess:
 
 @contextlib.contextmanager
 def running_sitl(*args: str):
+    """The SITL for a `with` block; afterwards it must have exited cleanly (status 0, no traceback)."""
     sitl = SitlProcess(*args)
     try:
         yield sitl
     finally:
-        sitl.stop()
+        rc, err = sitl.stop()
+    assert rc == 0 and "Traceback" not in err, (rc, err)
 
 
 class Client:

@@ -1,0 +1,179 @@
+"""Being a vehicle for ground stations: heartbeats, the observer stream, commands, one driver at a
+time, free-run, the tlog, and a real MAVProxy downloading all parameters and seeing ATTITUDE."""
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+import sys
+import time
+from collections import Counter
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sitl import param_table
+from test_sitl_support import ROOT, Client, running_sitl
+
+DT_US = 10_000
+
+
+@pytest.fixture(scope="module")
+def sitl():
+    with running_sitl("--param", "INIT_Z=5") as s:
+        yield s
+
+
+@pytest.fixture
+def pair(sitl):
+    driver, observer = Client(sitl.addr, sysid=250), Client(sitl.addr, sysid=251)
+    driver.reset()
+    observer.heartbeat()
+    yield driver, observer
+    driver.close()
+    observer.close()
+
+
+def test_observer_gets_heartbeat_and_stream(pair):
+    _, observer = pair
+    seen = Counter()
+    hb = None
+    for m in observer.messages(2.5):
+        seen[m.get_type()] += 1
+        if m.get_type() == "HEARTBEAT":
+            hb = m
+    for t in ("HEARTBEAT", "ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SYS_STATUS"):
+        assert seen[t] >= 1, seen
+    assert hb.type == mavlink2.MAV_TYPE_QUADROTOR and hb.autopilot == mavlink2.MAV_AUTOPILOT_GENERIC
+
+
+def test_driver_gets_bundles_observer_gets_stream(pair):
+    driver, observer = pair
+    start = observer.wait("GLOBAL_POSITION_INT")
+    assert start.relative_alt == 5000 and start.alt == 493000   # INIT_Z = 5 m above home
+    driver_types = Counter()
+    for k in range(100):   # free fall for 1 s of sim time
+        driver.controls(k * DT_US, [0.0] * 4)
+        while True:
+            msgs = driver.datagram(5.0)
+            driver_types.update(m.get_type() for m in msgs)
+            if msgs[-1].get_type() == "HIL_STATE_QUATERNION" and msgs[-1].time_usec == (k + 1) * DT_US:
+                break
+        if k == 0:
+            driver_types.clear()   # before its first step the driver was an observer like any peer
+    assert "ATTITUDE" not in driver_types and "GLOBAL_POSITION_INT" not in driver_types
+    later = observer.wait("GLOBAL_POSITION_INT", pred=lambda m: m.time_boot_ms == 1000)
+    # 1 s of free fall from rest: 0.5 g t^2 = 4.905 m lower, falling at g t = 9.81 m/s
+    assert later.relative_alt == pytest.approx(5000 - 4905, abs=2)
+    assert later.vz == pytest.approx(981, abs=1)
+
+
+def test_second_driver_rejected_until_reset(pair):
+    driver, observer = pair
+    driver.step(0, [0.1] * 4)
+    observer.controls(DT_US, [0.1] * 4)
+    msgs = observer.wait_datagram("STATUSTEXT")
+    assert any(m.get_type() == "STATUSTEXT" and "another peer" in m.text for m in msgs)
+    assert msgs[-1].get_type() == "HIL_STATE_QUATERNION" and msgs[-1].time_usec == DT_US
+    observer.reset()    # any peer may reset; then it may drive
+    assert observer.step(0, [0.1] * 4)[3].time_usec == DT_US
+
+
+def test_set_message_interval_and_request_message(pair):
+    _, observer = pair
+    observer.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_ATTITUDE, -1)
+    ack = observer.wait("COMMAND_ACK", pred=lambda m: m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL)
+    assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    list(observer.messages(0.3))
+    assert not any(m.get_type() == "ATTITUDE" for m in observer.messages(1.2))
+    observer.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 100_000)
+    observer.wait("COMMAND_ACK")
+    observer.wait("HIL_STATE_QUATERNION", timeout_s=2.0)
+    observer.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_PARAM_VALUE, 100_000)
+    assert observer.wait("COMMAND_ACK").result == mavlink2.MAV_RESULT_DENIED
+    observer.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    msgs = observer.wait_datagram("COMMAND_ACK", pred=lambda m: m.command == mavlink2.MAV_CMD_REQUEST_MESSAGE)
+    types = [m.get_type() for m in msgs]
+    assert types[types.index("COMMAND_ACK") + 1] == "AUTOPILOT_VERSION"
+
+
+def test_every_command_acknowledged(pair):
+    _, observer = pair
+    for cmd in (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, mavlink2.MAV_CMD_NAV_TAKEOFF, 12345):
+        observer.command(cmd, 1)
+        ack = observer.wait("COMMAND_ACK", pred=lambda m: m.command == cmd)
+        assert ack.result == mavlink2.MAV_RESULT_UNSUPPORTED
+
+
+def test_free_run_advances_by_itself_and_a_driver_takes_over(tmp_path):
+    with running_sitl("--realtime", "5", "--param", "INIT_Z=1") as s:
+        c = Client(s.addr)
+        try:
+            c.heartbeat()
+            first = c.bundle()[3].time_usec
+            t = [m.time_boot_ms for m in c.messages(1.5) if m.get_type() == "ATTITUDE"]
+            assert len(t) >= 3 and t == sorted(t) and t[-1] > t[0] + 100 and t[0] >= first // 1000
+            c.reset()
+            assert c.step(0, [0.0] * 4, timeout_s=2.0)[3].time_usec == DT_US   # stepped by us...
+            time.sleep(0.3)
+            c.heartbeat()
+            assert c.bundle()[3].time_usec == DT_US    # ...and no longer by itself
+        finally:
+            c.close()
+
+
+def test_tlog_records_in_and_out(tmp_path):
+    path = tmp_path / "run.tlog"
+    with running_sitl("--tlog", str(path)) as s:
+        c = Client(s.addr)
+        try:
+            c.reset()
+            for k in range(10):
+                c.step(k * DT_US, [0.2] * 4)
+        finally:
+            c.close()
+    log = mavutil.mavlink_connection(str(path))
+    seen = Counter()
+    while (m := log.recv_msg()) is not None:
+        seen[m.get_type()] += 1
+    assert seen["HIL_ACTUATOR_CONTROLS"] == 10 and seen["COMMAND_LONG"] == 1
+    assert seen["HIL_STATE_QUATERNION"] == 11 and seen["COMMAND_ACK"] == 1
+
+
+def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
+    tlog = tmp_path / "mavproxy.tlog"
+    cmd = [os.path.join(os.path.dirname(sys.executable), "mavproxy.py"), f"--master=udpout:127.0.0.1:{sitl.port}",
+           "--non-interactive", f"--state-basedir={tmp_path}", f"--logfile={tlog}", "--default-modules=param",
+           "--cmd=param fetch"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    received = None
+    try:
+        end = time.monotonic() + 45
+        out = []
+        while received is None and time.monotonic() < end:
+            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+            if ready:
+                line = proc.stdout.readline()
+                if not line:
+                    break
+                out.append(line)
+                if line.startswith("Received ") and "parameters" in line:
+                    received = int(line.split()[1])
+        time.sleep(1.5)   # let the stream run into its log
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+        proc.stdout.close()
+    assert received == len(param_table.TABLE), "".join(out)
+    log = mavutil.mavlink_connection(str(tlog))
+    seen = Counter()
+    while (m := log.recv_msg()) is not None:
+        seen[m.get_type()] += 1
+    assert seen["ATTITUDE"] >= 1 and seen["PARAM_VALUE"] >= len(param_table.TABLE), seen
+    saved = (tmp_path / "mav.parm").read_text() if (tmp_path / "mav.parm").exists() else ""
+    assert not saved or "SIM_MASS" in saved
