@@ -22,7 +22,7 @@ from tqdm import tqdm
 from . import montecarlo, plots, report, scenarios
 from .client import LockstepClient, SitlError, SitlProcess
 from .flatness import LimitError
-from .flight import History, Plan, fly_mavlink, wind_force_enu
+from .flight import History, Plan, fly_mavlink, fly_offline, wind_force_enu
 from .metrics import attitude_maxima_deg, tracking_metrics
 
 DEFAULT_OUT = Path("out")
@@ -66,7 +66,7 @@ def _client(connect: str | None):
     """A connected LockstepClient: to --connect's SITL, or to one started here and stopped after."""
     with contextlib.ExitStack() as stack:
         address = connect or stack.enter_context(SitlProcess()).address
-        client = stack.enter_context(LockstepClient(address))
+        client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6))
         client.connect()
         yield client
 
@@ -136,6 +136,9 @@ def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | Non
         result, h, plan = run_scenario(name, wind, seed, out, client, frames)
         results[_case(wind)] = _errors_only(result)
         runs[_case(wind).replace("_", " ")] = h
+        if not wind:  # the same trajectory in float64: what the float32 telemetry cannot resolve
+            exact = tracking_metrics(fly_offline(plan).pos_enu_m, plan.reference_enu_m)
+            results["no_wind"].update({f"float64_{k}": v for k, v in exact.items()})
     figs = [plots.path_3d(out / f"{name}_path3d.png", f"{name}: reference and flown paths", plan.reference_enu_m, runs),
             plots.positions(out / f"{name}_xyz.png", f"{name}: position against time", plan.reference_enu_m, runs),
             plots.wind_force(out / f"{name}_wind.png", f"{name}: wind force, seed {seed}", runs["wind"].t_s,

@@ -16,9 +16,9 @@ and p_ref and its derivatives up to the snap from a reference (gcs_scripts.refer
 5. rotor speeds W_i = sqrt(W_i^2) from the inverse mixer of the airframe's frame;
 6. voltages from the inverse motor model, per frame of the zero-order hold (see `frame_voltages`).
 
-Limits (MODEL.md section 6) are checked, not bent: a reference that needs more than 12 deg of tilt
-or a thrust outside [0.05, 2.5] m g raises `LimitError` naming the limit and the time. Voltages
-beyond [Vmin, Vmax] are clamped (the vehicle would clamp them anyway) and counted.
+Limits (MODEL.md section 6) are checked, not bent: a reference that needs more than 12 deg of tilt,
+a thrust outside [0.05, 2.5] m g or a rotor speed outside [0, Wmax] raises `LimitError` naming the
+limit and the time. Voltages beyond [Vmin, Vmax] are clamped by the feedforward and counted.
 """
 from __future__ import annotations
 
@@ -100,6 +100,7 @@ def flat_state(reference, params: Params, t_s) -> FlatState:
         w_sq = rotor_speeds_sq_from_inputs(rotors, a.thrust_coeff_b, a.drag_coeff_d, u)
         w = np.sqrt(np.maximum(w_sq, 0.0))
         wr = spin @ w
+    _check_rotor_speeds(t, w_sq, a.wmax_radps)
     return FlatState(t, pos, vel, np.stack([phi, theta, np.zeros_like(phi)], axis=1),
                      np.stack([p, q, r], axis=1), np.stack([p1, q1, r1], axis=1), u.T, w.T)
 
@@ -117,3 +118,13 @@ def _check_limits(t, f, u1, weight_n):
         k = bad[0]
         raise LimitError(f"the reference needs a thrust of {u1[k] / weight_n:.3f} m g at t = {t[k]:.2f} s, "
                          f"outside the limits {U1_LIMITS_MG[0]}..{U1_LIMITS_MG[1]} m g")
+
+
+def _check_rotor_speeds(t, w_sq, wmax_radps):
+    """w_sq (4, K): each rotor's W^2 must lie in [0, Wmax^2]."""
+    bad = np.argwhere((w_sq < 0.0) | (w_sq > wmax_radps ** 2))
+    if bad.size:
+        i, k = bad[0]
+        speed = f"{np.sqrt(w_sq[i, k]):.1f} rad/s" if w_sq[i, k] >= 0 else f"W^2 = {w_sq[i, k]:.3g} (rad/s)^2"
+        raise LimitError(f"the reference needs rotor {i + 1} at {speed} at t = {t[k]:.2f} s, "
+                         f"outside [0, {wmax_radps:g}] rad/s")

@@ -63,8 +63,16 @@ def markdown(results: dict, figures: dict[str, list[Path]], out_dir: Path, seed:
              "Errors e(t) = |p_ref(t) - p(t)| at every frame (10 ms). Paper: Tables 7 and 8 and section 4.",
              ""]
     for name in ("line", "circle"):
+        r = results[name]
         parts += [f"## {name.capitalize()} (paper Table {TABLE_NUMBER[name]})", "",
-                  error_table(name, results[name]), "", attitude_table(name, results[name]), ""]
+                  error_table(name, r), "",
+                  f"Without wind the SITL's positions arrive as float32 (LOCAL_POSITION_NED), which bounds "
+                  f"what the MAVLink figures can resolve; the same trajectory in float64 (flown offline, "
+                  f"identical to the SITL's) has RMS {_m(r['no_wind']['float64_rms_m'])} m, max "
+                  f"{_m(r['no_wind']['float64_max_m'])} m, final {_m(r['no_wind']['float64_final_m'])} m.", "",
+                  attitude_table(name, r), "",
+                  "The wind is a force on the centre of mass: it moves the vehicle but exerts no torque, so "
+                  "the attitude is the same with and without it.", ""]
         if "montecarlo" in results and name in results["montecarlo"]:
             mc = results["montecarlo"][name]
             parts += ["Wind over many seeds (vectorised core, bypassing MAVLink):", "",

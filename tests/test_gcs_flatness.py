@@ -104,6 +104,11 @@ def test_a_reference_below_the_thrust_limit_is_refused():
         flat_state(drop, Params(), np.linspace(0, 2.8, 200))
 
 
+def test_a_reference_beyond_the_rotor_speed_limit_is_refused():
+    with pytest.raises(LimitError, match="rotor 1 at 620.6 rad/s"):
+        flat_state(Line(), Params().replace("airframe", wmax_radps=600.0), np.linspace(0, 1, 5))
+
+
 def test_voltages_beyond_vmax_are_clamped_and_counted():
     hover = 2.1398
     p = Params().replace("airframe", vmax_v=hover * 1.001).replace("ground", enabled=False)
