@@ -21,7 +21,6 @@ refuses a command (a STATUSTEXT, a COMMAND_ACK other than ACCEPTED, a PARAM_SET 
 """
 from __future__ import annotations
 
-import math
 import select
 import socket
 import subprocess
@@ -98,6 +97,7 @@ class LockstepClient:
         self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=mavlink.MAV_COMP_ID_MISSIONPLANNER)
         self._mav.robust_parsing = True
         self._pending: list = []
+        self._last_text = ""  # the last STATUSTEXT received: the SITL's reason for a refusal
         self.state: State | None = None
 
     # --- the public operations ---------------------------------------------------------------
@@ -105,7 +105,7 @@ class LockstepClient:
     def connect(self) -> State:
         """Make ourselves known (HEARTBEAT) and get the state bundle of the current t_k."""
         hb = self._mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        self.state = self._exchange(hb, lambda t: True, "HEARTBEAT")
+        self.state = self._exchange(hb, lambda t: True, "HEARTBEAT", rejectable=False)
         return self.state
 
     def reset(self) -> State:
@@ -118,7 +118,7 @@ class LockstepClient:
                 continue
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 raise Rejected(f"reset refused by the SITL at {self.address} (MAV_RESULT {ack.result})")
-            bundle = self._await_bundle(lambda t: t == 0)
+            bundle = self._await_bundle(lambda t: t == 0, rejectable=False)
             if bundle is not None:
                 self.state = bundle
                 return bundle
@@ -131,7 +131,7 @@ class LockstepClient:
         t_k = self.state.t_us
         c = [float(v) for v in np.asarray(controls, dtype=np.float32)]
         msg = self._mav.hil_actuator_controls_encode(t_k, c + [0.0] * 12, 0, 0)
-        self.state = self._exchange(msg, lambda t: t > t_k, f"HIL_ACTUATOR_CONTROLS at t = {t_k} us", t_k)
+        self.state = self._exchange(msg, lambda t: t > t_k, f"HIL_ACTUATOR_CONTROLS at t = {t_k} us", rejectable=True)
         return self.state
 
     def step_volts(self, volts_v, airframe: Airframe | None = None) -> State:
@@ -143,8 +143,10 @@ class LockstepClient:
         """PARAM_SET, confirmed by PARAM_VALUE; returns the value the SITL holds (float32)."""
         wanted = float(np.float32(value))
         msg = self._mav.param_set_encode(self.target_system, 0, name.encode(), wanted, mavlink.MAV_PARAM_TYPE_REAL32)
+        self._last_text = ""
         got = self._param_exchange(msg, name, f"PARAM_SET {name}")
-        if got != wanted and not (math.isnan(got) and math.isnan(wanted)):
+        if got != wanted:  # refused: the SITL's STATUSTEXT with the reason follows the PARAM_VALUE
+            self._await(lambda m: m.get_type() == "STATUSTEXT")
             raise Rejected(f"the SITL refused {name} = {value:g} and keeps {got:g}"
                            + (f": {self._last_text}" if self._last_text else ""))
         return got
@@ -164,8 +166,6 @@ class LockstepClient:
         self.close()
 
     # --- the wire --------------------------------------------------------------------------
-
-    _last_text = ""
 
     def _send(self, msg) -> None:
         try:
@@ -199,30 +199,32 @@ class LockstepClient:
         if m.get_type() == "STATUSTEXT":
             self._last_text = m.text.rstrip("\x00") if isinstance(m.text, str) else m.text.decode(errors="replace")
 
-    def _await_bundle(self, accept, stale_t_us: int | None = None):
+    def _await_bundle(self, accept, rejectable: bool):
         """The next complete bundle whose time accept()s, within one timeout; None if none came.
-        A bundle of stale_t_us arriving after a STATUSTEXT means the SITL rejected our message."""
+        If rejectable, a STATUSTEXT "rejected: ..." followed by a bundle (the SITL re-sends the
+        state it keeps) raises Rejected."""
         parts: dict = {}
-        self._last_text = ""
+        rejection = ""
         for m in self._messages(time.monotonic() + self.timeout_s):
             self._note(m)
             kind = m.get_type()
-            if kind in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS"):
+            if kind == "STATUSTEXT" and self._last_text.lower().startswith("rejected"):
+                rejection = self._last_text
+            elif kind in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS"):
                 parts[kind] = m
             elif kind == "HIL_STATE_QUATERNION":
-                if accept(m.time_usec):
-                    state = _state_from(m, parts)
-                    if state is not None:
-                        return state
-                elif m.time_usec == stale_t_us and self._last_text:
-                    raise Rejected(f"the SITL rejected the step at t = {stale_t_us} us: {self._last_text}")
+                if rejectable and rejection:
+                    raise Rejected(f"the SITL at {self.address} {rejection}")
+                state = _state_from(m, parts) if accept(m.time_usec) else None
+                if state is not None:
+                    return state
                 parts = {}
         return None
 
-    def _exchange(self, msg, accept, what: str, stale_t_us: int | None = None) -> State:
+    def _exchange(self, msg, accept, what: str, rejectable: bool) -> State:
         for _ in range(self.retries):
             self._send(msg)
-            bundle = self._await_bundle(accept, stale_t_us)
+            bundle = self._await_bundle(accept, rejectable)
             if bundle is not None:
                 return bundle
         raise self._no_answer(what)

@@ -41,7 +41,7 @@ def test_parameters_are_set_confirmed_and_read_back(client):
 
 
 def test_an_out_of_range_parameter_is_rejected_with_the_sitls_reason(client):
-    with pytest.raises(Rejected, match="SIM_MASS"):
+    with pytest.raises(Rejected, match=r"refused SIM_MASS = -1 and keeps 0.468: refused"):
         client.set_param("SIM_MASS", -1.0)
     assert client.get_param("SIM_MASS") == np.float32(0.468)
 
@@ -53,6 +53,14 @@ def test_a_second_driver_is_rejected_not_left_hanging(sitl, client):
         other.connect()
         with pytest.raises(Rejected, match="rejected"):
             other.step_controls((0.0,) * 4)
+
+
+def test_a_non_finite_control_is_rejected_and_time_stays(client):
+    t0 = client.reset().t_us
+    with pytest.raises(Rejected, match="rejected"):
+        client.step_controls((float("nan"), 0.1, 0.1, 0.1))
+    assert client.connect().t_us == t0
+    assert client.step_controls((0.1,) * 4).t_us == t0 + 10_000
 
 
 def test_nothing_listening_raises_no_answer_quickly():
