@@ -1,0 +1,93 @@
+"""Flying the scenarios through a SITL and writing what a run produces: CSV, metrics JSON, figures.
+
+Files go into an output folder as NAME_CASE.csv, NAME_CASE_metrics.json and NAME_CASE_*.png, CASE
+being no_wind or wind (docs/scenarios.md lists them).
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from . import montecarlo, plots, report, scenarios
+from .flight import History, Plan, fly_mavlink, fly_offline, wind_force_enu
+from .metrics import attitude_maxima_deg, tracking_metrics
+
+
+def case_name(wind: bool) -> str:
+    return "wind" if wind else "no_wind"
+
+
+def fly(plan: Plan, client) -> History:
+    """Fly a plan through the SITL behind `client`, with a progress bar on stderr."""
+    label = f"{plan.name}{' wind' if plan.params.wind.enabled else ''}"
+    with tqdm(total=plan.n_frames, desc=label, unit="frame", leave=False, file=sys.stderr) as bar:
+        return fly_mavlink(plan, client, progress=bar.update)
+
+
+def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None
+                 ) -> tuple[dict, History, Plan]:
+    """Fly one scenario (its first `frames` frames if given); write its CSV, metrics JSON and
+    figures into out; return (metrics, history, plan)."""
+    plan = scenarios.build(name, wind=wind, seed=seed)
+    if frames is not None:
+        plan = plan.shortened(frames)
+    h = fly(plan, client)
+    stem = out / f"{name}_{case_name(wind)}"
+    out.mkdir(parents=True, exist_ok=True)
+    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    result = {"scenario": name, "wind": wind, "seed": seed, "frames": plan.n_frames, **attitude_maxima_deg(h.euler_rad)}
+    if plan.reference_enu_m is not None:
+        result.update(tracking_metrics(h.pos_enu_m, plan.reference_enu_m), clamped_frames=plan.clamped_frames)
+    else:
+        ok, text = scenarios.verdict(plan, h)
+        result.update(as_predicted=bool(ok), verdict=text)
+    title = f"{name}, {case_name(wind).replace('_', ' ')}"
+    figs = [plots.path_3d(Path(f"{stem}_path3d.png"), title, plan.reference_enu_m, {title: h}),
+            plots.positions(Path(f"{stem}_xyz.png"), title, plan.reference_enu_m, {title: h}),
+            plots.attitude(Path(f"{stem}_attitude.png"), title, h),
+            plots.rotor_speeds(Path(f"{stem}_rotors.png"), title, h),
+            plots.voltages(Path(f"{stem}_volts.png"), title, h)]
+    if wind:
+        figs.append(plots.wind_force(Path(f"{stem}_wind.png"), f"wind force, seed {seed}", h.t_s,
+                                     wind_force_enu(plan.params, plan.n_frames)))
+    result["figures"] = [str(f) for f in figs]
+    Path(f"{stem}_metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result, h, plan
+
+
+def _errors_only(result: dict) -> dict:
+    keep = ("rms_m", "max_m", "final_m", "max_roll_deg", "max_pitch_deg", "max_yaw_deg", "clamped_frames")
+    return {k: result[k] for k in keep}
+
+
+def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | None = None
+                      ) -> tuple[dict, list[Path]]:
+    """Both cases of a tracking scenario and the paper-style combined figures."""
+    results, runs, plan = {}, {}, None
+    for wind in (False, True):
+        result, h, plan = run_scenario(name, wind, seed, out, client, frames)
+        results[case_name(wind)] = _errors_only(result)
+        runs[case_name(wind).replace("_", " ")] = h
+        if not wind:  # the same trajectory in float64: what the float32 telemetry cannot resolve
+            exact = tracking_metrics(fly_offline(plan).pos_enu_m, plan.reference_enu_m)
+            results["no_wind"].update({f"float64_{k}": v for k, v in exact.items()})
+    figs = [plots.path_3d(out / f"{name}_path3d.png", f"{name}: reference and flown paths", plan.reference_enu_m, runs),
+            plots.positions(out / f"{name}_xyz.png", f"{name}: position against time", plan.reference_enu_m, runs),
+            plots.wind_force(out / f"{name}_wind.png", f"{name}: wind force, seed {seed}", runs["wind"].t_s,
+                             wind_force_enu(plan.params, plan.n_frames))]
+    return results, figs
+
+
+def run_montecarlo(name: str, n_seeds: int, out: Path) -> tuple[dict, list[Path]]:
+    plan = scenarios.build(name, wind=True)
+    mc = montecarlo.run(plan, range(n_seeds))
+    summary = montecarlo.summary(mc)
+    for key in ("rms_m", "max_m", "final_m"):
+        summary[key]["paper_rank_pct"] = montecarlo.rank_percent(mc.metrics[key], report.PAPER[name]["wind"][key])
+    figs = [plots.histogram(out / f"{name}_montecarlo_rms.png", f"{name}, wind: RMS error over {n_seeds} seeds",
+                            mc.metrics["rms_m"], report.PAPER[name]["wind"]["rms_m"], "RMS error [m]")]
+    return {"n_seeds": n_seeds, "summary": summary}, figs
