@@ -44,6 +44,14 @@ def test_a_scenario_writes_csv_metrics_and_figures(tmp_path):
         assert (tmp_path / f"line_wind_{kind}.png").stat().st_size > 10_000
 
 
+def test_connect_flies_through_a_running_sitl(tmp_path):
+    from gcs_scripts.client import SitlProcess
+    with SitlProcess() as sitl:
+        r = _run("yaw", "--connect", sitl.address, "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("yaw pulse: psi rose to") and "as the model predicts" in r.stdout
+
+
 def test_demo_prints_the_error_table_and_the_plot_path(tmp_path):
     r = _run("demo", "--frames", "200", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr

@@ -116,3 +116,14 @@ def test_voltages_beyond_vmax_are_clamped_and_counted():
     assert ff.clamped_frames > 0
     assert ff.volts_v.max() <= p.airframe.vmax_v
     assert math.isclose(ff.volts_v.max(), p.airframe.vmax_v, rel_tol=1e-7)
+
+
+@pytest.mark.parametrize("name", scenarios.NATURAL)
+def test_a_verdict_fails_on_a_response_the_model_does_not_predict(name):
+    plan = scenarios.build(name)
+    h = fly_offline(plan)
+    assert scenarios.verdict(plan, h)[0]
+    backwards = type(h)(h.t_s, h.pos_enu_m, h.vel_enu_mps, -h.euler_rad, -h.rates_radps_flu,
+                        h.rotor_radps * 1.05, h.volts_v)
+    ok, text = scenarios.verdict(plan, backwards)
+    assert not ok and "NOT as the model predicts" in text
