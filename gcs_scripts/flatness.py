@@ -12,7 +12,8 @@ and p_ref and its derivatives up to the snap from a reference (gcs_scripts.refer
 4. torques from the rotational equation, gyroscopic term included:
    U2 = Ixx p' - (Iyy - Izz) q r + Jr q Wr, U3 = Iyy q' - (Izz - Ixx) p r - Jr p Wr,
    U4 = Izz r' - (Ixx - Iyy) p q, with Wr the net rotor speed, itself a function of the inputs:
-   solved by fixed-point iteration (it contracts by about Jr |omega| / (l b W) < 1e-3);
+   solved by fixed-point iteration (its loop gain is about Jr |omega| / (l b W): 1e-3 on the
+   paper's references, 0.1 at 1 rad/s);
 5. rotor speeds W_i = sqrt(W_i^2) from the inverse mixer of the airframe's frame;
 6. voltages from the inverse motor model, per frame of the zero-order hold (see `frame_voltages`).
 

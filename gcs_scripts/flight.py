@@ -26,7 +26,7 @@ class Plan:
     params: Params                       # initial state and wind as they must be flown
     controls: np.ndarray                 # (K, 4) float32
     reference_enu_m: np.ndarray | None = None   # (K + 1, 3) p_ref(t_k), for tracking scenarios
-    clamped_frames: int = 0              # frames whose wanted voltage was clamped (feedforward)
+    clamped_frames: int = 0              # frames of the full plan whose wanted voltage was clamped
     notes: dict = field(default_factory=dict)   # scenario-specific numbers for the verdict
 
     @property

@@ -167,6 +167,12 @@ def test_montecarlo_flies_the_mavlink_trajectory(client):
     assert mc.metrics["rms_m"][1] > 0.5  # the wind did act: metres, not millimetres
 
 
+def test_a_sitl_that_cannot_start_is_a_one_line_error():
+    with pytest.raises(SitlError, match="did not start: .*--bogus"):
+        with SitlProcess(extra_args=("--bogus",)):
+            pass
+
+
 def test_a_sitl_with_another_model_is_refused():
     with SitlProcess(extra_args=("--param", "SIM_MASS=0.5")) as s, LockstepClient(s.address) as c:
         c.connect()
