@@ -42,7 +42,7 @@ def _parser() -> argparse.ArgumentParser:
             p.add_argument("--frames", type=int, help="fly only the first N frames (quick checks)")
 
     for name in scenarios.SCENARIOS:
-        common(sub.add_parser(name, help=f"the {name} scenario"), wind=True)
+        common(sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]), wind=True)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, wind=False)
     paper.add_argument("--seeds", type=int, default=1000, help="Monte Carlo seeds for the report (default 1000)")

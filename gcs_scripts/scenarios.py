@@ -36,6 +36,14 @@ _AXIS = {"roll": 0, "pitch": 1, "yaw": 2}
 REFERENCES = {"line": Line(), "circle": Circle()}
 NATURAL = ("thrust", "roll", "pitch", "yaw")
 SCENARIOS = NATURAL + tuple(REFERENCES)
+DESCRIPTIONS = {
+    "thrust": "all voltages up a tenth from hover at 0.5 s (3 s): the altitude response",
+    "roll": "a roll torque pulse from hover (2 s)",
+    "pitch": "a pitch torque pulse from hover (2 s)",
+    "yaw": "a yaw torque pulse from hover (2 s)",
+    "line": "(0,0,1) -> (3,0,1.4) m, 7th-order smoothstep, 14 s, flatness feedforward",
+    "circle": "r 0.8 m at 1.2 m, period 16 s, flatness feedforward",
+}
 
 
 def build(name: str, params: Params | None = None, wind: bool = False, seed: int = 0) -> Plan:
