@@ -5,6 +5,7 @@ With --px4 the vehicle core is handed to the PX4 profile instead: `sitl.px4.run(
 """
 from __future__ import annotations
 
+import gc
 import importlib
 import importlib.util
 import logging
@@ -96,7 +97,8 @@ def _serve_udp(core: VehicleCore, opts: Options) -> int:
         return _fail(f"--listen udp:{opts.host}:{opts.port}: cannot bind: {e.strerror}")
     host, port = sock.getsockname()[:2]
     print(f"quadsitl: listening on udp:{host}:{port} sysid {opts.sysid}", flush=True)
-    link = UdpLink(core, sock, opts.signing_key, opts.tlog, opts.realtime)
+    link = UdpLink(core, sock, opts.signing_key, opts.tlog, opts.realtime, spin_s=opts.spin_s)
+    gc.freeze()   # start-up objects (numpy, pymavlink's tables) out of the collector's scans
     try:
         link.serve_forever()
     finally:

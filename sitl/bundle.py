@@ -38,9 +38,11 @@ class VehicleState:
     """The state of t_k in MAVLink's frames and units, computed once per frame."""
 
     __slots__ = ("t_us", "time_boot_ms", "pos_ned_m", "vel_ned_mps", "quat_ned_frd", "rates_frd_radps",
-                 "accel_frd_mps2", "volts_v", "rotor_radps", "lat_deg", "lon_deg", "alt_m", "euler_ned_rad")
+                 "accel_frd_mps2", "volts_v", "rotor_radps", "lat_deg", "lon_deg", "alt_m", "_sim", "_euler")
 
     def __init__(self, sim, home: Home, projection):
+        self._sim = sim
+        self._euler = None
         self.t_us = sim.t_us
         self.time_boot_ms = (self.t_us // 1000) & 0xFFFFFFFF
         self.pos_ned_m = frames.enu_to_ned(sim.pos_enu_m)
@@ -53,7 +55,13 @@ class VehicleState:
         n, e, d = self.pos_ned_m
         self.lat_deg, self.lon_deg = projection.reproject(n, e) if math.isfinite(n + e) else (math.nan, math.nan)
         self.alt_m = home.alt_m - d
-        self.euler_ned_rad = frames.euler_enu_to_ned(*sim.euler_rad)
+
+    @property
+    def euler_ned_rad(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) NED/FRD, computed on first use (the bundle does not need it)."""
+        if self._euler is None:
+            self._euler = tuple(float(a) for a in frames.euler_enu_to_ned(*self._sim.euler_rad))
+        return self._euler
 
 
 def state_bundle(s: VehicleState) -> list:

@@ -8,6 +8,7 @@ cannot move a stream's timestamp (pymavlink records it first).
 from __future__ import annotations
 
 import hashlib
+import struct
 import time
 from collections import Counter
 
@@ -103,15 +104,64 @@ class Decoder:
         mav.have_prefix_error = False
 
 
+def _layout(cls) -> tuple[tuple[bool, str], ...]:
+    """(is_array, attribute) per wire field of a pymavlink message class, in wire order; char
+    arrays are read from pymavlink's `_<name>_raw` bytes, as its own pack() does."""
+    out = []
+    for name, n in zip(cls.ordered_fieldnames, cls.array_lengths):
+        if cls.fieldtypes[cls.fieldnames.index(name)] == "char":
+            out.append((False, f"_{name}_raw"))
+        else:
+            out.append((n > 0, name))
+    return tuple(out)
+
+
 class Encoder:
-    """Messages out as MAVLink 2 frames from (sysid, compid), signed when a key is given."""
+    """Messages out as MAVLink 2 frames from (sysid, compid), signed when a key is given.
+
+    Byte for byte what pymavlink's `msg.pack(mav)` writes (trailing zeros of the payload cut,
+    CRC with the message's crc_extra, signature of SHA-256 over secret + frame), assembled without
+    pymavlink's per-frame objects: the state bundle is the SITL's hot path."""
+
+    _HEADER = struct.Struct("<BBBBBBBHB")
 
     def __init__(self, sysid: int, compid: int = 1, signing_key: bytes | None = None):
-        self._mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        _setup_signing(self._mav, signing_key, sign_outgoing=True)
+        self.sysid = sysid
+        self.compid = compid
+        self.seq = 0
+        self._key = signing_key
+        holder = mavlink2.MAVLink(None)
+        _setup_signing(holder, signing_key, sign_outgoing=True)
+        self._signing = holder.signing
+        """pymavlink's signing state: link id and the outgoing timestamp (10 us units since 2015)."""
+        self._layouts: dict[type, tuple] = {}
 
     def encode(self, msg) -> bytes:
-        mav = self._mav
-        frame = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
+        cls = type(msg)
+        layout = self._layouts.get(cls)
+        if layout is None:
+            layout = self._layouts[cls] = _layout(cls)
+        values = []
+        for is_array, attr in layout:
+            if is_array:
+                values.extend(getattr(msg, attr))
+            else:
+                values.append(getattr(msg, attr))
+        payload = cls.unpacker.pack(*values).rstrip(b"\0") or b"\0"
+        signed = self._key is not None
+        frame = self._HEADER.pack(0xFD, len(payload), 1 if signed else 0, 0, self.seq, self.sysid, self.compid,
+                                  cls.id & 0xFFFF, cls.id >> 16) + payload
+        crc = _crc(frame[1:] + bytes((cls.crc_extra,)))
+        frame += struct.pack("<H", crc)
+        if signed:
+            sig = self._signing
+            frame += struct.pack("<BQ", sig.link_id, sig.timestamp)[:7]
+            frame += hashlib.sha256(self._key + frame).digest()[:6]
+            sig.timestamp += 1
+        self.seq = (self.seq + 1) & 0xFF
         return frame
+
+
+def _crc(data: bytes) -> int:
+    """CRC-16/MCRF4XX (X.25) as MAVLink computes it."""
+    return mavlink2.x25crc(data).crc

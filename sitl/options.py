@@ -40,6 +40,7 @@ class Options:
     tlog: Tlog | None
     signing_key: bytes | None
     log_level: str
+    spin_s: float
     px4: bool
     instance: int
     args: argparse.Namespace
@@ -61,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tlog", metavar="FILE", help="record every MAVLink frame in and out")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing secret: a file of 32 bytes (or 64 hex digits)")
+    p.add_argument("--spin-us", default="300", metavar="US",
+                   help="after each datagram, poll this long before sleeping (default 300; 0: never poll)")
     p.add_argument("--log-level", default="warning", choices=LOG_LEVELS)
     p.add_argument("--px4", action="store_true", help="PX4 profile: TCP link on 4560+N (sitl.px4)")
     p.add_argument("--instance", default=None, metavar="N", help="PX4 instance N (with --px4)")
@@ -152,6 +155,7 @@ def parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> Options:
     if args.instance is not None and not args.px4:
         raise OptionError("--instance needs --px4")
     instance = 0 if args.instance is None else _int(args.instance, "--instance", 0, 999)
+    spin_s = _int(args.spin_us, "--spin-us", 0, 100_000) * 1e-6
     key = _signing_key(args.signing_key) if args.signing_key else None
     tlog = None
     if args.tlog:
@@ -159,4 +163,5 @@ def parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> Options:
             tlog = Tlog(args.tlog)
         except OSError as e:
             raise OptionError(f"--tlog {args.tlog}: cannot write: {e.strerror}") from None
-    return Options(host, port, params, home, sysid, realtime, tlog, key, args.log_level, args.px4, instance, args)
+    return Options(host, port, params, home, sysid, realtime, tlog, key, args.log_level, spin_s, args.px4, instance,
+                   args)

@@ -9,6 +9,7 @@ free-run step): with no peers and no free-run it waits without any timeout.
 from __future__ import annotations
 
 import logging
+import math
 import select
 import socket
 import time
@@ -33,6 +34,10 @@ DATAGRAM_PAYLOAD = 1400
 BURST = 64
 """Datagrams read in one turn before the wall-clock duties are looked at again."""
 FREE_RUN_MAX_STEPS = 20
+DEFAULT_SPIN_S = 300e-6
+"""After a datagram, poll the socket this long before sleeping in select(): a lock-step driver's
+next command usually comes within it, and the CPU stays warm (waking from idle made the next frame
+2-3x slower on the 2-vCPU machine of the benchmark). A vanished driver costs at most this much."""
 """Free-run frames integrated in one turn at most; a loop that falls further behind drops time."""
 
 
@@ -52,7 +57,7 @@ class Stop(BaseException):
 
 class UdpLink:
     def __init__(self, core: VehicleCore, sock: socket.socket, signing_key: bytes | None = None, tlog=None,
-                 realtime: float | None = None, clock=time.monotonic):
+                 realtime: float | None = None, clock=time.monotonic, spin_s: float = DEFAULT_SPIN_S):
         self.core = core
         self.sock = sock
         sock.setblocking(False)
@@ -66,6 +71,9 @@ class UdpLink:
         self.peers: dict[tuple, Peer] = {}
         self.stats = {"steps": 0, "resends": 0, "rejected": 0}
         self._next_free_step_s: float | None = None
+        self._duty_due_s = 0.0
+        self.spin_s = spin_s
+        self._spin_until_s = -math.inf
 
     # --- loop --------------------------------------------------------------------------------------
 
@@ -74,8 +82,10 @@ class UdpLink:
             self.turn(self._timeout())
 
     def turn(self, timeout_s: float | None) -> None:
-        """Wait up to timeout_s for datagrams, handle at most BURST of them, then the periodic duties."""
-        readable, _, _ = select.select([self.sock], [], [], timeout_s)
+        """Wait up to timeout_s for datagrams, handle at most BURST of them, then the periodic
+        duties if one is due."""
+        spinning = self.clock() < self._spin_until_s
+        readable, _, _ = select.select([self.sock], [], [], 0.0 if spinning else timeout_s)
         if readable:
             for _ in range(BURST):
                 try:
@@ -86,18 +96,31 @@ class UdpLink:
                     self.core.drops["recv_error"] += 1
                     break
                 self.on_datagram(data, addr, self.clock())
-        self._duties(self.clock())
+            self._spin_until_s = self.clock() + self.spin_s
+        now = self.clock()
+        if now >= self._duty_due_s:
+            self._duties(now)
+            self._duty_due_s = self._next_deadline_s()
 
     def _timeout(self) -> float | None:
+        """Seconds until the next duty, None if there is none (sleep until a datagram)."""
+        if self._duty_due_s == math.inf:
+            return None
+        return max(0.0, self._duty_due_s - self.clock())
+
+    def _next_deadline_s(self) -> float:
+        """The earliest heartbeat, stream message, peer expiry or free-run step (inf if none)."""
+        driver = self.lockstep.driver
         deadlines = [p.next_heartbeat_s for p in self.peers.values()]
-        deadlines += [d for p in self.peers.values() if p.addr != self.lockstep.driver
-                      for d in (p.stream.next_due_s(),) if d is not None]
-        deadlines += [p.last_seen_s + PEER_TIMEOUT_S for p in self.peers.values() if p.addr != self.lockstep.driver]
+        deadlines += [d for p in self.peers.values() if p.addr != driver
+                      for d in (p.stream.next_due_s(), p.last_seen_s + PEER_TIMEOUT_S) if d is not None]
         if self._free_running():
             deadlines.append(self._next_free_step_s or 0.0)
-        if not deadlines:
-            return None
-        return max(0.0, min(deadlines) - self.clock())
+        return min(deadlines, default=math.inf)
+
+    def _duties_now(self) -> None:
+        """Something changed the schedule (a new peer, a stream request, a reset)."""
+        self._duty_due_s = 0.0
 
     # --- input -------------------------------------------------------------------------------------
 
@@ -125,6 +148,7 @@ class UdpLink:
                 self.core.drops["peer_evicted"] += 1
             peer = Peer(addr, GcsStream(now_s), now_s, next_heartbeat_s=now_s)
             self.peers[addr] = peer
+            self._duties_now()
             log.info("peer %s:%d known", *addr[:2])
         peer.last_seen_s = now_s
         return peer
@@ -149,12 +173,14 @@ class UdpLink:
             self.send(peer.addr, core.bundle())
         else:
             replies = core.handle(msg, peer.stream, now_s)
+            self._duties_now()
             if replies:
                 self.send(peer.addr, replies)
 
     def _on_reset(self) -> None:
         self.lockstep.reset()
         self._next_free_step_s = None
+        self._duties_now()
 
     # --- output ------------------------------------------------------------------------------------
 

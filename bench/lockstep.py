@@ -1,0 +1,163 @@
+"""Lock-step exchanges per second: our SITL next to the cheapest servers speaking the protocol.
+
+One driver (this process, pymavlink) steps, in alternating rounds:
+- ours: `python -m sitl --no-zenoh` (physics, full bundle, all bookkeeping);
+- bare: a pymavlink server that answers each HIL_ACTUATOR_CONTROLS with the same four-message
+  bundle (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION)
+  in one datagram, with constant contents: no physics, no bookkeeping;
+- pair: the same server answering with HIL_STATE_QUATERNION alone (the scale figure).
+An exchange is one HIL_ACTUATOR_CONTROLS out and its bundle back, parsed. Every server runs pinned
+to one CPU and the driver to another (os.sched_setaffinity), identically for all three kinds.
+
+    python bench/lockstep.py [--seconds S] [--rounds R]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import socket
+import statistics
+import subprocess
+import sys
+import time
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DT_US = 10_000
+
+
+def _pin(cpu: int) -> None:
+    ncpu = os.cpu_count() or 1
+    os.sched_setaffinity(0, {cpu % ncpu})
+
+
+def bare_server(port_file: str, full: bool) -> None:
+    """The bare server: parse, answer the same bundle with time_usec + dt, nothing else."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    with open(port_file, "w") as f:
+        f.write(str(sock.getsockname()[1]))
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = mavlink2.MAVLink(None)
+    q = [0.7071067811865476, 0.0, 0.0, 0.7071067811865476]
+    while True:
+        data, addr = sock.recvfrom(65535)
+        for m in parser.parse_buffer(data) or []:
+            if m.id != mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                continue
+            t = m.time_usec + DT_US
+            ms = t // 1000
+            msgs = [mavlink2.MAVLink_hil_state_quaternion_message(t, q, 0.0, 0.0, 0.0, 473977420, 85455940, 489000,
+                                                                  0, 0, 0, 0, 0, 0, 0, -1000)]
+            if full:
+                msgs = [mavlink2.MAVLink_local_position_ned_message(ms, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0),
+                        mavlink2.MAVLink_attitude_quaternion_message(ms, *q, 0.0, 0.0, 0.0, [0.0] * 4),
+                        mavlink2.MAVLink_actuator_output_status_message(t, 0xFF, [2.14] * 4 + [620.6] * 4 + [0.0] * 24),
+                        *msgs]
+            out = b""
+            for msg in msgs:
+                out += msg.pack(mav)
+                mav.seq = (mav.seq + 1) & 0xFF
+            sock.sendto(out, addr)
+
+
+def _start(kind: str, cpu: int, tmp: str):
+    if kind.startswith("ours"):
+        cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh"]
+        if kind == "ours-nospin":
+            cmd += ["--spin-us", "0"]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, preexec_fn=lambda: _pin(cpu))
+        line = proc.stdout.readline()
+        return proc, int(line.split("udp:")[1].split()[0].rsplit(":", 1)[1])
+    port_file = os.path.join(tmp, f"{kind}.port")
+    if os.path.exists(port_file):
+        os.remove(port_file)
+    cmd = [sys.executable, os.path.abspath(__file__), "--serve", kind, "--port-file", port_file]
+    proc = subprocess.Popen(cmd, cwd=ROOT, preexec_fn=lambda: _pin(cpu))
+    for _ in range(200):
+        if os.path.exists(port_file) and open(port_file).read():
+            return proc, int(open(port_file).read())
+        time.sleep(0.05)
+    proc.kill()
+    raise RuntimeError(f"{kind} server did not start")
+
+
+def drive(port: int, seconds: float) -> float:
+    """Exchanges per second of a lock-step driver over `seconds` (after a short warm-up)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    addr = ("127.0.0.1", port)
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    parser = mavlink2.MAVLink(None)
+    controls = [0.127] * 4 + [0.0] * 12
+    t_us = 0   # every server starts at t_0 = 0
+    def exchange(t):
+        sock.sendto(mavlink2.MAVLink_hil_actuator_controls_message(t, controls, 1, 1).pack(mav), addr)
+        mav.seq = (mav.seq + 1) & 0xFF
+        while True:
+            ready, _, _ = select.select([sock], [], [], 5.0)
+            if not ready:
+                raise RuntimeError("server stopped answering")
+            for m in parser.parse_buffer(sock.recvfrom(65535)[0]) or []:
+                if m.id == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and m.time_usec == t + DT_US:
+                    return m.time_usec
+
+    for _ in range(200):
+        t_us = exchange(t_us)
+    n = 0
+    start = time.perf_counter()
+    end = start + seconds
+    while True:
+        t_us = exchange(t_us)
+        n += 1
+        if n % 100 == 0 and time.perf_counter() >= end:
+            break
+    rate = n / (time.perf_counter() - start)
+    sock.close()
+    return rate
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="measuring time of each round and kind")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--serve", choices=("bare", "pair"), help=argparse.SUPPRESS)
+    ap.add_argument("--port-file", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.serve:
+        bare_server(args.port_file, full=args.serve == "bare")
+        return 0
+    import tempfile
+    server_cpu, driver_cpu = 0, 1
+    _pin(driver_cpu)
+    rates: dict[str, list[float]] = {"ours": [], "bare": [], "pair": [], "ours-nospin": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            for kind in rates:
+                proc, port = _start(kind, server_cpu, tmp)
+                try:
+                    rates[kind].append(drive(port, args.seconds))
+                finally:
+                    proc.terminate()
+                    proc.wait(10)
+                    if proc.stdout:
+                        proc.stdout.close()
+            print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:,.0f}/s" for k, v in rates.items()), flush=True)
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    ratios = [o / b for o, b in zip(rates["ours"], rates["bare"])]
+    print(f"pinning: servers on CPU {server_cpu}, driver on CPU {driver_cpu} of {os.cpu_count()} "
+          f"(os.sched_setaffinity); {args.rounds} alternating rounds of {args.seconds:g} s each")
+    print(f"our SITL (physics, full bundle):        {med['ours']:8,.0f} exchanges/s  ({med['ours'] * DT_US * 1e-6:5.1f}x real time at dt = 0.01 s)")
+    print(f"our SITL with --spin-us 0 (no polling): {med['ours-nospin']:8,.0f} exchanges/s  "
+          f"(ratio {med['ours-nospin'] / med['bare']:.2f})")
+    print(f"bare pymavlink server (same bundle):    {med['bare']:8,.0f} exchanges/s")
+    print(f"bare pair (controls <-> HIL_STATE_Q):   {med['pair']:8,.0f} exchanges/s  ({med['pair'] * DT_US * 1e-6:5.1f}x real time)")
+    print(f"ratio ours / bare: {med['ours'] / med['bare']:.2f} (median; per round "
+          + ", ".join(f"{x:.2f}" for x in ratios) + "; target >= 0.8)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

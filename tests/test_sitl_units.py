@@ -1,0 +1,68 @@
+"""Pieces of the SITL without sockets: the encoder against pymavlink, the projection, the
+lock-step rule."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from sitl.core import VehicleCore
+from sitl.geo import EARTH_RADIUS_M, Home, MapProjection
+from sitl.lockstep import LockStep, Verdict
+from sitl.mavio import Decoder, Encoder, _setup_signing
+from sitl.telemetry import NullTelemetry
+from vehicle import Params
+
+
+def _messages():
+    core = VehicleCore(Params(), Home(), 1, NullTelemetry())
+    core.step((3.0, 3.0, 3.0, 3.0))
+    return [*core.bundle(), *(core.message(i) for i in (0, 1, 30, 33, 148)), core.statustext("hello"),
+            core._param_value("SIM_MASS"), core._ack(511, 0)]
+
+
+@pytest.mark.parametrize("key", [None, bytes(range(32))])
+def test_encoder_writes_what_pymavlink_writes(key):
+    enc = Encoder(7, 1, key)
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    _setup_signing(mav, key, sign_outgoing=True)
+    mav.signing.timestamp = enc._signing.timestamp
+    for _ in range(2):
+        for m in _messages():
+            assert enc.encode(m) == m.pack(mav), m.get_type()
+            mav.seq = (mav.seq + 1) & 0xFF
+
+
+def test_decoder_counts_and_survives():
+    dec = Decoder()
+    frame = mavlink2.MAVLink_heartbeat_message(1, 2, 3, 4, 5, 3).pack(mavlink2.MAVLink(None, 1, 1))
+    assert [m.get_type() for m in dec.decode(frame + frame)] == ["HEARTBEAT", "HEARTBEAT"]
+    assert dec.decode(frame[:-3]) == [] and dec.drops["truncated"] == 1
+    assert [m.get_type() for m in dec.decode(b"\x00\x01" + frame)] == ["HEARTBEAT"]
+    assert dec.drops["garbage"] == 1
+
+
+def test_projection_small_offsets_and_round_trip():
+    p = MapProjection(47.397742, 8.545594)
+    lat, lon = p.reproject(100.0, 0.0)   # 100 m north: 100 / R rad of latitude
+    assert lat - 47.397742 == pytest.approx(math.degrees(100.0 / EARTH_RADIUS_M), rel=1e-6)
+    assert lon == pytest.approx(8.545594, abs=1e-12)
+    lat, lon = p.reproject(0.0, 100.0)   # 100 m east: 100 / (R cos lat) rad of longitude, to first order
+    assert lon - 8.545594 == pytest.approx(math.degrees(100.0 / (EARTH_RADIUS_M * math.cos(math.radians(47.397742)))),
+                                           rel=1e-6)
+    for x, y in ((1234.5, -987.6), (-5.0, 20000.0)):
+        assert p.project(*p.reproject(x, y)) == pytest.approx((x, y), abs=1e-6)
+    assert p.reproject(0.0, 0.0) == (47.397742, 8.545594)
+
+
+def test_lockstep_rule():
+    ls = LockStep()
+    c = [0.5] * 4
+    assert ls.judge("a", 0, c, 0, None).verdict is Verdict.STEP and ls.driver == "a"
+    assert ls.judge("a", 0, c, 10, 0).verdict is Verdict.RESEND
+    assert ls.judge("a", 20, c, 10, 0).verdict is Verdict.REJECT
+    assert ls.judge("b", 10, c, 10, 0).verdict is Verdict.REJECT
+    assert ls.judge("a", 10, [0.5, math.nan, 0.5, 0.5], 10, 0).verdict is Verdict.REJECT
+    ls.reset()
+    assert ls.judge("b", 0, c, 0, None).verdict is Verdict.STEP and ls.driver == "b"
