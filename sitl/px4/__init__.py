@@ -37,9 +37,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def px4_vehicle(params):
-    """The PX4 profile's vehicle: X frame, ground contact, dt = h = 4 ms; the rest as given."""
-    return (params.replace("airframe", frame="x").replace("ground", enabled=True)
-            .replace("integration", dt_s=DT_S, h_s=DT_S))
+    """The PX4 profile's vehicle: X frame, ground contact, dt = h = 4 ms; the rest as given. A
+    vehicle that starts on the ground (INIT_Z <= 0) starts at rest on it: sunk by m g / k into the
+    ground spring, so that PX4 sees no settling bounce at boot."""
+    p = (params.replace("airframe", frame="x").replace("ground", enabled=True)
+         .replace("integration", dt_s=DT_S, h_s=DT_S))
+    x, y, z = p.initial.pos_enu_m
+    if z <= 0.0:
+        a = p.airframe
+        p = p.replace("initial", pos_enu_m=(x, y, -a.mass_kg * a.gravity_mps2 / p.ground.stiffness_npm))
+    return p
 
 
 def _bind(family_host: str, port: int, kind: int) -> socket.socket:

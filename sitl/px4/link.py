@@ -76,17 +76,23 @@ class Px4Link:
                 self.frame()
 
     def frame(self) -> None:
-        """One frame: pace, sensors of t_k, (locked) the controls of t_k, step."""
+        """One frame: pace (and let PX4 read what is queued), sensors of t_k, (locked) the controls
+        of t_k, step. A reset or a lost connection on the way ends the frame without a step."""
         generation = self._generation
-        self._pump(self._slot_s(), stop=lambda: self._generation != generation or self.client is None)
-        if self._generation != generation or self.client is None:
+
+        def gone() -> bool:
+            return self._generation != generation or self.client is None
+
+        self._pump(self._slot_s(), stop=gone)
+        while not gone() and self.client.backlogged:
+            self._pump(self.clock() + IDLE_POLL_S, stop=lambda: gone() or not self.client.backlogged)
+        if gone():
             return
         self._send_sensors()
         if self.lockstep.locked:
             self._controls_ready = False
-            self._pump(self.clock() + self.wait_s,
-                       stop=lambda: self._controls_ready or self._generation != generation or self.client is None)
-            if self._generation != generation or self.client is None:
+            self._pump(self.clock() + self.wait_s, stop=lambda: self._controls_ready or gone())
+            if gone():
                 return
             if not self._controls_ready:
                 self._expired()

@@ -8,6 +8,8 @@ import socket
 from sitl.mavio import Decoder
 
 MAX_OUTBOX = 1 << 20
+BACKLOG = 1 << 16
+"""Queued bytes past which the link stops producing frames until PX4 has read them."""
 RECV_BYTES = 65536
 
 
@@ -60,6 +62,10 @@ class Connection:
         del self._outbox[:n]
         if len(self._outbox) > MAX_OUTBOX:
             self.close()
+
+    @property
+    def backlogged(self) -> bool:
+        return len(self._outbox) > BACKLOG and not self.closed
 
     @property
     def wants_write(self) -> bool:
