@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -117,6 +118,7 @@ def cmd_demo(args) -> None:
 
 
 def main(argv=None) -> int:
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwind, so that a SITL we started is stopped
     args = _parser().parse_args(argv)
     try:
         if args.command == "paper":

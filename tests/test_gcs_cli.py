@@ -1,5 +1,7 @@
 """The command line, run as a user runs it (each command starts and stops its own SITL)."""
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -7,9 +9,17 @@ import sys
 TIMEOUT_S = 120
 
 
-def _run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "gcs_scripts", *args], capture_output=True, text=True,
-                          timeout=TIMEOUT_S, cwd=cwd)
+def _run(*args):
+    """Run the CLI in its own process group, so that a timeout kills it and the SITL it started."""
+    p = subprocess.Popen([sys.executable, "-m", "gcs_scripts", *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+        raise
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
 
 def _one_line_error(r, rc: int, text: str):
