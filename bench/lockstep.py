@@ -5,9 +5,12 @@ One driver (this process, pymavlink) steps, in alternating rounds:
 - bare: a pymavlink server that answers each HIL_ACTUATOR_CONTROLS with the same four-message
   bundle (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION)
   in one datagram, with constant contents: no physics, no bookkeeping;
-- pair: the same server answering with HIL_STATE_QUATERNION alone (the scale figure).
-An exchange is one HIL_ACTUATOR_CONTROLS out and its bundle back, parsed. Every server runs pinned
-to one CPU and the driver to another (os.sched_setaffinity), identically for all three kinds.
+- pair: the same server answering with HIL_STATE_QUATERNION alone (the scale figure);
+- ours-nospin: our SITL with --spin-us 0.
+An exchange is one HIL_ACTUATOR_CONTROLS out and its bundle back, parsed. All servers run at once,
+each pinned to CPU 0, the driver pinned to CPU 1 (os.sched_setaffinity), identically for every
+kind; the driver steps them in turn in short slices, so that a change of the machine's load falls
+on all kinds alike. Rates are total exchanges over total time per kind.
 
     python bench/lockstep.py [--seconds S] [--rounds R]
 """
@@ -84,45 +87,51 @@ def _start(kind: str, cpu: int, tmp: str):
     raise RuntimeError(f"{kind} server did not start")
 
 
-def drive(port: int, seconds: float) -> float:
-    """Exchanges per second of a lock-step driver over `seconds` (after a short warm-up)."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    addr = ("127.0.0.1", port)
-    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-    parser = mavlink2.MAVLink(None)
-    controls = [0.127] * 4 + [0.0] * 12
-    t_us = 0   # every server starts at t_0 = 0
-    def exchange(t):
-        sock.sendto(mavlink2.MAVLink_hil_actuator_controls_message(t, controls, 1, 1).pack(mav), addr)
-        mav.seq = (mav.seq + 1) & 0xFF
+class Driver:
+    """A lock-step driver of one server: sends HIL_ACTUATOR_CONTROLS(t_k), waits for the bundle
+    of t_(k+1), parses it, repeats."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.addr = ("127.0.0.1", port)
+        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.parser = mavlink2.MAVLink(None)
+        self.controls = [0.127] * 4 + [0.0] * 12
+        self.t_us = 0   # every server starts at t_0 = 0
+
+    def exchange(self) -> None:
+        t = self.t_us
+        self.sock.sendto(mavlink2.MAVLink_hil_actuator_controls_message(t, self.controls, 1, 1).pack(self.mav), self.addr)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
         while True:
-            ready, _, _ = select.select([sock], [], [], 5.0)
+            ready, _, _ = select.select([self.sock], [], [], 5.0)
             if not ready:
                 raise RuntimeError("server stopped answering")
-            for m in parser.parse_buffer(sock.recvfrom(65535)[0]) or []:
+            for m in self.parser.parse_buffer(self.sock.recvfrom(65535)[0]) or []:
                 if m.id == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and m.time_usec == t + DT_US:
-                    return m.time_usec
+                    self.t_us = m.time_usec
+                    return
 
-    for _ in range(200):
-        t_us = exchange(t_us)
-    n = 0
-    start = time.perf_counter()
-    end = start + seconds
-    while True:
-        t_us = exchange(t_us)
-        n += 1
-        if n % 100 == 0 and time.perf_counter() >= end:
-            break
-    rate = n / (time.perf_counter() - start)
-    sock.close()
-    return rate
+    def run(self, seconds: float) -> tuple[int, float]:
+        """(exchanges, elapsed seconds) of a slice of about `seconds`."""
+        n = 0
+        start = time.perf_counter()
+        end = start + seconds
+        while True:
+            self.exchange()
+            n += 1
+            if n % 50 == 0 and time.perf_counter() >= end:
+                return n, time.perf_counter() - start
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=3.0, help="measuring time of each round and kind")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--seconds", type=float, default=0.5, help="length of one slice of one kind")
+    ap.add_argument("--rounds", type=int, default=20, help="rounds, each one slice of every kind in turn")
     ap.add_argument("--serve", choices=("bare", "pair"), help=argparse.SUPPRESS)
     ap.add_argument("--port-file", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -132,30 +141,44 @@ def main() -> int:
     import tempfile
     server_cpu, driver_cpu = 0, 1
     _pin(driver_cpu)
-    rates: dict[str, list[float]] = {"ours": [], "bare": [], "pair": [], "ours-nospin": []}
+    kinds = ("ours", "bare", "pair", "ours-nospin")
+    totals = {k: [0, 0.0] for k in kinds}
+    rates: dict[str, list[float]] = {k: [] for k in kinds}
+    procs = []
     with tempfile.TemporaryDirectory() as tmp:
-        for r in range(args.rounds):
-            for kind in rates:
+        try:
+            drivers = {}
+            for kind in kinds:
                 proc, port = _start(kind, server_cpu, tmp)
-                try:
-                    rates[kind].append(drive(port, args.seconds))
-                finally:
-                    proc.terminate()
-                    proc.wait(10)
-                    if proc.stdout:
-                        proc.stdout.close()
-            print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:,.0f}/s" for k, v in rates.items()), flush=True)
-    med = {k: statistics.median(v) for k, v in rates.items()}
+                procs.append(proc)
+                drivers[kind] = Driver(port)
+                for _ in range(200):   # warm-up
+                    drivers[kind].exchange()
+            for _ in range(args.rounds):
+                for kind in kinds:
+                    n, el = drivers[kind].run(args.seconds)
+                    totals[kind][0] += n
+                    totals[kind][1] += el
+                    rates[kind].append(n / el)
+        finally:
+            for proc in procs:
+                proc.terminate()
+                proc.wait(10)
+                if proc.stdout:
+                    proc.stdout.close()
+    rate = {k: n / el for k, (n, el) in totals.items()}
     ratios = [o / b for o, b in zip(rates["ours"], rates["bare"])]
-    print(f"pinning: servers on CPU {server_cpu}, driver on CPU {driver_cpu} of {os.cpu_count()} "
-          f"(os.sched_setaffinity); {args.rounds} alternating rounds of {args.seconds:g} s each")
-    print(f"our SITL (physics, full bundle):        {med['ours']:8,.0f} exchanges/s  ({med['ours'] * DT_US * 1e-6:5.1f}x real time at dt = 0.01 s)")
-    print(f"our SITL with --spin-us 0 (no polling): {med['ours-nospin']:8,.0f} exchanges/s  "
-          f"(ratio {med['ours-nospin'] / med['bare']:.2f})")
-    print(f"bare pymavlink server (same bundle):    {med['bare']:8,.0f} exchanges/s")
-    print(f"bare pair (controls <-> HIL_STATE_Q):   {med['pair']:8,.0f} exchanges/s  ({med['pair'] * DT_US * 1e-6:5.1f}x real time)")
-    print(f"ratio ours / bare: {med['ours'] / med['bare']:.2f} (median; per round "
-          + ", ".join(f"{x:.2f}" for x in ratios) + "; target >= 0.8)")
+    print(f"pinning: every server on CPU {server_cpu}, the driver on CPU {driver_cpu} of {os.cpu_count()} "
+          f"(os.sched_setaffinity); {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn")
+    print(f"our SITL (physics, full bundle):        {rate['ours']:8,.0f} exchanges/s  "
+          f"({rate['ours'] * DT_US * 1e-6:5.1f}x real time at dt = 0.01 s)")
+    print(f"our SITL with --spin-us 0 (no polling): {rate['ours-nospin']:8,.0f} exchanges/s  "
+          f"(ratio {rate['ours-nospin'] / rate['bare']:.2f})")
+    print(f"bare pymavlink server (same bundle):    {rate['bare']:8,.0f} exchanges/s")
+    print(f"bare pair (controls <-> HIL_STATE_Q):   {rate['pair']:8,.0f} exchanges/s  "
+          f"({rate['pair'] * DT_US * 1e-6:5.1f}x real time)")
+    print(f"ratio ours / bare: {rate['ours'] / rate['bare']:.2f} over all slices "
+          f"(per round: median {statistics.median(ratios):.2f}, range {min(ratios):.2f}-{max(ratios):.2f}); target >= 0.8")
     return 0
 
 
