@@ -2,8 +2,10 @@
 a correct step that advances exactly one frame, and the drops are counted by reason."""
 from __future__ import annotations
 
+import os
 import random
 import struct
+import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
@@ -156,3 +158,27 @@ def test_drops_counted_by_reason(client):
 
 def test_process_survived(sitl):
     assert sitl.proc.poll() is None
+
+
+def _cpu_s(pid: int) -> float:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_vanished_driver_leaves_it_waiting_idle_and_a_reset_lets_another_drive(sitl):
+    gone = Client(sitl.addr)
+    gone.reset()
+    for k in range(20):
+        gone.step(k * DT_US, C)
+    gone.close()                       # the driver vanishes mid-run
+    before = _cpu_s(sitl.proc.pid)
+    time.sleep(1.5)
+    assert _cpu_s(sitl.proc.pid) - before < 0.3   # sleeping in select(), not spinning (of 1.5 s)
+    new = Client(sitl.addr)
+    try:
+        new.controls(20 * DT_US, C)
+        assert "another peer" in new.wait("STATUSTEXT").text
+        new.reset()
+        assert new.step(0, C)[3].time_usec == DT_US
+    finally:
+        new.close()
