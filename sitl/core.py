@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from vehicle import ParamError, Params, Simulation
 
 from . import bundle, param_table
-from .gcs_stream import STREAMABLE, GcsStream
+from .gcs_stream import GcsStream
 from .geo import Home
 
 log = logging.getLogger("sitl")
@@ -222,5 +222,3 @@ class VehicleCore:
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), reply]
         return [self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED)]
 
-
-__all__ = ["VehicleCore", "STREAMABLE", "GcsStream", "MAV_CMD_USER_1", "MAV_CMD_USER_2"]

@@ -47,7 +47,6 @@ class Peer:
     stream: GcsStream
     last_seen_s: float
     next_heartbeat_s: float = 0.0
-    sysid: int = 0
 
 
 class Stop(BaseException):
@@ -131,7 +130,6 @@ class UdpLink:
             if not self.core.accepts(msg):
                 continue
             peer = self._peer(addr, now_s)
-            peer.sysid = msg.get_srcSystem()
             try:
                 self.on_message(msg, peer, now_s)
             except Exception:  # a bug on one message must not take the vehicle down
@@ -214,7 +212,7 @@ class UdpLink:
         if self._free_running():
             self._free_run(now_s)
         for peer in list(self.peers.values()):
-            if now_s - peer.last_seen_s > PEER_TIMEOUT_S and peer.addr != self.lockstep.driver:
+            if now_s - peer.last_seen_s >= PEER_TIMEOUT_S and peer.addr != self.lockstep.driver:
                 del self.peers[peer.addr]
                 log.info("peer %s:%d forgotten", *peer.addr[:2])
                 continue
