@@ -1,7 +1,7 @@
 """Command line: the paper's experiments through a SITL, the Monte Carlo, the report and the demo.
 
     python -m gcs_scripts SCENARIO [--wind] [--seed N] [--out DIR] [--connect udp:HOST:PORT]
-    python -m gcs_scripts paper [--out DIR] [--seed N] [--seeds N] [--connect udp:HOST:PORT]
+    python -m gcs_scripts paper [--out DIR] [--seed N] [--seeds N] [--connect udp:HOST:PORT] [--frames N]
     python -m gcs_scripts montecarlo SCENARIO [--seeds N] [--out DIR]
     python -m gcs_scripts demo [--out DIR]
 
@@ -38,9 +38,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default out/)")
         p.add_argument("--seed", type=int, default=0, help="wind seed (default 0)")
         p.add_argument("--connect", metavar="udp:HOST:PORT", help="use a running SITL instead of starting one")
+        p.add_argument("--frames", type=int, help="fly only the first N frames of each scenario (quick checks)")
         if wind:
             p.add_argument("--wind", action="store_true", help="fly with the paper's wind (Table 6)")
-            p.add_argument("--frames", type=int, help="fly only the first N frames (quick checks)")
 
     for name in scenarios.SCENARIOS:
         common(sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]), wind=True)
@@ -92,16 +92,16 @@ def cmd_paper(args) -> None:
     out, results, figures = args.out, {}, {}
     with _client(args.connect) as client:
         for name in scenarios.REFERENCES:
-            results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client)
+            results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client, args.frames)
         results["natural"], figures["natural"] = {}, []
         for name in scenarios.NATURAL:
-            result, _, _ = runs.run_scenario(name, False, args.seed, out, client)
+            result, _, _ = runs.run_scenario(name, False, args.seed, out, client, args.frames)
             results["natural"][name] = {"as_predicted": result["as_predicted"], "verdict": result["verdict"]}
             figures["natural"].append(Path(result["figures"][1]))
             print(result["verdict"])
     results["montecarlo"] = {}
     for name in scenarios.REFERENCES:
-        results["montecarlo"][name], figs = runs.run_montecarlo(name, args.seeds, out)
+        results["montecarlo"][name], figs = runs.run_montecarlo(name, args.seeds, out, args.frames)
         figures[name] += figs
     (out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "report.md").write_text(report.markdown(results, figures, out, args.seed))

@@ -82,8 +82,12 @@ def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | Non
     return results, figs
 
 
-def run_montecarlo(name: str, n_seeds: int, out: Path) -> tuple[dict, list[Path]]:
+def run_montecarlo(name: str, n_seeds: int, out: Path, frames: int | None = None) -> tuple[dict, list[Path]]:
+    """The wind case of a reference scenario over seeds 0..n_seeds-1 (its first `frames` frames if
+    given), with the paper's value ranked in each metric's distribution and a histogram."""
     plan = scenarios.build(name, wind=True)
+    if frames is not None:
+        plan = plan.shortened(frames)
     mc = montecarlo.run(plan, range(n_seeds))
     summary = montecarlo.summary(mc)
     for key in ("rms_m", "max_m", "final_m"):

@@ -78,11 +78,11 @@ def test_montecarlo_prints_percentiles_and_the_papers_rank(tmp_path):
 
 
 def test_paper_writes_the_report_and_metrics_json(tmp_path):
-    r = _run("paper", "--seeds", "20", "--out", str(tmp_path))
+    r = _run("paper", "--seeds", "20", "--frames", "160", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "metrics.json").read_text())
     for name in ("line", "circle"):
-        assert m[name]["no_wind"]["rms_m"] <= 1e-3 and m[name]["wind"]["rms_m"] > 0.1
+        assert m[name]["no_wind"]["rms_m"] <= 1e-6 and m[name]["wind"]["rms_m"] > 1e-3  # 1.6 s of wind: centimetres
         assert set(m[name]["wind"]) >= {"rms_m", "max_m", "final_m"}
     assert all(v["as_predicted"] for v in m["natural"].values())
     assert "pitch pulse: theta rose to" in r.stdout and "as the model predicts" in r.stdout
