@@ -1,9 +1,11 @@
 """GPS receiver: latitude, longitude, altitude, NED velocity, accuracy, fix, satellites, UTC time.
 
 Position: the true NED position plus a first-order Gauss-Markov error on each axis (stationary
-standard deviation and correlation time as parameters; jMAVSim uses the same kind of slowly
-wandering error, with a 30 s correlation time), projected onto latitude and longitude around the
-home position by PX4's azimuthal-equidistant projection (sitl.geo). Velocity: the true NED
+standard deviation and correlation time as parameters), projected onto latitude and longitude
+around the home position by PX4's azimuthal-equidistant projection (sitl.geo). jMAVSim's GPS
+error is of the same kind and about 1 cm; the defaults, 2 cm horizontal and 3 cm vertical with a
+30 s correlation time, stay near it: PX4 fuses GPS height, so a vertical error of decimetres
+shows one for one as an error of PX4's altitude hold against the truth. Velocity: the true NED
 velocity plus white noise. eph/epv are the constant accuracies reported to PX4 (jMAVSim's settled
 values, 0.3 m and 0.4 m; EKF2 wants eph <= 3 m and epv <= 5 m before it uses GPS).
 """
@@ -22,9 +24,9 @@ from .noise import density_for_std, measure
 @dataclass(frozen=True)
 class GpsParams:
     rate_hz: float = 10.0
-    pos_error_h_m: float = 0.1
+    pos_error_h_m: float = 0.02
     """Stationary standard deviation of the north and east position errors, m."""
-    pos_error_v_m: float = 0.15
+    pos_error_v_m: float = 0.03
     """Stationary standard deviation of the down position error, m."""
     pos_error_tau_s: float = 30.0
     """Correlation time of the position errors, s."""
