@@ -76,3 +76,24 @@ def test_qgc_round_trip_env_lines_and_int32_bytewise():
     assert kind == 6 and struct.unpack("<i", struct.pack("<f", field))[0] == 4
     with pytest.raises(ValueError, match="line 1"):
         parse_params("1\t1\tX\n")
+
+
+def test_flight_check_judges_a_recorded_flight():
+    from types import SimpleNamespace
+
+    from sitl.px4.flight_check import Track, judge, passed
+
+    track = Track()
+    for i in range(600):  # 30 s at 20 Hz: on the ground, climb to 2.6 m, hold at 2.45 m 0.2 m east
+        t = i * 0.05
+        alt = 0.0 if t < 2 else min(2.6, (t - 2) * 1.0) if t < 6 else 2.45
+        east = 0.2 if t >= 6 else 0.0
+        track.add(SimpleNamespace(get_type=lambda: "LOCAL_POSITION_NED", time_boot_ms=t * 1e3, x=0.0, y=east, z=-alt))
+        track.add(SimpleNamespace(get_type=lambda: "ATTITUDE", time_boot_ms=t * 1e3, yaw=math.radians(179 if t < 3 else -178)))
+    figures = judge(track, takeoff_s=2.0, hold_start_s=8.0, land_s=29.0)
+    assert figures["max_alt_m"] == pytest.approx(2.6)
+    assert figures["hold_alt_err_m"] == pytest.approx(0.05)
+    assert figures["hold_pos_err_m"] == pytest.approx(0.2)
+    assert figures["heading_change_deg"] == pytest.approx(3.0)  # across the +-180 deg wrap
+    assert passed(figures)
+    assert not passed(dict(figures, max_alt_m=2.9))

@@ -180,7 +180,9 @@ def fly(f: Flight) -> tuple[bool, dict]:
             break
     if takeoff_s is None:
         raise RuntimeError("commander takeoff did not arm (see px4.log)")
-    near = lambda: bool(f.estimate.t_s) and abs(-f.estimate.pos_ned_m[-1][2] - TAKEOFF_ALT_M) < 0.1  # noqa: E731
+    def near() -> bool:
+        return bool(f.estimate.t_s) and abs(-f.estimate.pos_ned_m[-1][2] - TAKEOFF_ALT_M) < 0.1
+
     if not f.wait(near, 60):
         raise RuntimeError("PX4 never came within 0.1 m of the takeoff altitude")
     hold_start_s = f.sim_s + SETTLE_S
