@@ -66,3 +66,58 @@ def test_lockstep_rule():
     assert ls.judge("a", 10, [0.5, math.nan, 0.5, 0.5], 10, 0).verdict is Verdict.REJECT
     ls.reset()
     assert ls.judge("b", 0, c, 0, None).verdict is Verdict.STEP and ls.driver == "b"
+
+
+class RecordingTelemetry:
+    def __init__(self):
+        self.calls = []
+
+    def frame(self, sim):
+        self.calls.append(("frame", sim.t_us))
+
+    def event(self, kind, text):
+        self.calls.append(("event", kind))
+
+    def params(self, values):
+        self.calls.append(("params", values["SIM_MASS"]))
+
+    def close(self):
+        self.calls.append(("close",))
+
+
+def test_telemetry_hook_sees_frames_resets_events_and_params():
+    tel = RecordingTelemetry()
+    core = VehicleCore(Params(), Home(), 1, tel)
+    assert tel.calls == [("params", 0.468), ("frame", 0)]
+    tel.calls.clear()
+    core.step((1.0,) * 4)
+    core.step((1.0,) * 4)
+    assert tel.calls == [("frame", 10_000), ("frame", 20_000)]
+    tel.calls.clear()
+    stream = None
+    set_mass = mavlink2.MAVLink_param_set_message(1, 1, b"SIM_MASS", 0.5, mavlink2.MAV_PARAM_TYPE_REAL32)
+    core.handle(set_mass, stream)
+    bad = mavlink2.MAVLink_param_set_message(1, 1, b"SIM_MASS", -3.0, mavlink2.MAV_PARAM_TYPE_REAL32)
+    core.handle(bad, stream)
+    reset = mavlink2.MAVLink_command_long_message(1, 1, 31010, 0, 0, 0, 0, 0, 0, 0, 0)
+    replies = core.handle(reset, stream)
+    assert [m.get_type() for m in replies] == ["COMMAND_ACK", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION",
+                                               "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION"]
+    assert tel.calls == [("params", 0.5), ("event", "rejected"), ("frame", 0), ("event", "reset")]
+
+
+def test_decoder_never_raises_on_mutated_frames():
+    import random
+    rng = random.Random(1)
+    enc = Encoder(1, 1)
+    frames = [enc.encode(m) for m in _messages()]
+    dec = Decoder()
+    passed = 0
+    for _ in range(3000):
+        f = bytearray(rng.choice(frames))
+        for _ in range(rng.randrange(1, 4)):
+            f[rng.randrange(len(f))] = rng.randrange(256)
+        if rng.random() < 0.3:
+            f = f[:rng.randrange(len(f))]
+        passed += len(dec.decode(bytes(f)))
+    assert sum(dec.drops.values()) > 2500 and passed < 500
