@@ -16,7 +16,8 @@ _ZERO3 = (0.0, 0.0, 0.0)
 
 
 def state_sample(sim, vehicle_id: str) -> dict:
-    """Kinematic state at t_k in ENU/FLU (the model's frames) and in NED/FRD (MAVLink's)."""
+    """Kinematic state at t_k in ENU/FLU (the model's frames), position, velocity and attitude also
+    in NED/FRD (MAVLink's; body vectors FLU -> FRD only flip the signs of y and z)."""
     pos, vel, quat = sim.pos_enu_m, sim.vel_enu_mps, sim.quat_wxyz_enu_flu
     euler, rates, force = sim.euler_rad, sim.rates_radps_flu, sim.specific_force_flu
     return {
@@ -30,9 +31,6 @@ def state_sample(sim, vehicle_id: str) -> dict:
         "pos_ned_m": list(frames.enu_to_ned(pos)),
         "vel_ned_mps": list(frames.enu_to_ned(vel)),
         "quat_wxyz_ned_frd": list(frames.quat_enu_flu_to_ned_frd(quat)),
-        "euler_rad_ned": list(frames.euler_enu_to_ned(*euler)),
-        "rates_radps_frd": list(frames.flu_to_frd(rates)),
-        "specific_force_mps2_frd": list(frames.flu_to_frd(force)),
     }
 
 

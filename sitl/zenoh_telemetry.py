@@ -1,6 +1,6 @@
 """Telemetry fan-out over Zenoh: one vehicle's samples under <prefix>/<id>/ (docs/zenoh.md).
 
-  <prefix>/<id>/state   every `every`-th frame (k % every == 0); queryable: the latest state sample
+  <prefix>/<id>/state   every `every`-th frame (k % every == 0); queryable: the latest state
   <prefix>/<id>/motors  with each state sample
   <prefix>/<id>/wind    with each state sample
   <prefix>/<id>/events  on each event (reset, rejected command, STATUSTEXT, ...)
@@ -8,9 +8,11 @@
 
 Samples are JSON (Zenoh encoding application/json, schema in sitl.zenoh_samples). Publishing never
 waits on the network: congestion control DROP, so a missing or slow subscriber changes nothing in
-the lock-step loop. Nor does it cost the loop the JSON encoding (about 1 us per float in CPython,
-some 60 floats a frame): the loop only queues a snapshot of the frame, and a worker thread builds,
-encodes and puts the samples, in order, mostly while the loop waits for its driver's next command.
+the lock-step loop. Nor does JSON slow the loop more than it must (CPython formats about a float a
+microsecond, some 50 a frame): the loop only takes a snapshot of the frame (a few microseconds); a
+worker thread builds, encodes and puts the samples in order, in bursts, mostly while the loop
+waits for its driver; and a frame topic nobody subscribes to is not built at all (Zenoh's
+matching status). docs/zenoh.md gives the measured cost.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import json
 import logging
 import queue
 import threading
+import time
 
 import zenoh
 
@@ -25,12 +28,15 @@ from .zenoh_samples import event_sample, motors_sample, params_sample, state_sam
 
 DEFAULT_PREFIX = "quadsitl"
 TOPICS = ("state", "motors", "wind", "events", "params")
-QUERYABLE = ("state", "params")
+FRAME_TOPICS = ("state", "motors", "wind")
+_BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
+BURST_WINDOW_S = 0.005
+"""How long the worker lets samples gather before it publishes them: Zenoh then sends a burst in
+a few writes, which costs a quarter of the CPU of one write a sample (the latency it adds is this)."""
 MAX_BACKLOG = 4096
 """Items queued for the worker beyond which frames are dropped (counted in `dropped`)."""
 _RESERVED = set("*$?#")
 _STOP = None
-_FRAME = "frame"
 log = logging.getLogger(__name__)
 
 
@@ -81,13 +87,18 @@ class ZenohTelemetry:
         self._id = vehicle_id
         self._every = every
         self._t_us = 0
-        self._latest: dict[str, str | None] = dict.fromkeys(QUERYABLE)
+        self._latest_frame = None
+        """The snapshot of the last frame published (or skipped for want of subscribers)."""
+        self._latest_params: str | None = None
         self._publishers = {
             topic: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
                                              congestion_control=zenoh.CongestionControl.DROP)
             for topic, key in self.keys.items()}
-        self._queryables = [session.declare_queryable(self.keys[topic], self._replier(topic))
-                            for topic in QUERYABLE]
+        self._subscribed = dict.fromkeys(FRAME_TOPICS, False)
+        """Whether anyone subscribes to each frame topic, kept up to date by Zenoh."""
+        self._listeners = [self._track_matching(topic) for topic in FRAME_TOPICS]
+        self._queryables = [session.declare_queryable(self.keys["state"], self._reply_state),
+                            session.declare_queryable(self.keys["params"], self._reply_params)]
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._worker = threading.Thread(target=self._publish_queued, name="zenoh-telemetry", daemon=True)
         self._worker.start()
@@ -99,16 +110,20 @@ class ZenohTelemetry:
         self._t_us = sim.t_us
         if sim.k % self._every:
             return
+        self._latest_frame = frozen = snapshot(sim)
+        topics = [topic for topic in FRAME_TOPICS if self._subscribed[topic]]
+        if not topics:
+            return
         if self._queue.qsize() >= MAX_BACKLOG:
             self.dropped += 1
             return
-        self._queue.put((_FRAME, snapshot(sim)))
+        self._queue.put((topics, frozen))
 
     def event(self, kind: str, text: str) -> None:
-        self._queue.put(("events", event_sample(self._id, self._t_us, kind, text)))
+        self._queue.put((["events"], event_sample(self._id, self._t_us, kind, text)))
 
     def params(self, values: dict[str, float]) -> None:
-        self._queue.put(("params", params_sample(self._id, values)))
+        self._queue.put((["params"], params_sample(self._id, values)))
 
     def close(self) -> None:
         """Publishes what is queued, then undeclares everything and closes the session; a second
@@ -122,29 +137,50 @@ class ZenohTelemetry:
     # --- the worker thread and Zenoh's threads -------------------------------------------------
 
     def _publish_queued(self) -> None:
-        while (item := self._queue.get()) is not _STOP:
-            for topic, sample in self._samples(*item):
-                payload = json.dumps(sample, separators=(",", ":"))
-                if topic in self._latest:
-                    self._latest[topic] = payload
-                try:
-                    self._publishers[topic].put(payload)
-                except zenoh.ZError as e:
-                    log.warning("Zenoh put on %s failed: %s", self.keys[topic], e)
+        """Waits for an item, lets more gather for BURST_WINDOW_S, publishes them all, in order;
+        until _STOP."""
+        while True:
+            burst = [self._queue.get()]
+            time.sleep(BURST_WINDOW_S)
+            while not self._queue.empty():
+                burst.append(self._queue.get_nowait())
+            for item in burst:
+                if item is _STOP:
+                    return
+                self._publish(*item)
 
-    def _samples(self, topic: str, data) -> list[tuple[str, dict]]:
-        """The samples of a queued item: a frame's frozen Simulation gives state, motors and wind."""
-        if topic != _FRAME:
-            return [(topic, data)]
-        return [("state", state_sample(data, self._id)), ("motors", motors_sample(data, self._id)),
-                ("wind", wind_sample(data, self._id))]
+    def _publish(self, topics: list[str], data) -> None:
+        """data: a frame's snapshot (the samples of `topics` are built from it) or a ready sample."""
+        for topic in topics:
+            payload = _encode(_BUILDERS[topic](data, self._id) if topic in _BUILDERS else data)
+            if topic == "params":
+                self._latest_params = payload
+            try:
+                self._publishers[topic].put(payload)
+            except zenoh.ZError as e:
+                log.warning("Zenoh put on %s failed: %s", self.keys[topic], e)
 
-    def _replier(self, topic: str):
-        """The queryable callback of topic (run on a Zenoh thread): the latest sample, if any."""
-        key = self.keys[topic]
+    def _track_matching(self, topic: str) -> zenoh.MatchingListener:
+        publisher = self._publishers[topic]
 
-        def reply(query: zenoh.Query) -> None:
-            payload = self._latest[topic]
-            if payload is not None:
-                query.reply(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
-        return reply
+        def note(status: zenoh.MatchingStatus) -> None:
+            self._subscribed[topic] = status.matching
+        listener = publisher.declare_matching_listener(note)
+        self._subscribed[topic] = publisher.matching_status.matching
+        return listener
+
+    def _reply_state(self, query: zenoh.Query) -> None:
+        """The state queryable (run on a Zenoh thread): the last frame, encoded now."""
+        frozen = self._latest_frame
+        if frozen is not None:
+            query.reply(self.keys["state"], _encode(state_sample(frozen, self._id)),
+                        encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    def _reply_params(self, query: zenoh.Query) -> None:
+        payload = self._latest_params
+        if payload is not None:
+            query.reply(self.keys["params"], payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+
+def _encode(sample: dict) -> str:
+    return json.dumps(sample, separators=(",", ":"))

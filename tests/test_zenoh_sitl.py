@@ -18,6 +18,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from conftest import free_tcp_port
+from vehicle import frames
 
 DEADLINE_S = 30.0
 STEPS = 1000
@@ -169,7 +170,7 @@ def test_every_state_sample_of_a_lockstep_run_equals_its_bundle_and_get_answers(
         assert [lp.x, lp.y, lp.z] == f32(s["pos_ned_m"])
         assert [lp.vx, lp.vy, lp.vz] == f32(s["vel_ned_mps"])
         assert [aq.q1, aq.q2, aq.q3, aq.q4] == list(hil.attitude_quaternion) == f32(s["quat_wxyz_ned_frd"])
-        assert [aq.rollspeed, aq.pitchspeed, aq.yawspeed] == f32(s["rates_radps_frd"])
+        assert [aq.rollspeed, aq.pitchspeed, aq.yawspeed] == f32(frames.flu_to_frd(s["rates_radps_flu"]))
         assert lp.time_boot_ms == s["t_us"] // 1000 and act.time_usec == s["t_us"]
         assert list(act.actuator[:8]) == f32(m["volts_v"] + m["rotor_radps"])
         assert s["t_s"] == pytest.approx(s["t_us"] * 1e-6, abs=1e-12)

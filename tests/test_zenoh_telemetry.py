@@ -10,6 +10,7 @@ import zenoh
 from conftest import free_tcp_port
 from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind_sample
 from sitl.zenoh_session import open_session, session_config
+from sitl import zenoh_telemetry
 from sitl.zenoh_telemetry import ZenohTelemetry, snapshot
 from vehicle import Params, Simulation, frames, hover_voltage_v
 
@@ -45,7 +46,6 @@ def test_state_sample_holds_both_frames_exactly_through_json():
     assert sample["pos_ned_m"] == list(frames.enu_to_ned(sim.pos_enu_m))
     assert sample["vel_ned_mps"] == list(frames.enu_to_ned(sim.vel_enu_mps))
     assert sample["quat_wxyz_ned_frd"] == list(frames.quat_enu_flu_to_ned_frd(sim.quat_wxyz_enu_flu))
-    assert sample["rates_radps_frd"] == list(frames.flu_to_frd(sim.rates_radps_flu))
     assert sample["specific_force_mps2_flu"] == list(sim.specific_force_flu)
 
 
@@ -110,9 +110,9 @@ def telemetry_and_collector():
     options = argparse.Namespace(zenoh_mode=None, zenoh_connect=[], zenoh_listen=[endpoint], zenoh_config=None)
     made = []
 
-    def make(every=1):
+    def make(every=1, key="test/*/*"):
         tel = ZenohTelemetry(open_session(session_config(options, serves=True)), "test", "v1", every)
-        collector = Collector(endpoint, "test/*/*")
+        collector = Collector(endpoint, key)
         made.append((tel, collector))
         sync(tel, collector)
         return tel, collector
@@ -123,7 +123,8 @@ def telemetry_and_collector():
 
 
 def sync(tel: ZenohTelemetry, collector: Collector) -> None:
-    """Sends 'sync' events until one arrives: from then on the subscriber is known to the publisher."""
+    """Sends 'sync' events until one arrives: from then on the subscriber is known to the publisher
+    (the collector's key must cover the events)."""
     deadline = time.monotonic() + DEADLINE_S
     while not collector.topic("events"):
         assert time.monotonic() < deadline, "the subscriber never got a sync event"
@@ -163,3 +164,17 @@ def test_every_k_th_frame(telemetry_and_collector):
     tel.event("done", "")
     collector.wait_for(lambda samples: any(s.get("kind") == "done" for _, s in samples))
     assert [s["t_us"] for s in collector.topic("state")] == [0, 40000, 80000]
+
+
+def test_frames_nobody_subscribes_to_are_not_built_but_get_answers(telemetry_and_collector, monkeypatch):
+    built = []
+    monkeypatch.setattr(zenoh_telemetry, "_BUILDERS", {topic: lambda *a, topic=topic: built.append(topic) or {}
+                                                       for topic in zenoh_telemetry.FRAME_TOPICS})
+    tel, collector = telemetry_and_collector(key="test/v1/events")
+    sim = windy_tilted_sim()
+    for _ in range(20):
+        step(sim, 1)
+        tel.frame(sim)
+    assert collector.get("test/v1/state") == [json.loads(json.dumps(state_sample(sim, "v1")))]
+    tel.close()
+    assert built == []
