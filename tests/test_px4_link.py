@@ -307,3 +307,11 @@ def test_ground_stations_see_the_truth_and_cannot_drive(tmp_path):
         px4.close()
     assert {"ATTITUDE", "LOCAL_POSITION_NED", "HEARTBEAT"} <= types
     assert any("PX4 drives" in t for t in texts)
+
+
+@pytest.mark.parametrize("bad", [["--px4-wait-ms", "0"], ["--px4-port", "70000"], ["--sensor-seed", "-1"]])
+def test_bad_px4_options_exit_2_with_one_line(bad):
+    out = subprocess.run([sys.executable, "-m", "sitl", "--px4", "--no-zenoh", "--listen", "udp:127.0.0.1:0", *bad],
+                         cwd=ROOT, capture_output=True, text=True, timeout=20)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "error" in out.stderr

@@ -12,8 +12,10 @@ import logging
 import socket
 import sys
 
+from sitl import param_table
 from sitl.core import VehicleCore
 from sitl.options import Options
+from vehicle import ParamError
 
 from .gcs import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
@@ -49,14 +51,13 @@ def px4_vehicle(params):
     return p
 
 
-def _bind(family_host: str, port: int, kind: int) -> socket.socket:
-    family = socket.AF_INET6 if ":" in family_host else socket.AF_INET
-    sock = socket.socket(family, kind)
+def _bind(host: str, port: int, kind: int) -> socket.socket:
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, kind)
     if kind == socket.SOCK_STREAM:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
-        sock.bind((family_host, port))
-    except OSError:
+        sock.bind((host, port))
+    except Exception:
         sock.close()
         raise
     return sock
@@ -74,17 +75,22 @@ def run(core: VehicleCore, opts: Options) -> int:
     udp_port = opts.port + opts.instance if opts.port else 0
     try:
         core.requested = px4_vehicle(core.requested)
+    except ParamError as e:
+        print(f"quadsitl: error: --px4: {e}", file=sys.stderr)
+        return 2
+    try:
         server = _bind(args.px4_host, tcp_port, socket.SOCK_STREAM)
-    except (OSError, ValueError) as e:
-        print(f"quadsitl: error: --px4: tcp:{args.px4_host}:{tcp_port}: {e}", file=sys.stderr)
+    except (OSError, OverflowError) as e:
+        print(f"quadsitl: error: --px4: tcp:{args.px4_host}:{tcp_port}: cannot bind: {e}", file=sys.stderr)
         return 2
     try:
         udp = _bind(opts.host, udp_port, socket.SOCK_DGRAM)
-    except OSError as e:
+    except (OSError, OverflowError) as e:
         server.close()
-        print(f"quadsitl: error: udp:{opts.host}:{udp_port}: cannot bind: {e.strerror}", file=sys.stderr)
+        print(f"quadsitl: error: udp:{opts.host}:{udp_port}: cannot bind: {e}", file=sys.stderr)
         return 2
     server.listen(4)
+    core.telemetry.params(param_table.values(core.requested))
     gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog)
     link = Px4Link(core, server, SensorParams(seed=args.sensor_seed), wait_s=args.px4_wait_ms / 1e3,
                    speed=opts.realtime or 1.0, gcs=gcs, tlog=opts.tlog)
