@@ -62,10 +62,8 @@ def from_args(args: argparse.Namespace, vehicle_id: int) -> Telemetry:
     one-line message (bad option, endpoint or config file, port in use, no router in client mode)."""
     if args.no_zenoh:
         return NullTelemetry()
-    if args.zenoh_every < 1:
-        raise ValueError(f"--zenoh-every {args.zenoh_every}: must be at least 1")
     vid = args.vehicle_id if args.vehicle_id is not None else str(vehicle_id)
-    base = key_prefix(args.zenoh_prefix, vid)
+    base = key_prefix(args.zenoh_prefix, vid, args.zenoh_every)  # checked before anything opens
     config = session_config(args, serves=True)
     session = open_session(config)
     log.info("Zenoh telemetry on %s/*: %s", base, describe(config))

@@ -40,11 +40,13 @@ _STOP = None
 log = logging.getLogger(__name__)
 
 
-def key_prefix(prefix: str, vehicle_id: str) -> str:
-    """'<prefix>/<id>': the prefix one or more key chunks, the id exactly one, neither with
-    wildcards or empty chunks. Raises ValueError naming the bad part."""
+def key_prefix(prefix: str, vehicle_id: str, every: int = 1) -> str:
+    """'<prefix>/<id>', checked with `every`: the prefix one or more key chunks, the id exactly
+    one, neither with wildcards or empty chunks; every >= 1. Raises ValueError naming the bad part."""
     _check_key_part("--zenoh-prefix", prefix, chunks_allowed=True)
     _check_key_part("vehicle id", vehicle_id, chunks_allowed=False)
+    if every < 1:
+        raise ValueError(f"--zenoh-every {every}: must be at least 1")
     return f"{prefix}/{vehicle_id}"
 
 
@@ -77,9 +79,7 @@ class ZenohTelemetry:
 
     def __init__(self, session: zenoh.Session, prefix: str = DEFAULT_PREFIX, vehicle_id: str = "1",
                  every: int = 1):
-        if every < 1:
-            raise ValueError(f"--zenoh-every {every}: must be at least 1")
-        base = key_prefix(prefix, vehicle_id)
+        base = key_prefix(prefix, vehicle_id, every)
         self.keys = {topic: f"{base}/{topic}" for topic in TOPICS}
         self.dropped = 0
         """Frames not published because the worker was MAX_BACKLOG items behind."""
