@@ -104,16 +104,19 @@ class Decoder:
         mav.have_prefix_error = False
 
 
-def _layout(cls) -> tuple[tuple[bool, str], ...]:
-    """(is_array, attribute) per wire field of a pymavlink message class, in wire order; char
-    arrays are read from pymavlink's `_<name>_raw` bytes, as its own pack() does."""
-    out = []
+def _payload_packer(cls):
+    """payload(msg) -> bytes for a pymavlink message class: its wire fields in wire order through
+    its own struct, arrays spread, char arrays from pymavlink's `_<name>_raw` bytes (as its own
+    pack() does). Generated once per class, as pymavlink generates its pack methods."""
+    args = []
     for name, n in zip(cls.ordered_fieldnames, cls.array_lengths):
         if cls.fieldtypes[cls.fieldnames.index(name)] == "char":
-            out.append((False, f"_{name}_raw"))
+            args.append(f"m._{name}_raw")
         else:
-            out.append((n > 0, name))
-    return tuple(out)
+            args.append(f"*m.{name}" if n else f"m.{name}")
+    ns = {"pack": cls.unpacker.pack}
+    exec(f"def payload(m):\n    return pack({', '.join(args)})\n", ns)  # from the class's field list only
+    return ns["payload"]
 
 
 class Encoder:
@@ -134,24 +137,18 @@ class Encoder:
         _setup_signing(holder, signing_key, sign_outgoing=True)
         self._signing = holder.signing
         """pymavlink's signing state: link id and the outgoing timestamp (10 us units since 2015)."""
-        self._layouts: dict[type, tuple] = {}
+        self._packers: dict[type, object] = {}
 
     def encode(self, msg) -> bytes:
         cls = type(msg)
-        layout = self._layouts.get(cls)
-        if layout is None:
-            layout = self._layouts[cls] = _layout(cls)
-        values = []
-        for is_array, attr in layout:
-            if is_array:
-                values.extend(getattr(msg, attr))
-            else:
-                values.append(getattr(msg, attr))
-        payload = cls.unpacker.pack(*values).rstrip(b"\0") or b"\0"
+        packer = self._packers.get(cls)
+        if packer is None:
+            packer = self._packers[cls] = _payload_packer(cls)
+        payload = packer(msg).rstrip(b"\0") or b"\0"
         signed = self._key is not None
         frame = self._HEADER.pack(0xFD, len(payload), 1 if signed else 0, 0, self.seq, self.sysid, self.compid,
                                   cls.id & 0xFFFF, cls.id >> 16) + payload
-        crc = _crc(frame[1:] + bytes((cls.crc_extra,)))
+        crc = _crc(frame[1:] + _CRC_EXTRA[cls.crc_extra])
         frame += struct.pack("<H", crc)
         if signed:
             sig = self._signing
@@ -162,6 +159,11 @@ class Encoder:
         return frame
 
 
+_CRC_EXTRA = [bytes((i,)) for i in range(256)]
+
+
 def _crc(data: bytes) -> int:
-    """CRC-16/MCRF4XX (X.25) as MAVLink computes it."""
+    """CRC-16/MCRF4XX (X.25) as MAVLink computes it (pymavlink's fastcrc when installed)."""
+    if mavlink2.mcrf4xx is not None:
+        return mavlink2.mcrf4xx(data, 0xFFFF)
     return mavlink2.x25crc(data).crc
