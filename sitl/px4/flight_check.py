@@ -92,12 +92,12 @@ def passed(figures: dict[str, float]) -> bool:
 
 
 class Flight:
-    def __init__(self, build: Path, instance: int, workdir: Path, use_params: bool):
+    def __init__(self, build: Path, instance: int, workdir: Path, use_params: bool, sensor_seed: int):
         self.build, self.instance = build, instance
         workdir.mkdir(parents=True, exist_ok=True)
         self.sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl", "--px4", "--instance", str(instance), "--listen", "udp:127.0.0.1:14560",
-             "--no-zenoh", "--log-level", "info"],
+             "--no-zenoh", "--log-level", "info", "--sensor-seed", str(sensor_seed)],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=open(workdir / "sitl.log", "w"))
         env = dict(os.environ, PX4_SYS_AUTOSTART="10016", PX4_SIM_MODEL="none_iris")
         if use_params:
@@ -207,12 +207,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--instance", type=int, default=7, help="PX4 instance N (TCP 4560+N; default 7)")
     parser.add_argument("--workdir", type=Path, default=None, help="logs and PX4's files (default /tmp/quadsitl-px4-N)")
     parser.add_argument("--no-params", action="store_true", help="fly PX4's stock 10016 tuning instead of ours")
+    parser.add_argument("--sensor-seed", type=int, default=0, help="our sensors' seed (default 0)")
     args = parser.parse_args(argv)
     if not (args.px4_build / "bin" / "px4").exists():
         print(f"error: {args.px4_build}/bin/px4 not found", file=sys.stderr)
         return 2
     workdir = args.workdir or Path(f"/tmp/quadsitl-px4-{args.instance}")
-    flight = Flight(args.px4_build.resolve(), args.instance, workdir, not args.no_params)
+    flight = Flight(args.px4_build.resolve(), args.instance, workdir, not args.no_params, args.sensor_seed)
     try:
         ok, figures = fly(flight)
     except RuntimeError as e:
