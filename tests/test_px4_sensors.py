@@ -75,6 +75,9 @@ def test_isa_pressure_and_its_inverse():
     assert isa_pressure_hpa(11000.0) == pytest.approx(226.32, abs=0.01)
     for alt in (-100.0, 0.0, 488.0, 2500.0):
         assert isa_altitude_m(isa_pressure_hpa(alt)) == pytest.approx(alt, abs=1e-6)
+    # a runaway vehicle reads the edge of the troposphere, never a complex number
+    assert isa_pressure_hpa(1e6) == pytest.approx(isa_pressure_hpa(11000.0))
+    assert isinstance(isa_altitude_m(-5.0), float)
 
 
 def test_baro_noise_bias_and_temperature():

@@ -7,6 +7,8 @@ builds it, except its accelerations in mm/s^2, since PX4 divides them by 1000 an
 """
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import bundle
@@ -38,7 +40,7 @@ def hil_sensor(r: ImuReading, time_usec: int):
 def hil_gps(g: GpsReading):
     vn, ve, vd = g.vel_mps_ned
     speed_cms = g.ground_speed_mps * 100.0
-    cog = saturate(g.course_deg * 100.0, _U16) % 36000 if speed_cms == speed_cms else COG_UNKNOWN
+    cog = saturate(g.course_deg * 100.0, _U16) % 36000 if math.isfinite(speed_cms) else COG_UNKNOWN
     return mavlink2.MAVLink_hil_gps_message(
         g.time_utc_us, g.fix_type,
         saturate(g.lat_deg * 1e7, _I32), saturate(g.lon_deg * 1e7, _I32), saturate(g.alt_amsl_m * 1000.0, _I32),

@@ -24,8 +24,13 @@ _EXPONENT = G0_MPS2 / (R_AIR_J_PER_KGK * LAPSE_K_PER_M)  # 5.25588
 KELVIN_AT_0_DEGC = 273.15
 
 
+TROPOSPHERE_M = (-2000.0, 11000.0)
+"""Altitudes are clamped to the range of the formula (a runaway vehicle reads its edge)."""
+
+
 def isa_temperature_k(alt_amsl_m: float) -> float:
-    return T0_K - LAPSE_K_PER_M * alt_amsl_m
+    lo, hi = TROPOSPHERE_M
+    return T0_K - LAPSE_K_PER_M * min(hi, max(lo, alt_amsl_m))
 
 
 def isa_pressure_hpa(alt_amsl_m: float) -> float:
@@ -33,8 +38,9 @@ def isa_pressure_hpa(alt_amsl_m: float) -> float:
 
 
 def isa_altitude_m(pressure_hpa: float) -> float:
-    """The inverse of isa_pressure_hpa: altitude above mean sea level, m."""
-    return T0_K / LAPSE_K_PER_M * (1.0 - (pressure_hpa / P0_HPA) ** (1.0 / _EXPONENT))
+    """The inverse of isa_pressure_hpa: altitude above mean sea level, m (pressures below 1 hPa
+    read as 1 hPa)."""
+    return T0_K / LAPSE_K_PER_M * (1.0 - (max(pressure_hpa, 1.0) / P0_HPA) ** (1.0 / _EXPONENT))
 
 
 @dataclass(frozen=True)
