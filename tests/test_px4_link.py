@@ -291,9 +291,11 @@ def test_ground_stations_see_the_truth_and_cannot_drive(tmp_path):
         addr = ("127.0.0.1", sitl.udp_port)
         gcs.sendto(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav), addr)
         gcs.sendto(mavlink2.MAVLink_hil_actuator_controls_message(0, [1.0] * 16, 0, 0).pack(mav), addr)
+        gcs.sendto(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
+                   .pack(mav), addr)
         types, texts = set(), []
         deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and not ({"ATTITUDE", "LOCAL_POSITION_NED"} <= types and texts):
+        while time.monotonic() < deadline and not ({"ATTITUDE", "LOCAL_POSITION_NED"} <= types and len(texts) > 1):
             px4.drain(0.0)
             try:
                 data = gcs.recv(65535)
@@ -304,9 +306,10 @@ def test_ground_stations_see_the_truth_and_cannot_drive(tmp_path):
                 if m.get_type() == "STATUSTEXT":
                     texts.append(m.text)
         gcs.close()
+        assert px4.next_sensor().time_usec > 20 * DT_US  # no reset under PX4
         px4.close()
     assert {"ATTITUDE", "LOCAL_POSITION_NED", "HEARTBEAT"} <= types
-    assert any("PX4 drives" in t for t in texts)
+    assert any("PX4 drives" in t for t in texts) and any("restart PX4 to reset" in t for t in texts)
 
 
 @pytest.mark.parametrize("bad", [["--px4-wait-ms", "0"], ["--px4-port", "70000"], ["--sensor-seed", "-1"]])

@@ -19,12 +19,12 @@ from vehicle import ParamError
 
 from .gcs import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
+from .profile import px4_vehicle
 from .sensors import SensorParams
 
 log = logging.getLogger("sitl.px4")
 
 BASE_PORT = 4560
-DT_S = 0.004
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,19 +36,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--px4-wait-ms", type=float, default=DEFAULT_WAIT_S * 1e3, metavar="MS",
                    help="longest wait for PX4's controls of a frame in lock-step (default %(default).0f)")
     g.add_argument("--sensor-seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
-
-
-def px4_vehicle(params):
-    """The PX4 profile's vehicle: X frame, ground contact, dt = h = 4 ms; the rest as given. A
-    vehicle that starts on the ground (INIT_Z <= 0) starts at rest on it: sunk by m g / k into the
-    ground spring, so that PX4 sees no settling bounce at boot."""
-    p = (params.replace("airframe", frame="x").replace("ground", enabled=True)
-         .replace("integration", dt_s=DT_S, h_s=DT_S))
-    x, y, z = p.initial.pos_enu_m
-    if z <= 0.0:
-        a = p.airframe
-        p = p.replace("initial", pos_enu_m=(x, y, -a.mass_kg * a.gravity_mps2 / p.ground.stiffness_npm))
-    return p
 
 
 def _bind(host: str, port: int, kind: int) -> socket.socket:

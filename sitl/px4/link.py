@@ -7,7 +7,7 @@ interval PX4 asked for), then, once PX4 has answered one HIL_ACTUATOR_CONTROLS, 
 after a reset the vehicle is stepped once with the motors off, so that the first HIL_SENSOR has
 time_usec = dt > 0.
 
-A new connection, or a HEARTBEAT after `restart_silence_s` without any message (PX4 restarted),
+A new connection, or a HEARTBEAT after RESTART_SILENCE_S without any message (PX4 restarted),
 resets the vehicle to its initial state (on the ground at home), the sensors to their seed and
 the lock-step to free-run. While no PX4 is connected the vehicle waits. The SITL's ground-station
 link (`gcs`, optional) is served all along.
@@ -26,6 +26,7 @@ from sitl.mavio import Decoder, Encoder
 
 from . import messages
 from .lockstep import Px4LockStep, Verdict
+from .profile import px4_vehicle
 from .sensors import SensorParams, SensorSuite
 from .tcp import Connection
 
@@ -38,6 +39,7 @@ MAX_LAG_S = 0.1
 """A pace that has fallen this far behind wall-clock time starts afresh instead of catching up."""
 EXPIRY_LOG_PERIOD_S = 5.0
 DEFAULT_STATE_INTERVAL_US = 5000
+"""HIL_STATE_QUATERNION interval for a SET_MESSAGE_INTERVAL of 0 (the message's default rate)."""
 
 
 class Px4Link:
@@ -209,8 +211,10 @@ class Px4Link:
     # --- reset and bookkeeping -----------------------------------------------------------------------
 
     def _reset(self, why: str) -> None:
-        """Initial state, sensors reseeded, free-run; then one frame with the motors off (t = dt)."""
+        """The profile's vehicle (reset-time parameters set over the ground-station link cannot undo
+        it), initial state, sensors reseeded, free-run; then one frame with the motors off (t = dt)."""
         core = self.core
+        core.requested = px4_vehicle(core.requested)
         core.reset()
         self.sensors = SensorSuite(self.sensor_params, core.home)
         self.lockstep.reset()
