@@ -66,6 +66,12 @@ def bare_server(port_file: str, full: bool) -> None:
             sock.sendto(out, addr)
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/PID/stat)."""
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _start(kind: str, cpu: int, tmp: str):
     if kind.startswith("ours"):
         cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh"]
@@ -142,23 +148,26 @@ def main() -> int:
     server_cpu, driver_cpu = 0, 1
     _pin(driver_cpu)
     kinds = ("ours", "bare", "pair", "ours-nospin")
-    totals = {k: [0, 0.0] for k in kinds}
+    totals = {k: [0, 0.0, 0.0] for k in kinds}
     rates: dict[str, list[float]] = {k: [] for k in kinds}
     procs = []
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            drivers = {}
+            drivers, pids = {}, {}
             for kind in kinds:
                 proc, port = _start(kind, server_cpu, tmp)
                 procs.append(proc)
+                pids[kind] = proc.pid
                 drivers[kind] = Driver(port)
                 for _ in range(200):   # warm-up
                     drivers[kind].exchange()
             for _ in range(args.rounds):
                 for kind in kinds:
+                    cpu0 = _cpu_s(pids[kind])
                     n, el = drivers[kind].run(args.seconds)
                     totals[kind][0] += n
                     totals[kind][1] += el
+                    totals[kind][2] += _cpu_s(pids[kind]) - cpu0
                     rates[kind].append(n / el)
         finally:
             for proc in procs:
@@ -166,7 +175,8 @@ def main() -> int:
                 proc.wait(10)
                 if proc.stdout:
                     proc.stdout.close()
-    rate = {k: n / el for k, (n, el) in totals.items()}
+    rate = {k: n / el for k, (n, el, _) in totals.items()}
+    cpu_us = {k: c / n * 1e6 for k, (n, _, c) in totals.items()}
     ratios = [o / b for o, b in zip(rates["ours"], rates["bare"])]
     print(f"pinning: every server on CPU {server_cpu}, the driver on CPU {driver_cpu} of {os.cpu_count()} "
           f"(os.sched_setaffinity); {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn")
@@ -177,8 +187,10 @@ def main() -> int:
     print(f"bare pymavlink server (same bundle):    {rate['bare']:8,.0f} exchanges/s")
     print(f"bare pair (controls <-> HIL_STATE_Q):   {rate['pair']:8,.0f} exchanges/s  "
           f"({rate['pair'] * DT_US * 1e-6:5.1f}x real time)")
-    print(f"ratio ours / bare: {rate['ours'] / rate['bare']:.2f} over all slices "
-          f"(per round: median {statistics.median(ratios):.2f}, range {min(ratios):.2f}-{max(ratios):.2f}); target >= 0.8")
+    print(f"server CPU per exchange (user + system): ours {cpu_us['ours']:.0f} us, ours --spin-us 0 "
+          f"{cpu_us['ours-nospin']:.0f} us, bare {cpu_us['bare']:.0f} us, pair {cpu_us['pair']:.0f} us")
+    print(f"ratio ours / bare: {statistics.median(ratios):.2f} (median of the {len(ratios)} rounds, range "
+          f"{min(ratios):.2f}-{max(ratios):.2f}; over all slices {rate['ours'] / rate['bare']:.2f}); target >= 0.8")
     return 0
 
 
