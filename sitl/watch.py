@@ -23,6 +23,7 @@ from .zenoh_session import add_session_arguments, open_session, session_config
 from .zenoh_telemetry import DEFAULT_PREFIX, TOPICS
 
 QUERY_TIMEOUT_S = 5.0
+QUERYABLE_TOPICS = ("state", "params", "*")
 _CLEAR = "\x1b[H\x1b[2J"
 _HEADER = (f"{'vehicle':<10} {'t [s]':>9}  {'x':>8} {'y':>8} {'z [m ENU]':>10}  "
            f"{'roll':>6} {'pitch':>6} {'yaw [deg ENU]':>13}  {'rotors [rad/s]':>23}")
@@ -42,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="query the latest sample of --topic (state or params) once, print the replies, exit")
     parser.add_argument("--refresh-hz", type=float, default=10.0, help="table refresh rate (default 10)")
     args = parser.parse_args(argv)
+    if args.get and args.topic not in QUERYABLE_TOPICS:
+        parser.error(f"--get answers --topic {' or '.join(QUERYABLE_TOPICS)} only")
     try:
         session = open_session(session_config(args, serves=False))
     except ValueError as e:
