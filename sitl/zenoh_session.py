@@ -59,8 +59,10 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
     try:
         return zenoh.open(config)
     except zenoh.ZError as e:
-        where = describe(config)
-        raise ValueError(f"cannot open the Zenoh session ({where}): {zenoh_message(e)}") from None
+        message = zenoh_message(e)
+        if "in use" in message:
+            message += " (another SITL or a zenohd? give this one its own --zenoh-listen)"
+        raise ValueError(f"cannot open the Zenoh session ({describe(config)}): {message}") from None
 
 
 def describe(config: zenoh.Config) -> str:
