@@ -68,7 +68,8 @@ class VehicleCore:
         """V_i = Vmin + c_i (Vmax - Vmin), c_i = controls[i] clamped to [0, 1], in float64."""
         a = self.sim.params.airframe
         span = a.vmax_v - a.vmin_v
-        return tuple(a.vmin_v + min(1.0, max(0.0, float(c))) * span for c in controls[:4])
+        vmin = a.vmin_v
+        return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:4]])
 
     def step(self, volts_v) -> None:
         self.sim.step(volts_v)

@@ -39,7 +39,8 @@ class LockStep:
     def judge(self, peer, time_usec: int, controls, t_k_us: int, t_prev_us: int | None) -> Decision:
         """The verdict on one HIL_ACTUATOR_CONTROLS; t_prev_us is t_(k-1), None at k = 0.
         A STEP makes `peer` the driver if there was none."""
-        if not all(math.isfinite(c) for c in controls[:4]):
+        c0, c1, c2, c3 = controls[:4]
+        if not (math.isfinite(c0) and math.isfinite(c1) and math.isfinite(c2) and math.isfinite(c3)):
             return Decision(Verdict.REJECT, f"rejected: non-finite control, t={t_k_us}")
         if self.driver is not None and peer != self.driver:
             return Decision(Verdict.REJECT, "rejected: another peer drives")
