@@ -221,3 +221,24 @@ def test_exactly_once_under_loss_equals_lossless_and_the_model(sitl):
     z = [b[0].z for b in lossless]   # LOCAL_POSITION_NED.z, float32 on the wire
     assert [np.float32(v) for v in z] == model_z
     assert z[-1] != z[0]   # it did move
+
+
+def test_rotor_numbering_x_frame_is_px4s():
+    """SIM_FRAME=1: controls[i] is PX4 quad-x rotor i. Rotor 0 sits front-right and spins CCW:
+    more thrust there lifts the front and the right side (FRD pitch rate > 0, roll rate < 0) and
+    its drag torque turns the body clockwise seen from above (FRD yaw rate > 0, PX4: a CCW rotor
+    gives +z NED torque). Rotor 2, front-left CW: pitch up, roll right (> 0), yaw < 0."""
+    with running_sitl(*HOVER_ARGS, "--param", "SIM_FRAME=1") as s:
+        c = Client(s.addr)
+        try:
+            for rotor, roll_sign, yaw_sign in ((0, -1, 1), (2, 1, -1)):
+                c.reset()
+                cmd = [C_H] * 4
+                cmd[rotor] *= 1.1
+                for k in range(20):
+                    _, aq, _, _ = c.step(k * DT_US, cmd)
+                assert aq.pitchspeed > 0.05
+                assert aq.rollspeed * roll_sign > 0.05
+                assert aq.yawspeed * yaw_sign > 0.0
+        finally:
+            c.close()

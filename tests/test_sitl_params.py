@@ -124,6 +124,7 @@ def test_param_set_refused_keeps_value(client, name, value):
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
     assert texts and texts[0].startswith("refused") and name in texts[0]
     assert _read(client, name).param_value == before
+    assert client.step(0, [C_H] * 4)[3].time_usec == DT_US   # and the vehicle steps on as before
 
 
 def test_param_set_unknown_name(client):
