@@ -22,11 +22,17 @@ log = logging.getLogger("sitl")
 
 
 def _px4_module():
-    """sitl.px4 if it exists and offers run(core, opts), else None."""
-    if importlib.util.find_spec("sitl.px4") is None:
-        return None
-    module = importlib.import_module("sitl.px4")
-    return module if hasattr(module, "run") else None
+    """(sitl.px4 if it exists and offers run(core, opts), else None; why not, for the error line).
+    A PX4 module that fails to import leaves the UDP SITL working."""
+    try:
+        if importlib.util.find_spec("sitl.px4") is None:
+            return None, "PX4 profile not available yet"
+        module = importlib.import_module("sitl.px4")
+    except Exception as e:  # noqa: BLE001 (any failure of that module)
+        return None, f"PX4 profile not available: {type(e).__name__}: {e}"
+    if not hasattr(module, "run"):
+        return None, "PX4 profile not available yet"
+    return module, ""
 
 
 def _fail(message: str) -> int:
@@ -54,7 +60,7 @@ def run_px4(px4, core: VehicleCore, opts: Options) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     telemetry_mod.add_arguments(parser)
-    px4 = _px4_module()
+    px4, px4_missing = _px4_module()
     if px4 is not None and hasattr(px4, "add_arguments"):
         px4.add_arguments(parser)
     try:
@@ -62,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     except OptionError as e:
         return _fail(str(e))
     if opts.px4 and px4 is None:
-        return _fail("PX4 profile not available yet")
+        return _fail(px4_missing)
     logging.basicConfig(level=opts.log_level.upper(), format="quadsitl %(levelname)s: %(message)s")
     try:
         telemetry = telemetry_mod.from_args(opts.args, opts.sysid)
