@@ -8,7 +8,8 @@ its own lock-step rule, and uses the core for everything else:
     core.step(volts_v)             # one frame; telemetry.frame(sim) is called
     core.volts_from_controls(c)    # controls[0..3] in [0, 1] -> volts, float64
     core.bundle()                  # the state bundle of t_k (list of pymavlink messages)
-    core.handle(msg, stream)       # parameters, commands, stream requests -> replies to the sender
+    core.state()                   # the state of t_k in NED/FRD and MAVLink units (bundle.VehicleState)
+    core.handle(msg, stream, now_s)  # parameters, commands, stream requests -> replies to the sender
     core.stream_messages(stream, now_s)  # the ground-station messages due for one peer
     core.heartbeat(active)
     core.reset_listeners.append(f)  # called after every reset (MAV_CMD_USER_1 or core.reset())
