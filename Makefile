@@ -21,6 +21,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/core.py
 	$(PY) bench/lockstep.py
+	$(PY) bench/zenoh_cost.py
+	$(PY) bench/montecarlo.py
 
 clean:
 	rm -rf $(VENV) out

@@ -21,12 +21,12 @@ from .geo import Home
 G0_MPS2 = 9.80665
 """Standard gravity: 1 mG = G0_MPS2 / 1000 m/s^2."""
 
-_I16 = (-32768, 32767)
-_I32 = (-2 ** 31, 2 ** 31 - 1)
-_U16 = (0, 65535)
+I16 = (-32768, 32767)
+I32 = (-2 ** 31, 2 ** 31 - 1)
+U16 = (0, 65535)
 
 
-def _sat(x: float, lim: tuple[int, int]) -> int:
+def saturate(x: float, lim: tuple[int, int]) -> int:
     """x rounded and saturated to [lo, hi]; NaN -> 0."""
     if x != x:
         return 0
@@ -77,10 +77,10 @@ def state_bundle(s: VehicleState) -> list:
         mavlink2.MAVLink_actuator_output_status_message(s.t_us, 0xFF, [*s.volts_v, *s.rotor_radps] + [0.0] * 24),
         mavlink2.MAVLink_hil_state_quaternion_message(
             s.t_us, q, p, qr, r,
-            _sat(s.lat_deg * 1e7, _I32), _sat(s.lon_deg * 1e7, _I32), _sat(s.alt_m * 1000.0, _I32),
-            _sat(vx * 100.0, _I16), _sat(vy * 100.0, _I16), _sat(vz * 100.0, _I16),
-            _sat(speed_cms, _U16), _sat(speed_cms, _U16),
-            _sat(ax, _I16), _sat(ay, _I16), _sat(az, _I16)),
+            saturate(s.lat_deg * 1e7, I32), saturate(s.lon_deg * 1e7, I32), saturate(s.alt_m * 1000.0, I32),
+            saturate(vx * 100.0, I16), saturate(vy * 100.0, I16), saturate(vz * 100.0, I16),
+            saturate(speed_cms, U16), saturate(speed_cms, U16),
+            saturate(ax, I16), saturate(ay, I16), saturate(az, I16)),
     ]
 
 
@@ -100,8 +100,8 @@ def global_position_int(s: VehicleState, home: Home):
     """Altitudes in mm (MSL and above home), velocities cm/s NED, heading cdeg in [0, 36000)."""
     vx, vy, vz = s.vel_ned_mps
     yaw = s.euler_ned_rad[2]
-    hdg = _sat(math.degrees(yaw) % 360.0 * 100.0, _U16) % 36000 if math.isfinite(yaw) else 65535
+    hdg = saturate(math.degrees(yaw) % 360.0 * 100.0, U16) % 36000 if math.isfinite(yaw) else 65535
     return mavlink2.MAVLink_global_position_int_message(
-        s.time_boot_ms, _sat(s.lat_deg * 1e7, _I32), _sat(s.lon_deg * 1e7, _I32),
-        _sat(s.alt_m * 1000.0, _I32), _sat((s.alt_m - home.alt_m) * 1000.0, _I32),
-        _sat(vx * 100.0, _I16), _sat(vy * 100.0, _I16), _sat(vz * 100.0, _I16), hdg)
+        s.time_boot_ms, saturate(s.lat_deg * 1e7, I32), saturate(s.lon_deg * 1e7, I32),
+        saturate(s.alt_m * 1000.0, I32), saturate((s.alt_m - home.alt_m) * 1000.0, I32),
+        saturate(vx * 100.0, I16), saturate(vy * 100.0, I16), saturate(vz * 100.0, I16), hdg)

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from test_sitl_support import ROOT, stop_process
+
 DT_US = 4000
 HOME_LAT_E7, HOME_LON_E7, HOME_ALT_MM = 473977420, 85455940, 488000
 
@@ -47,13 +48,7 @@ class Px4Sitl:
             return f.read()
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        stop_process(self.proc)
         self.proc.stdout.close()
         self._log.close()
 

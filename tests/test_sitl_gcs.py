@@ -14,7 +14,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import param_table
-from test_sitl_support import ROOT, Client, running_sitl
+from test_sitl_support import ROOT, Client, running_sitl, stop_process
 
 DT_US = 10_000
 
@@ -162,12 +162,7 @@ def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
                     received = int(line.split()[1])
         time.sleep(1.5)   # let the stream run into its log
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+        stop_process(proc, 10.0)
         proc.stdout.close()
     assert received == len(param_table.TABLE), "".join(out)
     log = mavutil.mavlink_connection(str(tlog))

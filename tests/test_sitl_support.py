@@ -22,6 +22,17 @@ BUNDLE_TYPES = ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_ST
 START_TIMEOUT_S = 20.0
 
 
+def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    """Terminate a child process, kill it if it has not exited after grace_s, and reap it."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
 class SitlProcess:
     def __init__(self, *args: str):
         cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", *args]
@@ -37,13 +48,7 @@ class SitlProcess:
 
     def stop(self) -> tuple[int, str]:
         """Terminate (kill after 5 s); returns (exit code, stderr)."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        stop_process(self.proc)
         if self._err is None:
             self._err = self.proc.stderr.read()
             self.proc.stdout.close()

@@ -12,7 +12,7 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import bundle
-from sitl.bundle import _sat as saturate
+from sitl.bundle import I16, I32, U16, saturate
 
 from .sensors import GpsReading, ImuReading
 
@@ -23,10 +23,6 @@ BARO_BITS = (1 << 9) | (1 << 11) | (1 << 12)
 """abs_pressure, pressure_alt and temperature: PX4 takes a baro sample only with all three."""
 FIELDS_UPDATED = ACCEL_BITS | GYRO_BITS | MAG_BITS | BARO_BITS  # 7167
 COG_UNKNOWN = 65535
-
-_I16 = (-32768, 32767)
-_I32 = (-2 ** 31, 2 ** 31 - 1)
-_U16 = (0, 65535)
 
 
 def hil_sensor(r: ImuReading, time_usec: int):
@@ -40,17 +36,17 @@ def hil_sensor(r: ImuReading, time_usec: int):
 def hil_gps(g: GpsReading):
     vn, ve, vd = g.vel_mps_ned
     speed_cms = g.ground_speed_mps * 100.0
-    cog = saturate(g.course_deg * 100.0, _U16) % 36000 if math.isfinite(speed_cms) else COG_UNKNOWN
+    cog = saturate(g.course_deg * 100.0, U16) % 36000 if math.isfinite(speed_cms) else COG_UNKNOWN
     return mavlink2.MAVLink_hil_gps_message(
         g.time_utc_us, g.fix_type,
-        saturate(g.lat_deg * 1e7, _I32), saturate(g.lon_deg * 1e7, _I32), saturate(g.alt_amsl_m * 1000.0, _I32),
-        saturate(g.eph_m * 100.0, _U16), saturate(g.epv_m * 100.0, _U16),
-        saturate(speed_cms, _U16), saturate(vn * 100.0, _I16), saturate(ve * 100.0, _I16), saturate(vd * 100.0, _I16),
+        saturate(g.lat_deg * 1e7, I32), saturate(g.lon_deg * 1e7, I32), saturate(g.alt_amsl_m * 1000.0, I32),
+        saturate(g.eph_m * 100.0, U16), saturate(g.epv_m * 100.0, U16),
+        saturate(speed_cms, U16), saturate(vn * 100.0, I16), saturate(ve * 100.0, I16), saturate(vd * 100.0, I16),
         cog, g.satellites, 0, 0)
 
 
 def hil_state_quaternion(state: bundle.VehicleState):
     """The bundle's HIL_STATE_QUATERNION of t_k with xacc..zacc in mm/s^2 (PX4's reading)."""
     msg = bundle.state_bundle(state)[-1]
-    msg.xacc, msg.yacc, msg.zacc = (saturate(a * 1000.0, _I16) for a in state.accel_frd_mps2)
+    msg.xacc, msg.yacc, msg.zacc = (saturate(a * 1000.0, I16) for a in state.accel_frd_mps2)
     return msg
