@@ -1,7 +1,7 @@
 """Flying the scenarios through a SITL and writing what a run produces: CSV, metrics JSON, figures.
 
 Files go into an output folder as NAME_CASE.csv, NAME_CASE_metrics.json and NAME_CASE_*.png, CASE
-being no_wind or wind (docs/scenarios.md lists them).
+being no_wind or wind (README.md lists them).
 """
 from __future__ import annotations
 

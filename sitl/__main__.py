@@ -1,4 +1,4 @@
-"""`python -m sitl` / `quadsitl`: the lock-step SITL over MAVLink 2 / UDP (docs/sitl.md).
+"""`python -m sitl` / `quadsitl`: the lock-step SITL over MAVLink 2 / UDP (README.md).
 
 With --px4 the vehicle core is handed to the PX4 profile instead: `sitl.px4.run(core, options)`
 (a module provided separately; see `run_px4`).

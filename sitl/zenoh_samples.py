@@ -4,7 +4,7 @@ Each sample starts with "schema_version" and "vehicle_id" (a string, the key's <
 carry frame and unit: world vectors <quantity>_<frame>_<unit> (pos_enu_m: ENU, metres), body
 vectors <quantity>_<unit>_<frame> (rates_radps_flu: rad/s in FLU). Vectors are JSON arrays in
 full double precision; t_us (int, microseconds) identifies the frame, as time_usec does on MAVLink.
-Frame conversions all go through vehicle.frames. docs/zenoh.md shows an example of each sample.
+Frame conversions all go through vehicle.frames. README.md shows an example of each sample.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Telemetry fan-out over Zenoh: one vehicle's samples under <prefix>/<id>/ (docs/zenoh.md).
+"""Telemetry fan-out over Zenoh: one vehicle's samples under <prefix>/<id>/ (README.md).
 
   <prefix>/<id>/state   every `every`-th frame (k % every == 0); queryable: the latest state
   <prefix>/<id>/motors  with each state sample
@@ -12,7 +12,7 @@ the lock-step loop. Nor does JSON slow the loop more than it must (CPython forma
 microsecond, some 50 a frame): the loop only takes a snapshot of the frame (a few microseconds); a
 worker thread builds, encodes and puts the samples in order, in bursts, mostly while the loop
 waits for its driver; and a frame topic nobody subscribes to is not built at all (Zenoh's
-matching status). docs/zenoh.md gives the measured cost.
+matching status). README.md gives the measured cost.
 """
 from __future__ import annotations
 
