@@ -31,7 +31,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DT_US = 10_000
 
 
-def _pin(cpu: int) -> None:
+def pin(cpu: int) -> None:
     ncpu = os.cpu_count() or 1
     os.sched_setaffinity(0, {cpu % ncpu})
 
@@ -66,7 +66,7 @@ def bare_server(port_file: str, full: bool) -> None:
             sock.sendto(out, addr)
 
 
-def _cpu_s(pid: int) -> float:
+def cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process so far (/proc/PID/stat)."""
     fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -77,14 +77,14 @@ def _start(kind: str, cpu: int, tmp: str):
         cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh"]
         if kind == "ours-nospin":
             cmd += ["--spin-us", "0"]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, preexec_fn=lambda: _pin(cpu))
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, preexec_fn=lambda: pin(cpu))
         line = proc.stdout.readline()
         return proc, int(line.split("udp:")[1].split()[0].rsplit(":", 1)[1])
     port_file = os.path.join(tmp, f"{kind}.port")
     if os.path.exists(port_file):
         os.remove(port_file)
     cmd = [sys.executable, os.path.abspath(__file__), "--serve", kind, "--port-file", port_file]
-    proc = subprocess.Popen(cmd, cwd=ROOT, preexec_fn=lambda: _pin(cpu))
+    proc = subprocess.Popen(cmd, cwd=ROOT, preexec_fn=lambda: pin(cpu))
     for _ in range(200):
         if os.path.exists(port_file) and open(port_file).read():
             return proc, int(open(port_file).read())
@@ -146,7 +146,7 @@ def main() -> int:
         return 0
     import tempfile
     server_cpu, driver_cpu = 0, 1
-    _pin(driver_cpu)
+    pin(driver_cpu)
     kinds = ("ours", "bare", "pair", "ours-nospin")
     totals = {k: [0, 0.0, 0.0] for k in kinds}
     rates: dict[str, list[float]] = {k: [] for k in kinds}
@@ -163,11 +163,11 @@ def main() -> int:
                     drivers[kind].exchange()
             for _ in range(args.rounds):
                 for kind in kinds:
-                    cpu0 = _cpu_s(pids[kind])
+                    cpu0 = cpu_s(pids[kind])
                     n, el = drivers[kind].run(args.seconds)
                     totals[kind][0] += n
                     totals[kind][1] += el
-                    totals[kind][2] += _cpu_s(pids[kind]) - cpu0
+                    totals[kind][2] += cpu_s(pids[kind]) - cpu0
                     rates[kind].append(n / el)
         finally:
             for proc in procs:

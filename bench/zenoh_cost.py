@@ -42,15 +42,9 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
-def cpu_s(pid: int) -> float:
-    """CPU time a process used so far, all its threads, s."""
-    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def start(argv: list[str], cpu: int) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, *argv], cwd=lockstep.ROOT, stdout=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: lockstep._pin(cpu))
+                            preexec_fn=lambda: lockstep.pin(cpu))
 
 
 def start_sitl(options: list[str], topic: str | None, procs: list) -> tuple[int, int]:
@@ -92,7 +86,7 @@ def main() -> int:
     ap.add_argument("--spin-us", help="passed to every SITL (default: the SITL's)")
     args = ap.parse_args()
     spin = ["--spin-us", args.spin_us] if args.spin_us is not None else []
-    lockstep._pin(DRIVER_CPU)
+    lockstep.pin(DRIVER_CPU)
     exchanges, elapsed, cpu = (dict.fromkeys(KINDS, 0.0) for _ in range(3))
     procs: list[subprocess.Popen] = []
     try:
@@ -103,9 +97,9 @@ def main() -> int:
                 driver.exchange()
         for _ in range(args.rounds):
             for kind, driver in drivers.items():
-                before = cpu_s(sitls[kind][0])
+                before = lockstep.cpu_s(sitls[kind][0])
                 n, el = driver.run(args.seconds)
-                cpu[kind] += cpu_s(sitls[kind][0]) - before
+                cpu[kind] += lockstep.cpu_s(sitls[kind][0]) - before
                 exchanges[kind] += n
                 elapsed[kind] += el
     finally:

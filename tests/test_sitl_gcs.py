@@ -14,7 +14,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import param_table
-from test_sitl_support import ROOT, Client, running_sitl, stop_process
+from test_sitl_support import Client, running_sitl, stop_process
 
 DT_US = 10_000
 

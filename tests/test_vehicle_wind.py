@@ -42,7 +42,6 @@ def test_gust_shape():
 
 def test_switches():
     rng = np.random.default_rng(0)
-    both = Wind(enabled=True)
     assert WindField(Wind(enabled=False), 0.01, rng).force_enu(8.0) == (0.0, 0.0, 0.0)
     gust_only = WindField(Wind(enabled=True, random_enabled=False), 0.01, rng)
     assert gust_only.force_enu(8.0) == pytest.approx((0.18, -0.08, 0.03))
