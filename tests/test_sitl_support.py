@@ -22,6 +22,13 @@ BUNDLE_TYPES = ["LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_ST
 START_TIMEOUT_S = 20.0
 
 
+def free_tcp_port() -> int:
+    """A TCP port of the loopback interface that was free a moment ago (for Zenoh endpoints)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
     """Terminate a child process, kill it if it has not exited after grace_s, and reap it."""
     if proc.poll() is None:

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import free_tcp_port
+from test_sitl_support import free_tcp_port
 from sitl import telemetry
 from sitl.zenoh_session import LOCAL_ENDPOINT, open_session, session_config
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from conftest import free_tcp_port
+from test_sitl_support import free_tcp_port
 from vehicle import frames
 
 DEADLINE_S = 30.0

@@ -7,7 +7,7 @@ import time
 import pytest
 import zenoh
 
-from conftest import free_tcp_port
+from test_sitl_support import free_tcp_port
 from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind_sample
 from sitl.zenoh_session import open_session, session_config
 from sitl import zenoh_telemetry
