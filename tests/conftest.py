@@ -1,6 +1,7 @@
-"""Shared fixtures: the paper's vehicle hovering at 1 m."""
+"""Shared fixtures: the paper's vehicle hovering at 1 m; a client of a test module's SITL."""
 import pytest
 
+from test_sitl_support import Client
 from vehicle import Params, hover_rotor_speed_radps
 
 
@@ -9,3 +10,12 @@ def hover_params() -> Params:
     """The paper's vehicle at 1 m, level, rotors at the hover speed."""
     p = Params()
     return p.replace("initial", pos_enu_m=(0.0, 0.0, 1.0), rotor_radps=(hover_rotor_speed_radps(p.airframe),) * 4)
+
+
+@pytest.fixture
+def client(sitl):
+    """A pymavlink client of the SITL of the test module's `sitl` fixture, after a reset."""
+    c = Client(sitl.addr)
+    c.reset()
+    yield c
+    c.close()

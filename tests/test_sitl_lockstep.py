@@ -29,14 +29,6 @@ def sitl():
         yield s
 
 
-@pytest.fixture
-def client(sitl):
-    c = Client(sitl.addr)
-    c.reset()
-    yield c
-    c.close()
-
-
 def test_heartbeat_answered_with_bundle_of_t0(client):
     client.heartbeat()
     lpn, aq, aos, hsq = client.bundle()

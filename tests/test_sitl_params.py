@@ -58,14 +58,6 @@ def sitl():
         yield s
 
 
-@pytest.fixture
-def client(sitl):
-    c = Client(sitl.addr)
-    c.reset()
-    yield c
-    c.close()
-
-
 def _read(client, name: str):
     client.send(mavlink2.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
     return client.wait("PARAM_VALUE", pred=lambda m: m.param_id == name)
