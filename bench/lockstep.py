@@ -6,7 +6,9 @@ One driver (this process, pymavlink) steps, in alternating rounds:
   bundle (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION)
   in one datagram, with constant contents: no physics, no bookkeeping;
 - pair: the same server answering with HIL_STATE_QUATERNION alone (the scale figure);
-- ours-nospin: our SITL with --spin-us 0.
+- ours-nospin: our SITL with --spin-us 0;
+- ours-zenoh: our SITL with Zenoh on, publishing every frame to a subscriber of its state
+  (`python -m sitl.watch --json`, pinned with the driver).
 An exchange is one HIL_ACTUATOR_CONTROLS out and its bundle back, parsed. All servers run at once,
 each pinned to CPU 0, the driver pinned to CPU 1 (os.sched_setaffinity), identically for every
 kind; the driver steps them in turn in short slices, so that a change of the machine's load falls
@@ -23,6 +25,7 @@ import socket
 import statistics
 import subprocess
 import sys
+import threading
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -72,24 +75,62 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _start(kind: str, cpu: int, tmp: str):
-    if kind.startswith("ours"):
-        cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh"]
-        if kind == "ours-nospin":
-            cmd += ["--spin-us", "0"]
-        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True, preexec_fn=lambda: pin(cpu))
-        line = proc.stdout.readline()
-        return proc, int(line.split("udp:")[1].split()[0].rsplit(":", 1)[1])
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def start(argv: list[str], cpu: int) -> subprocess.Popen:
+    """`python ARGV` pinned to `cpu`, stdout piped."""
+    return subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: pin(cpu))
+
+
+def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False, topic: str | None = None,
+               watch_cpu: int = 1) -> tuple[int, int]:
+    """Our SITL with `options`, Zenoh off or on (on a free loopback port), and for a Zenoh `topic`
+    a `sitl.watch` subscriber to it that has seen a sample, added to `procs`: (SITL pid, UDP port)."""
+    zenoh = ["--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"] if zenoh or topic else ["--no-zenoh"]
+    sitl = start(["-m", "sitl", "--listen", "udp:127.0.0.1:0", *zenoh, *options], cpu)
+    procs.append(sitl)
+    port = int(sitl.stdout.readline().split("udp:")[1].split()[0].rsplit(":", 1)[1])
+    if topic:
+        watcher = start(["-m", "sitl.watch", "--zenoh-connect", zenoh[1], "--json", "--topic", topic], watch_cpu)
+        procs.append(watcher)
+        _await_subscriber(port, watcher)
+    return sitl.pid, port
+
+
+def _await_subscriber(sitl_port: int, watcher: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    """Resets the SITL (back to t_0, where a Driver starts) until the subscriber printed a sample;
+    then drains the subscriber's output for good."""
+    seen = threading.Event()
+
+    def drain() -> None:
+        for _ in watcher.stdout:
+            seen.set()
+    threading.Thread(target=drain, daemon=True).start()
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    reset = mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
+    deadline = time.monotonic() + timeout_s
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        while not seen.wait(0.2):
+            if time.monotonic() > deadline:
+                raise RuntimeError("the subscriber never saw the SITL")
+            sock.sendto(reset.pack(mav), ("127.0.0.1", sitl_port))
+
+
+def start_bare(kind: str, cpu: int, procs: list, tmp: str) -> tuple[int, int]:
+    """The bare server of `kind` ('bare' or 'pair') added to `procs`: (pid, UDP port)."""
     port_file = os.path.join(tmp, f"{kind}.port")
-    if os.path.exists(port_file):
-        os.remove(port_file)
-    cmd = [sys.executable, os.path.abspath(__file__), "--serve", kind, "--port-file", port_file]
-    proc = subprocess.Popen(cmd, cwd=ROOT, preexec_fn=lambda: pin(cpu))
+    proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--serve", kind, "--port-file", port_file],
+                            cwd=ROOT, preexec_fn=lambda: pin(cpu))
+    procs.append(proc)
     for _ in range(200):
         if os.path.exists(port_file) and open(port_file).read():
-            return proc, int(open(port_file).read())
+            return proc.pid, int(open(port_file).read())
         time.sleep(0.05)
-    proc.kill()
     raise RuntimeError(f"{kind} server did not start")
 
 
@@ -134,6 +175,39 @@ class Driver:
         self.sock.close()
 
 
+def interleaved(servers: dict[str, tuple[int, int]], seconds: float, rounds: int) -> dict[str, tuple]:
+    """Steps every server {kind: (pid, port)} in turn, `rounds` times a slice of `seconds`, after a
+    warm-up. Returns {kind: (exchanges/s over all slices, server CPU us per exchange, [rate of
+    each round])}."""
+    drivers = {kind: Driver(port) for kind, (_, port) in servers.items()}
+    totals = {kind: [0, 0.0, 0.0, []] for kind in servers}
+    try:
+        for driver in drivers.values():
+            for _ in range(200):
+                driver.exchange()
+        for _ in range(rounds):
+            for kind, driver in drivers.items():
+                cpu0 = cpu_s(servers[kind][0])
+                n, el = driver.run(seconds)
+                t = totals[kind]
+                t[0] += n
+                t[1] += el
+                t[2] += cpu_s(servers[kind][0]) - cpu0
+                t[3].append(n / el)
+    finally:
+        for driver in drivers.values():
+            driver.close()
+    return {kind: (n / el, c / n * 1e6, r) for kind, (n, el, c, r) in totals.items()}
+
+
+def stop_all(procs: list) -> None:
+    for proc in procs:
+        proc.kill()
+        proc.wait()
+        if proc.stdout:
+            proc.stdout.close()
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=0.5, help="length of one slice of one kind")
@@ -147,37 +221,21 @@ def main() -> int:
     import tempfile
     server_cpu, driver_cpu = 0, 1
     pin(driver_cpu)
-    kinds = ("ours", "bare", "pair", "ours-nospin")
-    totals = {k: [0, 0.0, 0.0] for k in kinds}
-    rates: dict[str, list[float]] = {k: [] for k in kinds}
-    procs = []
+    procs: list = []
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            drivers, pids = {}, {}
-            for kind in kinds:
-                proc, port = _start(kind, server_cpu, tmp)
-                procs.append(proc)
-                pids[kind] = proc.pid
-                drivers[kind] = Driver(port)
-                for _ in range(200):   # warm-up
-                    drivers[kind].exchange()
-            for _ in range(args.rounds):
-                for kind in kinds:
-                    cpu0 = cpu_s(pids[kind])
-                    n, el = drivers[kind].run(args.seconds)
-                    totals[kind][0] += n
-                    totals[kind][1] += el
-                    totals[kind][2] += cpu_s(pids[kind]) - cpu0
-                    rates[kind].append(n / el)
+            servers = {"ours": start_sitl([], server_cpu, procs),
+                       "bare": start_bare("bare", server_cpu, procs, tmp),
+                       "pair": start_bare("pair", server_cpu, procs, tmp),
+                       "ours-nospin": start_sitl(["--spin-us", "0"], server_cpu, procs),
+                       "ours-zenoh": start_sitl([], server_cpu, procs, topic="state", watch_cpu=driver_cpu)}
+            res = interleaved(servers, args.seconds, args.rounds)
         finally:
-            for proc in procs:
-                proc.terminate()
-                proc.wait(10)
-                if proc.stdout:
-                    proc.stdout.close()
-    rate = {k: n / el for k, (n, el, _) in totals.items()}
-    cpu_us = {k: c / n * 1e6 for k, (n, _, c) in totals.items()}
-    ratios = [o / b for o, b in zip(rates["ours"], rates["bare"])]
+            stop_all(procs)
+    rate = {k: r[0] for k, r in res.items()}
+    cpu_us = {k: r[1] for k, r in res.items()}
+    ratios = [o / b for o, b in zip(res["ours"][2], res["bare"][2])]
+    zenoh_ratios = [z / o for z, o in zip(res["ours-zenoh"][2], res["ours"][2])]
     print(f"pinning: every server on CPU {server_cpu}, the driver on CPU {driver_cpu} of {os.cpu_count()} "
           f"(os.sched_setaffinity); {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn")
     print(f"our SITL (physics, full bundle):        {rate['ours']:8,.0f} exchanges/s  "
@@ -187,10 +245,14 @@ def main() -> int:
     print(f"bare pymavlink server (same bundle):    {rate['bare']:8,.0f} exchanges/s")
     print(f"bare pair (controls <-> HIL_STATE_Q):   {rate['pair']:8,.0f} exchanges/s  "
           f"({rate['pair'] * DT_US * 1e-6:5.1f}x real time)")
+    print(f"our SITL, Zenoh publishing every frame to a state subscriber: {rate['ours-zenoh']:8,.0f} exchanges/s")
     print(f"server CPU per exchange (user + system): ours {cpu_us['ours']:.0f} us, ours --spin-us 0 "
-          f"{cpu_us['ours-nospin']:.0f} us, bare {cpu_us['bare']:.0f} us, pair {cpu_us['pair']:.0f} us")
+          f"{cpu_us['ours-nospin']:.0f} us, ours with Zenoh {cpu_us['ours-zenoh']:.0f} us, "
+          f"bare {cpu_us['bare']:.0f} us, pair {cpu_us['pair']:.0f} us")
     print(f"ratio ours / bare: {statistics.median(ratios):.2f} (median of the {len(ratios)} rounds, range "
           f"{min(ratios):.2f}-{max(ratios):.2f}; over all slices {rate['ours'] / rate['bare']:.2f}); target >= 0.8")
+    print(f"ratio Zenoh on / off: {statistics.median(zenoh_ratios):.2f} (median of the rounds; over all slices "
+          f"{rate['ours-zenoh'] / rate['ours']:.2f}); target >= 0.9")
     return 0
 
 

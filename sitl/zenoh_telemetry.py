@@ -8,20 +8,20 @@
 
 Samples are JSON (Zenoh encoding application/json, schema in sitl.zenoh_samples). Publishing never
 waits on the network: congestion control DROP, so a missing or slow subscriber changes nothing in
-the lock-step loop. Nor does JSON slow the loop more than it must (CPython formats about a float a
-microsecond, some 50 a frame): the loop only takes a snapshot of the frame (a few microseconds); a
-worker thread builds, encodes and puts the samples in order, in bursts, mostly while the loop
-waits for its driver; and a frame topic nobody subscribes to is not built at all (Zenoh's
-matching status). README.md gives the measured cost.
+the lock-step loop. Nor does JSON slow the loop more than it must: the loop only takes a snapshot
+of the frame (a few microseconds); a worker thread builds, encodes (orjson: the standard json
+module takes 40 us for a state sample, orjson 1 us) and puts the samples in order, in bursts,
+mostly while the loop waits for its driver; and a frame topic nobody subscribes to is not built
+at all (Zenoh's matching status). README.md gives the measured cost.
 """
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
 import time
 
+import orjson
 import zenoh
 
 from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
@@ -89,7 +89,7 @@ class ZenohTelemetry:
         self._t_us = 0
         self._latest_frame = None
         """The snapshot of the last frame published (or skipped for want of subscribers)."""
-        self._latest_params: str | None = None
+        self._latest_params: bytes | None = None
         self._publishers = {
             topic: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
                                              congestion_control=zenoh.CongestionControl.DROP)
@@ -182,5 +182,6 @@ class ZenohTelemetry:
             query.reply(self.keys["params"], payload, encoding=zenoh.Encoding.APPLICATION_JSON)
 
 
-def _encode(sample: dict) -> str:
-    return json.dumps(sample, separators=(",", ":"))
+def _encode(sample: dict) -> bytes:
+    """Compact JSON, UTF-8, floats as their shortest round-trip decimal (full double precision)."""
+    return orjson.dumps(sample)

@@ -17,6 +17,21 @@ import numpy as np
 _S = math.sqrt(0.5)
 
 
+class _FloatMath:
+    """The few numpy functions used here, for plain floats (numpy's cost ~1 us a call on a float)."""
+
+    sin, cos, sqrt, arctan2, arcsin = math.sin, math.cos, math.sqrt, math.atan2, math.asin
+
+    @staticmethod
+    def clip(x, lo, hi):
+        return min(max(x, lo), hi)
+
+
+def _lib(x):
+    """math for a float, numpy for an array."""
+    return _FloatMath if isinstance(x, (float, int)) else np
+
+
 # --- quaternion helpers ------------------------------------------------------------------------
 
 def quat_mul(a, b):
@@ -34,10 +49,10 @@ def quat_conj(q):
     return (w, -x, -y, -z)
 
 
-def quat_normalise(q, sqrt=np.sqrt):
-    """q / |q|; pass math.sqrt for floats (faster than numpy's on scalars)."""
+def quat_normalise(q):
+    """q / |q|."""
     w, x, y, z = q
-    n = sqrt(w * w + x * x + y * y + z * z)
+    n = _lib(w).sqrt(w * w + x * x + y * y + z * z)
     return (w / n, x / n, y / n, z / n)
 
 
@@ -61,9 +76,10 @@ def quat_rotate_inverse(q, v):
 
 def euler_to_quat(roll, pitch, yaw):
     """Z-Y-X Euler angles (rad) to the quaternion Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
-    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
-    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    m = _lib(roll)
+    cr, sr = m.cos(0.5 * roll), m.sin(0.5 * roll)
+    cp, sp = m.cos(0.5 * pitch), m.sin(0.5 * pitch)
+    cy, sy = m.cos(0.5 * yaw), m.sin(0.5 * yaw)
     return (cr * cp * cy + sr * sp * sy,
             sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy,
@@ -73,9 +89,10 @@ def euler_to_quat(roll, pitch, yaw):
 def quat_to_euler(q):
     """Quaternion to Z-Y-X Euler angles (roll, pitch, yaw), rad; pitch in [-pi/2, pi/2]."""
     w, x, y, z = q
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    m = _lib(w)
+    roll = m.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = m.arcsin(m.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = m.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
 
 

@@ -129,7 +129,7 @@ class Simulation:
         v0, v1 = self._before[3:6], self.state[3:6]
         f_world = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + g)
         q_before = self.state_quat(self._before)
-        q_mid = frames.quat_normalise(tuple(a + b for a, b in zip(q_before, q_after)), self._be.sqrt)
+        q_mid = frames.quat_normalise(tuple(a + b for a, b in zip(q_before, q_after)))
         return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
 
     def rotor_inputs(self):
