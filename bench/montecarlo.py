@@ -1,6 +1,6 @@
 """Bench: the Monte Carlo of the 14 s line with wind, 1,000 seeds, on the vectorised core.
 
-Target (issue 5): at most 2 s on the project's machine. Printed, not asserted: the machine is shared.
+Target: at most 2 s on the project's machine. Printed, not asserted: the machine is shared.
 Run: .venv/bin/python bench/montecarlo.py [N_SEEDS]
 """
 import sys

@@ -37,7 +37,7 @@ from vehicle import Airframe, frames
 from .wire import controls_from_volts
 
 MAV_CMD_USER_1 = 31010
-"""Reset to the INIT_* state at t = 0 (issue 3)."""
+"""Reset to the INIT_* state at t = 0."""
 DEFAULT_ADDRESS = "udp:127.0.0.1:14560"
 
 

@@ -11,11 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vehicle import Params, Simulation
+from vehicle import Params, Simulation, param_names
 from vehicle.wind import WindField
 
 from .client import SitlError
-from .wire import SCENARIO_SET, sitl_params, volts_from_controls
+from .wire import SCENARIO_SET, volts_from_controls
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,7 @@ def fly_mavlink(plan: Plan, client, progress=None) -> History:
     Sets INIT_* (the plan's initial state), WIND_ENABLE and WIND_SEED, checks that every other
     model and wind parameter the SITL holds equals the plan's (the commands invert that model;
     a different one raises client.SitlError), resets, then steps once per frame."""
-    wanted = sitl_params(plan.params)
+    wanted = param_names.values(plan.params)
     for name, value in wanted.items():
         if name.startswith("INIT_") or name in SCENARIO_SET:
             client.set_param(name, value)

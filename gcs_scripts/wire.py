@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vehicle import Airframe
+from vehicle import Airframe, param_names
 
 
 def controls_from_volts(volts_v, airframe: Airframe) -> np.ndarray:
@@ -34,28 +34,7 @@ def wire_volts(volts_v, airframe: Airframe) -> np.ndarray:
 
 def wire_float(values) -> tuple[float, ...]:
     """Each value as a PARAM_SET delivers it: the shortest decimal of its float32, read as float64."""
-    return tuple(float(str(v)) for v in np.asarray(values, dtype=float).astype(np.float32))
-
-
-def sitl_params(params) -> dict[str, float]:
-    """The SITL's MAVLink parameters (issue 3's names) for a vehicle.Params, in SI units and rad."""
-    a, w, i, ini = params.airframe, params.wind, params.integration, params.initial
-    values = {
-        "SIM_MASS": a.mass_kg, "SIM_IXX": a.ixx_kgm2, "SIM_IYY": a.iyy_kgm2, "SIM_IZZ": a.izz_kgm2,
-        "SIM_ARM_L": a.arm_length_m, "SIM_KT": a.thrust_coeff_b, "SIM_KD": a.drag_coeff_d,
-        "SIM_JR": a.rotor_inertia_kgm2, "SIM_MOT_AM2": a.motor_am2_per_rad, "SIM_MOT_BM": a.motor_bm_radps2_per_v,
-        "SIM_VMIN": a.vmin_v, "SIM_VMAX": a.vmax_v, "SIM_WMAX": a.wmax_radps, "SIM_GRAVITY": a.gravity_mps2,
-        "SIM_DT": i.dt_s, "SIM_H": i.h_s, "SIM_FRAME": float(a.frame == "x"),
-        "SIM_ATT_EULER": float(i.attitude == "euler"), "SIM_GROUND": float(params.ground.enabled),
-        "WIND_ENABLE": float(w.enabled), "WIND_SEED": float(w.seed), "WIND_SIGMA": w.sigma_n, "WIND_TAU": w.tau_s,
-        "WIND_GUST_T0": w.gust_t0_s, "WIND_GUST_T1": w.gust_t1_s,
-        "WIND_GUST_X": w.gust_x_n, "WIND_GUST_Y": w.gust_y_n, "WIND_GUST_Z": w.gust_z_n,
-    }
-    names = ("INIT_X", "INIT_Y", "INIT_Z", "INIT_VX", "INIT_VY", "INIT_VZ", "INIT_ROLL", "INIT_PITCH", "INIT_YAW",
-             "INIT_P", "INIT_Q", "INIT_R", "INIT_W1", "INIT_W2", "INIT_W3", "INIT_W4")
-    initial = (*ini.pos_enu_m, *ini.vel_enu_mps, *ini.euler_rad, *ini.rates_radps_flu, *ini.rotor_radps)
-    values.update(zip(names, initial))
-    return values
+    return tuple(param_names.from_float32(float(v)) for v in np.asarray(values, dtype=float))
 
 
 SCENARIO_SET = ("WIND_ENABLE", "WIND_SEED", "SIM_GROUND")

@@ -24,9 +24,9 @@ from collections import Counter
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from vehicle import ParamError, Params, Simulation
+from vehicle import ParamError, Params, Simulation, param_names
 
-from . import bundle, param_table
+from . import bundle
 from .gcs_stream import GcsStream
 from .geo import Home
 
@@ -50,7 +50,7 @@ class VehicleCore:
         self.reset_listeners: list = []
         self.drops: Counter[str] = Counter()
         self._state = None
-        telemetry.params(param_table.values(self.requested))
+        telemetry.params(param_names.values(self.requested))
         telemetry.frame(self.sim)
 
     # --- time and stepping -----------------------------------------------------------------------
@@ -153,7 +153,7 @@ class VehicleCore:
         [] for messages that need no answer."""
         mid = msg.id
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            return [self._param_value(s.name) for s in param_table.TABLE]
+            return [self._param_value(s.name) for s in param_names.TABLE]
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             return self._param_read(msg)
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_SET:
@@ -169,35 +169,35 @@ class VehicleCore:
         return []
 
     def _param_value(self, name: str):
-        spec = param_table.BY_NAME[name]
+        spec = param_names.BY_NAME[name]
         return mavlink2.MAVLink_param_value_message(
-            name.encode("ascii"), param_table.value_of(self.requested, spec), mavlink2.MAV_PARAM_TYPE_REAL32,
-            len(param_table.TABLE), param_table.INDEX[name])
+            name.encode("ascii"), param_names.value_of(self.requested, spec), mavlink2.MAV_PARAM_TYPE_REAL32,
+            len(param_names.TABLE), param_names.INDEX[name])
 
     def _param_read(self, msg) -> list:
         if msg.param_index >= 0:
-            if msg.param_index < len(param_table.TABLE):
-                return [self._param_value(param_table.TABLE[msg.param_index].name)]
+            if msg.param_index < len(param_names.TABLE):
+                return [self._param_value(param_names.TABLE[msg.param_index].name)]
             return [self.statustext(f"PARAM_REQUEST_READ: no index {msg.param_index}", kind="rejected")]
-        if msg.param_id in param_table.BY_NAME:
+        if msg.param_id in param_names.BY_NAME:
             return [self._param_value(msg.param_id)]
         return [self.statustext(f"PARAM_REQUEST_READ: unknown {msg.param_id}", kind="rejected")]
 
     def _param_set(self, msg) -> list:
         name = msg.param_id
-        if name not in param_table.BY_NAME:
+        if name not in param_names.BY_NAME:
             return [self.statustext(f"PARAM_SET: unknown {name}", kind="rejected")]
-        value = param_table.from_float32(msg.param_value)
+        value = param_names.from_float32(msg.param_value)
         try:
-            requested = param_table.with_value(self.requested, name, value)
-            active = param_table.split_active(requested, self.sim.params)
+            requested = param_names.with_value(self.requested, name, value)
+            active = param_names.split_active(requested, self.sim.params)
         except ParamError as e:
             self.drops["param_refused"] += 1
             return [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]
         self.requested = requested
         if active != self.sim.params:
             self.sim.set_params(active)
-        self.telemetry.params(param_table.values(self.requested))
+        self.telemetry.params(param_names.values(self.requested))
         return [self._param_value(name)]
 
     def _ack(self, command: int, result: int):

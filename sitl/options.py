@@ -10,9 +10,8 @@ import ipaddress
 import math
 from dataclasses import dataclass
 
-from vehicle import ParamError, Params, load_params
+from vehicle import ParamError, Params, load_params, param_names
 
-from . import param_table
 from .geo import Home
 from .tlog import Tlog
 
@@ -133,8 +132,8 @@ def _params(args) -> Params:
     try:
         params = load_params(args.params) if args.params else Params()
         for text in args.param:
-            name, value = param_table.parse_assignment(text)
-            params = param_table.with_value(params, name, value)
+            name, value = param_names.parse_assignment(text)
+            params = param_names.with_value(params, name, value)
     except ParamError as e:
         raise OptionError(str(e)) from None
     return params

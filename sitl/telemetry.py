@@ -1,4 +1,4 @@
-"""The seam between the SITL's loop and its telemetry fan-out (Zenoh, issue 4).
+"""The seam between the SITL's loop and its telemetry fan-out (Zenoh).
 
 The loop calls a `Telemetry` after every frame and reset, on every event and on parameter changes;
 `from_args` builds the one the command line asks for. Publishing must never block the loop.

@@ -6,8 +6,8 @@ import pytest
 
 from gcs_scripts import montecarlo
 from gcs_scripts.metrics import attitude_maxima_deg, batch_metrics, position_error_m, tracking_metrics
-from gcs_scripts.wire import controls_from_volts, sitl_params, volts_from_controls, wire_float, wire_volts
-from vehicle import Airframe, Params
+from gcs_scripts.wire import controls_from_volts, volts_from_controls, wire_float, wire_volts
+from vehicle import Airframe
 
 
 def test_tracking_metrics_of_a_hand_computed_case():
@@ -57,14 +57,3 @@ def test_volts_survive_the_float32_controls_to_half_an_ulp():
 
 def test_wire_float_is_the_shortest_decimal_of_the_float32():
     assert wire_float([0.468, 620.6108412]) == (0.468, 620.61084)
-
-
-def test_sitl_params_are_exactly_issue_3s_names():
-    names = set(sitl_params(Params()))
-    expected = ({"SIM_MASS", "SIM_IXX", "SIM_IYY", "SIM_IZZ", "SIM_ARM_L", "SIM_KT", "SIM_KD", "SIM_JR",
-                 "SIM_MOT_AM2", "SIM_MOT_BM", "SIM_VMIN", "SIM_VMAX", "SIM_WMAX", "SIM_GRAVITY", "SIM_DT", "SIM_H",
-                 "SIM_FRAME", "SIM_ATT_EULER", "SIM_GROUND", "WIND_ENABLE", "WIND_SEED", "WIND_SIGMA", "WIND_TAU",
-                 "WIND_GUST_T0", "WIND_GUST_T1", "WIND_GUST_X", "WIND_GUST_Y", "WIND_GUST_Z"}
-                | {f"INIT_{n}" for n in ("X", "Y", "Z", "VX", "VY", "VZ", "ROLL", "PITCH", "YAW", "P", "Q", "R",
-                                         "W1", "W2", "W3", "W4")})
-    assert names == expected

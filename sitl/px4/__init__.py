@@ -12,10 +12,9 @@ import logging
 import socket
 import sys
 
-from sitl import param_table
 from sitl.core import VehicleCore
 from sitl.options import Options
-from vehicle import ParamError
+from vehicle import ParamError, param_names
 
 from .gcs import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
@@ -77,7 +76,7 @@ def run(core: VehicleCore, opts: Options) -> int:
         print(f"quadsitl: error: udp:{opts.host}:{udp_port}: cannot bind: {e}", file=sys.stderr)
         return 2
     server.listen(4)
-    core.telemetry.params(param_table.values(core.requested))
+    core.telemetry.params(param_names.values(core.requested))
     gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog)
     link = Px4Link(core, server, SensorParams(seed=args.sensor_seed), wait_s=args.px4_wait_ms / 1e3,
                    speed=opts.realtime or 1.0, gcs=gcs, tlog=opts.tlog)

@@ -1,9 +1,11 @@
-"""The MAVLink parameter table: the one place that maps MAVLink names to `vehicle.Params` fields.
+"""Flat names of the parameters (SIM_*, GND_*, WIND_*, INIT_*): the one place that maps them to
+`Params` fields, with units, ranges and when a change acts.
 
-Every value travels as MAV_PARAM_TYPE_REAL32. Booleans and enumerations are 0/1; WIND_SEED is an
-integer in [0, 2^24] (exact in float32). A float32 value from the wire is read as the shortest
-decimal that rounds to the same float32 (so 0.468f sets 0.468, not 0.46799999475...), then checked
-against the range below and against `vehicle.params.validate`.
+They are the SITL's MAVLink parameters and its `--param NAME=VALUE` names, and what its clients
+set and check. Values are floats: booleans and enumerations 0/1; WIND_SEED an integer in
+[0, 2^24] (exact in float32, as MAVLink carries every value). A float32 value is read as the
+shortest decimal that rounds to the same float32 (`from_float32`: 0.468f sets 0.468, not
+0.46799999475...), then checked against the range below and against `params.validate`.
 
 `apply` says when a change acts: 'step' (from the next frame) or 'reset' (at the next reset).
 """
@@ -15,8 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicle import ParamError, Params
-from vehicle.params import validate
+from .params import ParamError, Params, validate
 
 FRAME_CODES = ("plus", "x")
 ATTITUDE_CODES = ("quaternion", "euler")
@@ -173,7 +174,7 @@ def parse_assignment(text: str) -> tuple[str, float]:
     name, sep, raw = text.partition("=")
     name = name.strip().upper()
     if not sep or name not in BY_NAME:
-        raise ParamError(f"--param {text!r}: expected NAME=VALUE with NAME one of the MAVLink parameters")
+        raise ParamError(f"--param {text!r}: expected NAME=VALUE with NAME one of the parameter names")
     try:
         return name, float(raw)
     except ValueError:
