@@ -7,12 +7,15 @@ One driver (this process, pymavlink) steps, in alternating rounds:
   in one datagram, with constant contents: no physics, no bookkeeping;
 - pair: the same server answering with HIL_STATE_QUATERNION alone (the scale figure);
 - ours-nospin: our SITL with --spin-us 0;
-- ours-zenoh: our SITL with Zenoh on, publishing every frame to a subscriber of its state
-  (`python -m sitl.watch --json`, pinned with the driver).
+- ours-zenoh: our SITL with Zenoh on, publishing every frame to a subscriber of its state (this
+  script with --count: a process that receives and counts every sample, and at the end says how
+  many it received, to set against the frames stepped).
 An exchange is one HIL_ACTUATOR_CONTROLS out and its bundle back, parsed. All servers run at once,
 each pinned to CPU 0, the driver pinned to CPU 1 (os.sched_setaffinity), identically for every
-kind; the driver steps them in turn in short slices, so that a change of the machine's load falls
-on all kinds alike. Rates are total exchanges over total time per kind.
+kind; our SITL's Zenoh publisher process and the subscriber, which the lock-step loop never
+waits for, are left to the scheduler. The driver steps the servers in turn in short slices, so
+that a change of the machine's load falls on all kinds alike. Rates are total exchanges over
+total time per kind.
 
     python bench/lockstep.py [--seconds S] [--rounds R]
 """
@@ -27,11 +30,32 @@ import subprocess
 import sys
 import threading
 import time
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DT_US = 10_000
+
+
+class Server(NamedTuple):
+    pid: int
+    port: int
+    subscriber: subprocess.Popen | None = None
+    """A Zenoh subscriber of the server's samples (count_samples), if any."""
+
+
+class Result(NamedTuple):
+    rate: float
+    """Exchanges per second over all slices."""
+    cpu_us: float
+    """The server process's CPU time (user + system) per exchange."""
+    helper_cpu_us: float
+    """Its child processes' (our Zenoh publisher) CPU time per exchange."""
+    rounds: list
+    """The rate of each round."""
+    frames: int
+    """Exchanges in all, warm-up included: the frames stepped."""
 
 
 def pin(cpu: int) -> None:
@@ -75,61 +99,100 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def children_cpu_s(pid: int) -> float:
+    """cpu_s of the running child processes of `pid`."""
+    children = open(f"/proc/{pid}/task/{pid}/children").read().split()
+    return sum(cpu_s(int(child)) for child in children)
+
+
 def free_tcp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
 
 
-def start(argv: list[str], cpu: int) -> subprocess.Popen:
-    """`python ARGV` pinned to `cpu`, stdout piped."""
-    return subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: pin(cpu))
-
-
-def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False, topic: str | None = None,
-               watch_cpu: int = 1) -> tuple[int, int]:
-    """Our SITL with `options`, Zenoh off or on (on a free loopback port), and for a Zenoh `topic`
-    a `sitl.watch` subscriber to it that has seen a sample, added to `procs`: (SITL pid, UDP port)."""
+def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False,
+               topic: str | None = None) -> Server:
+    """Our SITL with `options`, Zenoh off or on (on a free loopback port), its process (the main
+    thread: the lock-step loop) pinned to `cpu` and its Zenoh publisher process left to the
+    scheduler; for a Zenoh `topic`, a counting subscriber to it that has seen a sample. All
+    processes go to `procs`."""
     zenoh = ["--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"] if zenoh or topic else ["--no-zenoh"]
-    sitl = start(["-m", "sitl", "--listen", "udp:127.0.0.1:0", *zenoh, *options], cpu)
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", *zenoh, *options],
+                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
     procs.append(sitl)
     port = int(sitl.stdout.readline().split("udp:")[1].split()[0].rsplit(":", 1)[1])
+    os.sched_setaffinity(sitl.pid, {cpu % (os.cpu_count() or 1)})
+    subscriber = None
     if topic:
-        watcher = start(["-m", "sitl.watch", "--zenoh-connect", zenoh[1], "--json", "--topic", topic], watch_cpu)
-        procs.append(watcher)
-        _await_subscriber(port, watcher)
-    return sitl.pid, port
+        key = f"quadsitl/*/{topic}"  # with topic '*', every sample of every topic is counted
+        subscriber = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--count", key,
+                                       "--zenoh-connect", zenoh[1]],
+                                      cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        procs.append(subscriber)
+        _await_subscriber(port, subscriber)
+    return Server(sitl.pid, port, subscriber)
 
 
-def _await_subscriber(sitl_port: int, watcher: subprocess.Popen, timeout_s: float = 30.0) -> None:
-    """Resets the SITL (back to t_0, where a Driver starts) until the subscriber printed a sample;
-    then drains the subscriber's output for good."""
-    seen = threading.Event()
+def count_samples(key: str, endpoint: str) -> None:
+    """The bench's subscriber: receives every sample of `key` and counts them, nothing more (what
+    a subscriber does with its samples is its own cost, not publishing's). It prints a line at the
+    first sample, starts counting afresh at each line of its input, and at the end of its input
+    prints the count."""
+    import argparse as ap
+    from sitl.zenoh_session import open_session, session_config
+    options = ap.Namespace(zenoh_mode=None, zenoh_connect=[endpoint], zenoh_listen=[], zenoh_config=None)
+    session = open_session(session_config(options, serves=False))
+    first = threading.Event()
+    count = 0
 
-    def drain() -> None:
-        for _ in watcher.stdout:
-            seen.set()
-    threading.Thread(target=drain, daemon=True).start()
+    def on_sample(sample) -> None:
+        nonlocal count
+        count += 1
+        first.set()
+    session.declare_subscriber(key, on_sample)
+    first.wait()
+    print("first", flush=True)
+    for _ in sys.stdin:
+        count = 0
+    time.sleep(0.5)  # the publisher's last burst
+    print(count, flush=True)
+    session.close()
+
+
+def subscriber_count(subscriber: subprocess.Popen) -> int:
+    """Ends the subscriber's input and returns the count it prints."""
+    out, _ = subscriber.communicate(timeout=30)
+    return int(out.split()[-1])
+
+
+def _await_subscriber(sitl_port: int, subscriber: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    """Resets the SITL (back to t_0, where a Driver starts) until the subscriber has a sample;
+    then, once that reset's samples are in, has it count afresh: from then on each sample it
+    counts is a frame a Driver stepped."""
     mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
     reset = mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
     deadline = time.monotonic() + timeout_s
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        while not seen.wait(0.2):
+        while not select.select([subscriber.stdout], [], [], 0.2)[0]:
             if time.monotonic() > deadline:
                 raise RuntimeError("the subscriber never saw the SITL")
             sock.sendto(reset.pack(mav), ("127.0.0.1", sitl_port))
+    assert subscriber.stdout.readline() == "first\n"
+    time.sleep(0.5)
+    subscriber.stdin.write("start\n")
+    subscriber.stdin.flush()
 
 
-def start_bare(kind: str, cpu: int, procs: list, tmp: str) -> tuple[int, int]:
-    """The bare server of `kind` ('bare' or 'pair') added to `procs`: (pid, UDP port)."""
+def start_bare(kind: str, cpu: int, procs: list, tmp: str) -> Server:
+    """The bare server of `kind` ('bare' or 'pair'), pinned to `cpu`, added to `procs`."""
     port_file = os.path.join(tmp, f"{kind}.port")
     proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--serve", kind, "--port-file", port_file],
                             cwd=ROOT, preexec_fn=lambda: pin(cpu))
     procs.append(proc)
     for _ in range(200):
         if os.path.exists(port_file) and open(port_file).read():
-            return proc.pid, int(open(port_file).read())
+            return Server(proc.pid, int(open(port_file).read()))
         time.sleep(0.05)
     raise RuntimeError(f"{kind} server did not start")
 
@@ -175,29 +238,37 @@ class Driver:
         self.sock.close()
 
 
-def interleaved(servers: dict[str, tuple[int, int]], seconds: float, rounds: int) -> dict[str, tuple]:
-    """Steps every server {kind: (pid, port)} in turn, `rounds` times a slice of `seconds`, after a
-    warm-up. Returns {kind: (exchanges/s over all slices, server CPU us per exchange, [rate of
-    each round])}."""
-    drivers = {kind: Driver(port) for kind, (_, port) in servers.items()}
-    totals = {kind: [0, 0.0, 0.0, []] for kind in servers}
+def interleaved(servers: dict[str, Server], seconds: float, rounds: int) -> dict[str, Result]:
+    """Steps every server in turn, `rounds` times a slice of `seconds`, after a warm-up."""
+    drivers = {kind: Driver(server.port) for kind, server in servers.items()}
+    totals = {kind: [0, 0.0, 0.0, 0.0, []] for kind in servers}
+    warm_up = 200
     try:
         for driver in drivers.values():
-            for _ in range(200):
+            for _ in range(warm_up):
                 driver.exchange()
         for _ in range(rounds):
             for kind, driver in drivers.items():
-                cpu0 = cpu_s(servers[kind][0])
+                pid = servers[kind].pid
+                cpu0, helper0 = cpu_s(pid), children_cpu_s(pid)
                 n, el = driver.run(seconds)
                 t = totals[kind]
                 t[0] += n
                 t[1] += el
-                t[2] += cpu_s(servers[kind][0]) - cpu0
-                t[3].append(n / el)
+                t[2] += cpu_s(pid) - cpu0
+                t[3] += children_cpu_s(pid) - helper0
+                t[4].append(n / el)
     finally:
         for driver in drivers.values():
             driver.close()
-    return {kind: (n / el, c / n * 1e6, r) for kind, (n, el, c, r) in totals.items()}
+    return {kind: Result(n / el, c / n * 1e6, h / n * 1e6, r, n + warm_up) for kind, (n, el, c, h, r) in totals.items()}
+
+
+def received(servers: dict[str, Server], results: dict[str, Result]) -> str:
+    """'<kind> <samples received> for <frames stepped>' of each server with a subscriber, which
+    this ends."""
+    return ", ".join(f"{kind} {subscriber_count(server.subscriber):,} for {results[kind].frames:,}"
+                     for kind, server in servers.items() if server.subscriber)
 
 
 def stop_all(procs: list) -> None:
@@ -214,9 +285,14 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=20, help="rounds, each one slice of every kind in turn")
     ap.add_argument("--serve", choices=("bare", "pair"), help=argparse.SUPPRESS)
     ap.add_argument("--port-file", help=argparse.SUPPRESS)
+    ap.add_argument("--count", metavar="KEY", help=argparse.SUPPRESS)
+    ap.add_argument("--zenoh-connect", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.serve:
         bare_server(args.port_file, full=args.serve == "bare")
+        return 0
+    if args.count:
+        count_samples(args.count, args.zenoh_connect)
         return 0
     import tempfile
     server_cpu, driver_cpu = 0, 1
@@ -228,16 +304,18 @@ def main() -> int:
                        "bare": start_bare("bare", server_cpu, procs, tmp),
                        "pair": start_bare("pair", server_cpu, procs, tmp),
                        "ours-nospin": start_sitl(["--spin-us", "0"], server_cpu, procs),
-                       "ours-zenoh": start_sitl([], server_cpu, procs, topic="state", watch_cpu=driver_cpu)}
+                       "ours-zenoh": start_sitl([], server_cpu, procs, topic="state")}
             res = interleaved(servers, args.seconds, args.rounds)
+            delivered = received(servers, res)
         finally:
             stop_all(procs)
-    rate = {k: r[0] for k, r in res.items()}
-    cpu_us = {k: r[1] for k, r in res.items()}
-    ratios = [o / b for o, b in zip(res["ours"][2], res["bare"][2])]
-    zenoh_ratios = [z / o for z, o in zip(res["ours-zenoh"][2], res["ours"][2])]
-    print(f"pinning: every server on CPU {server_cpu}, the driver on CPU {driver_cpu} of {os.cpu_count()} "
-          f"(os.sched_setaffinity); {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn")
+    rate = {k: r.rate for k, r in res.items()}
+    cpu_us = {k: r.cpu_us for k, r in res.items()}
+    ratios = [o / b for o, b in zip(res["ours"].rounds, res["bare"].rounds)]
+    zenoh_ratios = [z / o for z, o in zip(res["ours-zenoh"].rounds, res["ours"].rounds)]
+    print(f"pinning: every server (our SITL's lock-step process) on CPU {server_cpu}, the driver on CPU "
+          f"{driver_cpu} of {os.cpu_count()} (os.sched_setaffinity); our Zenoh publisher and the subscriber "
+          f"unpinned; {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn")
     print(f"our SITL (physics, full bundle):        {rate['ours']:8,.0f} exchanges/s  "
           f"({rate['ours'] * DT_US * 1e-6:5.1f}x real time at dt = 0.01 s)")
     print(f"our SITL with --spin-us 0 (no polling): {rate['ours-nospin']:8,.0f} exchanges/s  "
@@ -245,16 +323,17 @@ def main() -> int:
     print(f"bare pymavlink server (same bundle):    {rate['bare']:8,.0f} exchanges/s")
     print(f"bare pair (controls <-> HIL_STATE_Q):   {rate['pair']:8,.0f} exchanges/s  "
           f"({rate['pair'] * DT_US * 1e-6:5.1f}x real time)")
-    print(f"our SITL, Zenoh publishing every frame to a state subscriber: {rate['ours-zenoh']:8,.0f} exchanges/s")
+    print(f"our SITL, Zenoh publishing every frame to a state subscriber: {rate['ours-zenoh']:8,.0f} exchanges/s "
+          f"(samples received for frames stepped: {delivered})")
     print(f"server CPU per exchange (user + system): ours {cpu_us['ours']:.0f} us, ours --spin-us 0 "
-          f"{cpu_us['ours-nospin']:.0f} us, ours with Zenoh {cpu_us['ours-zenoh']:.0f} us, "
+          f"{cpu_us['ours-nospin']:.0f} us, ours with Zenoh {cpu_us['ours-zenoh']:.0f} us "
+          f"+ {res['ours-zenoh'].helper_cpu_us:.0f} us in its publisher process, "
           f"bare {cpu_us['bare']:.0f} us, pair {cpu_us['pair']:.0f} us")
     print(f"ratio ours / bare: {statistics.median(ratios):.2f} (median of the {len(ratios)} rounds, range "
           f"{min(ratios):.2f}-{max(ratios):.2f}; over all slices {rate['ours'] / rate['bare']:.2f}); target >= 0.8")
     print(f"ratio Zenoh on / off: {statistics.median(zenoh_ratios):.2f} (median of the rounds; over all slices "
           f"{rate['ours-zenoh'] / rate['ours']:.2f}); target >= 0.9")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

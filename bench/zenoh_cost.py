@@ -1,13 +1,15 @@
 """What Zenoh telemetry costs the lock-step loop, in detail, with bench/lockstep.py's method.
 
-Four SITLs (`python -m sitl`) run at once, each pinned to CPU 0: with --no-zenoh; with Zenoh on
-and nobody listening; with a subscriber to the state (`python -m sitl.watch --json`); with a
-subscriber to every topic (`--topic '*'`). The subscribers and the driver (bench/lockstep.py's
-Driver, pymavlink) are pinned to CPU 1. The driver steps the SITLs in turn in short slices, so
-that a change of the machine's load falls on all alike. Printed per kind: exchanges per second
-and their ratio to Zenoh off (target >= 0.9), and the SITL process's CPU time per exchange (all
-its threads, Zenoh's included; with the SITL's default --spin-us it includes the polling after
-each datagram, --spin-us 0 leaves only the work).
+Four SITLs (`python -m sitl`) run at once, their lock-step processes pinned to CPU 0: with
+--no-zenoh; with Zenoh on and nobody listening; with a subscriber to the state; with a subscriber
+to every topic (bench/lockstep.py's counting subscriber). The driver
+(bench/lockstep.py's Driver, pymavlink) is pinned to CPU 1; the SITLs' Zenoh publisher processes
+and the subscribers are left to the scheduler. The driver steps the SITLs in turn in short
+slices, so that a change of the machine's load falls on all alike. Printed per kind: exchanges
+per second and their ratio to Zenoh off (target >= 0.9), the SITL process's CPU time per exchange
+(with the SITL's default --spin-us it includes the polling after each datagram, --spin-us 0
+leaves only the work) and its publisher process's; and the samples each subscriber received
+against the frames stepped.
 
     python bench/zenoh_cost.py [--seconds S] [--rounds R] [--spin-us US]
 """
@@ -38,20 +40,22 @@ def main() -> int:
     lockstep.pin(DRIVER_CPU)
     procs: list = []
     try:
-        servers = {kind: lockstep.start_sitl(spin, SITL_CPU, procs, zenoh, topic, DRIVER_CPU)
+        servers = {kind: lockstep.start_sitl(spin, SITL_CPU, procs, zenoh, topic)
                    for kind, (zenoh, topic) in KINDS.items()}
         res = lockstep.interleaved(servers, args.seconds, args.rounds)
+        delivered = lockstep.received(servers, res)
     finally:
         lockstep.stop_all(procs)
-    print(f"Zenoh telemetry cost: SITLs on CPU {SITL_CPU}, driver and subscribers on CPU {DRIVER_CPU} of "
-          f"{os.cpu_count()}; {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn; "
-          f"{' '.join(spin) or 'default --spin-us'}")
-    off, cpu_off = res["zenoh off"][:2]
-    for kind, (rate, cpu_us, _) in res.items():
-        print(f"  {kind:<32} {rate:7,.0f} exchanges/s  ratio to off {rate / off:5.2f}   "
-              f"SITL CPU {cpu_us:4.0f} us/exchange ({cpu_us - cpu_off:+4.0f}, {cpu_us / cpu_off - 1:+4.0%})")
+    print(f"Zenoh telemetry cost: SITLs' lock-step processes on CPU {SITL_CPU}, the driver on CPU {DRIVER_CPU} "
+          f"of {os.cpu_count()}, publishers and subscribers unpinned; {args.rounds} rounds of one "
+          f"{args.seconds:g} s slice per kind, in turn; {' '.join(spin) or 'default --spin-us'}")
+    off = res["zenoh off"]
+    for kind, r in res.items():
+        print(f"  {kind:<32} {r.rate:7,.0f} exchanges/s  ratio to off {r.rate / off.rate:5.2f}   "
+              f"SITL CPU {r.cpu_us:4.0f} us/exchange ({r.cpu_us - off.cpu_us:+4.0f}), "
+              f"its publisher {r.helper_cpu_us:3.0f} us")
+    print(f"samples received for frames stepped: {delivered} (state, motors and wind for '*')")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 from typing import Protocol
 
-from .zenoh_session import add_session_arguments, describe, open_session, session_config
-from .zenoh_telemetry import DEFAULT_PREFIX, ZenohTelemetry, key_prefix
+from .zenoh_session import add_session_arguments, session_config
+from .zenoh_publisher import DEFAULT_PREFIX, PRIORITIES
+from .zenoh_telemetry import ZenohTelemetry
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +57,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--vehicle-id", metavar="ID", help="the ID of the keys (default: the MAVLink system id)")
     group.add_argument("--zenoh-every", type=int, default=1, metavar="K",
                        help="publish state, motors and wind every K-th frame (default 1: every frame)")
+    group.add_argument("--zenoh-priority", choices=PRIORITIES, default="idle",
+                       help="CPU priority of the publisher process: idle (default: only CPU time the "
+                            "simulation leaves over; samples are dropped on a saturated machine) or normal")
 
 
 def from_args(args: argparse.Namespace, vehicle_id: int) -> Telemetry:
@@ -63,8 +68,17 @@ def from_args(args: argparse.Namespace, vehicle_id: int) -> Telemetry:
     if args.no_zenoh:
         return NullTelemetry()
     vid = args.vehicle_id if args.vehicle_id is not None else str(vehicle_id)
-    base = key_prefix(args.zenoh_prefix, vid, args.zenoh_every)  # checked before anything opens
-    config = session_config(args, serves=True)
-    session = open_session(config)
-    log.info("Zenoh telemetry on %s/*: %s", base, describe(config))
-    return ZenohTelemetry(session, args.zenoh_prefix, vid, args.zenoh_every)
+    session_config(args, serves=True)  # the options' mistakes found here, before a process starts
+    telemetry = ZenohTelemetry(session_argv(args), args.zenoh_prefix, vid, args.zenoh_every, args.zenoh_priority)
+    log.info("Zenoh telemetry on %s/%s/*: %s", args.zenoh_prefix, vid, telemetry.description)
+    return telemetry
+
+
+def session_argv(args: argparse.Namespace) -> list[str]:
+    """The options of add_session_arguments, back as command-line arguments (for the publisher)."""
+    argv = ["--zenoh-mode", args.zenoh_mode] if args.zenoh_mode else []
+    argv += [f"--zenoh-listen={e}" for e in args.zenoh_listen]
+    argv += [f"--zenoh-connect={e}" for e in args.zenoh_connect]
+    if args.zenoh_config:
+        argv.append(f"--zenoh-config={os.path.abspath(args.zenoh_config)}")
+    return argv

@@ -20,7 +20,7 @@ import time
 import zenoh
 
 from .zenoh_session import add_session_arguments, open_session, session_config
-from .zenoh_telemetry import DEFAULT_PREFIX, TOPICS
+from .zenoh_publisher import DEFAULT_PREFIX, TOPICS
 
 QUERY_TIMEOUT_S = 5.0
 QUERYABLE_TOPICS = ("state", "params", "*")

@@ -1,42 +1,29 @@
-"""Telemetry fan-out over Zenoh: one vehicle's samples under <prefix>/<id>/ (README.md).
+"""Telemetry fan-out over Zenoh, seen from the SITL's loop: it feeds the publisher process.
 
-  <prefix>/<id>/state   every `every`-th frame (k % every == 0); queryable: the latest state
-  <prefix>/<id>/motors  with each state sample
-  <prefix>/<id>/wind    with each state sample
-  <prefix>/<id>/events  on each event (reset, rejected command, STATUSTEXT, ...)
-  <prefix>/<id>/params  at start and on every change; queryable: all parameters
-
-Samples are JSON (Zenoh encoding application/json, schema in sitl.zenoh_samples). Publishing never
-waits on the network: congestion control DROP, so a missing or slow subscriber changes nothing in
-the lock-step loop. Nor does JSON slow the loop more than it must: the loop only takes a snapshot
-of the frame (a few microseconds); a worker thread builds, encodes (orjson: the standard json
-module takes 40 us for a state sample, orjson 1 us) and puts the samples in order, in bursts,
-mostly while the loop waits for its driver; and a frame topic nobody subscribes to is not built
-at all (Zenoh's matching status). README.md gives the measured cost.
+ZenohTelemetry starts `python -m sitl.zenoh_publisher` (which owns the Zenoh session, builds and
+puts the samples; keys and record protocol there) and writes it records through a pipe: per
+frame a pickle of vehicle.Simulation.frame(), about 2.5 us, with no lock shared with publishing.
+The pipe never blocks the loop: it is non-blocking and enlarged to PIPE_BYTES where the system
+allows; a frame that finds it full is dropped and counted (`dropped`), and the other records
+(events, parameters) wait in a backlog for the next chance, in order.
 """
 from __future__ import annotations
 
+import fcntl
 import logging
-import queue
-import threading
-import time
+import os
+import pickle
+import select
+import subprocess
+import sys
 
-import orjson
-import zenoh
+from .zenoh_publisher import DEFAULT_PREFIX, LENGTH, TOPICS
 
-from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
-
-DEFAULT_PREFIX = "quadsitl"
-TOPICS = ("state", "motors", "wind", "events", "params")
-FRAME_TOPICS = ("state", "motors", "wind")
-_BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
-BURST_WINDOW_S = 0.005
-"""How long the worker lets samples gather before it publishes them: Zenoh then sends a burst in
-a few writes, which costs a quarter of the CPU of one write a sample (the latency it adds is this)."""
-MAX_BACKLOG = 4096
-"""Items queued for the worker beyond which frames are dropped (counted in `dropped`)."""
+PIPE_BYTES = 1 << 20
+"""The pipe's capacity asked for (Linux): about 2,500 frames, half a second of a fast lock-step run."""
+START_TIMEOUT_S = 30.0
+CLOSE_TIMEOUT_S = 10.0
 _RESERVED = set("*$?#")
-_STOP = None
 log = logging.getLogger(__name__)
 
 
@@ -58,130 +45,144 @@ def _check_key_part(what: str, value: str, chunks_allowed: bool) -> None:
         raise ValueError(f"{what} {value!r}: must be non-empty key chunks without '*', '$', '?' or '#'")
 
 
-def snapshot(sim):
-    """A view of `sim` frozen at t_k, to build its samples from later, on the worker thread: shallow
-    copies of the Simulation and of its WindField (their attribute dicts copied, 4x faster than
-    copy.copy). Valid because both replace their state tuples at each step and never mutate them
-    (tests/test_zenoh_telemetry.py checks it)."""
-    frozen = _shallow_copy(sim)
-    frozen.wind = _shallow_copy(sim.wind)
-    return frozen
-
-
-def _shallow_copy(obj):
-    clone = object.__new__(type(obj))
-    clone.__dict__.update(obj.__dict__)
-    return clone
-
-
 class ZenohTelemetry:
-    """A sitl.telemetry.Telemetry publishing on an open Zenoh session, which it owns and closes."""
+    """A sitl.telemetry.Telemetry that runs a Zenoh publisher process and feeds it."""
 
-    def __init__(self, session: zenoh.Session, prefix: str = DEFAULT_PREFIX, vehicle_id: str = "1",
-                 every: int = 1):
+    def __init__(self, session_argv: list[str], prefix: str = DEFAULT_PREFIX, vehicle_id: str = "1",
+                 every: int = 1, priority: str = "idle"):
+        """session_argv: the publisher's options for joining Zenoh (--zenoh-listen ..., as
+        sitl.zenoh_session reads them); priority: its CPU priority (sitl.zenoh_publisher.PRIORITIES).
+        Returns once the session is open; raises ValueError with a one-line message if it cannot
+        be (bad endpoint or config file, port in use, ...)."""
         base = key_prefix(prefix, vehicle_id, every)
         self.keys = {topic: f"{base}/{topic}" for topic in TOPICS}
+        self.description = ""
+        """How the publisher joined Zenoh (mode, endpoints, scouting), for the log."""
         self.dropped = 0
-        """Frames not published because the worker was MAX_BACKLOG items behind."""
-        self._session = session
-        self._id = vehicle_id
+        """Frames not published because the publisher was a full pipe behind."""
         self._every = every
-        self._t_us = 0
-        self._latest_frame = None
-        """The snapshot of the last frame published (or skipped for want of subscribers)."""
-        self._latest_params: bytes | None = None
-        self._publishers = {
-            topic: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
-                                             congestion_control=zenoh.CongestionControl.DROP)
-            for topic, key in self.keys.items()}
-        self._subscribed = dict.fromkeys(FRAME_TOPICS, False)
-        """Whether anyone subscribes to each frame topic, kept up to date by Zenoh."""
-        self._listeners = [self._track_matching(topic) for topic in FRAME_TOPICS]
-        self._queryables = [session.declare_queryable(self.keys["state"], self._reply_state),
-                            session.declare_queryable(self.keys["params"], self._reply_params)]
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._worker = threading.Thread(target=self._publish_queued, name="zenoh-telemetry", daemon=True)
-        self._worker.start()
+        self._sim = None
+        """The simulation of the last frame: its time stamps events."""
+        self._model = None
+        """The parameters the publisher was last sent."""
+        self._backlog = bytearray()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl.zenoh_publisher", *session_argv,
+             "--zenoh-prefix", prefix, "--vehicle-id", vehicle_id, "--priority", priority],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
+        try:
+            self._await_ready()
+        except BaseException:
+            self._proc.kill()
+            self._proc.wait()
+            raise
+        self._fd = self._proc.stdin.fileno()
+        os.set_blocking(self._fd, False)
+        if hasattr(fcntl, "F_SETPIPE_SZ"):
+            try:
+                fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+            except OSError:
+                pass  # above the system's limit: the default size works, with less slack
+
+    @property
+    def publisher_pid(self) -> int | None:
+        """The publisher process's id while it runs under this object (None once closed)."""
+        return self._proc.pid if self._proc is not None else None
+
+    def _await_ready(self) -> None:
+        out = self._proc.stdout
+        ready, _, _ = select.select([out], [], [], START_TIMEOUT_S)
+        line = out.readline().decode(errors="replace").strip() if ready else ""
+        out.close()
+        status, _, text = line.partition(" ")
+        if status == "ready":
+            self.description = text
+            return
+        if status == "error":
+            raise ValueError(text)
+        code = self._proc.poll()
+        raise ValueError(f"the Zenoh publisher (python -m sitl.zenoh_publisher) "
+                         f"{'did not start in time' if code is None else f'exited with status {code}'}")
 
     # --- the Telemetry calls, on the SITL loop's thread ------------------------------------------
 
     def frame(self, sim) -> None:
         """State, motors and wind of t_k, when k is a multiple of `every`."""
-        self._t_us = sim.t_us
+        self._sim = sim
         if sim.k % self._every:
             return
-        self._latest_frame = frozen = snapshot(sim)
-        topics = [topic for topic in FRAME_TOPICS if self._subscribed[topic]]
-        if not topics:
-            return
-        if self._queue.qsize() >= MAX_BACKLOG:
-            self.dropped += 1
-            return
-        self._queue.put((topics, frozen))
+        if sim.params is not self._model:
+            self._model = sim.params
+            self._send(("model", sim.params), droppable=False)
+        self._send(("frame", sim.frame()), droppable=True)
 
     def event(self, kind: str, text: str) -> None:
-        self._queue.put((["events"], event_sample(self._id, self._t_us, kind, text)))
+        t_us = self._sim.t_us if self._sim is not None else 0
+        self._send(("event", t_us, kind, text), droppable=False)
 
     def params(self, values: dict[str, float]) -> None:
-        self._queue.put((["params"], params_sample(self._id, values)))
+        self._send(("params", values), droppable=False)
 
     def close(self) -> None:
-        """Publishes what is queued, then undeclares everything and closes the session; a second
-        call does nothing."""
-        if self._worker.is_alive():
-            self._queue.put(_STOP)
-            self._worker.join(timeout=10.0)
-        if not self._session.is_closed():
-            self._session.close()
+        """Hands over what is left, ends the publisher's input and waits for it to publish it and
+        close its session; a second call does nothing."""
+        if self._proc is None:
+            return
+        try:
+            os.set_blocking(self._fd, True)
+            while self._backlog:
+                self._write_backlog()
+        except OSError:
+            pass  # the publisher is gone: nothing to hand over
+        self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            log.warning("the Zenoh publisher did not finish in %g s: stopped", CLOSE_TIMEOUT_S)
+            self._proc.kill()
+            self._proc.wait()
+        self._proc = None
 
-    # --- the worker thread and Zenoh's threads -------------------------------------------------
+    # --- the pipe ---------------------------------------------------------------------------------
 
-    def _publish_queued(self) -> None:
-        """Waits for an item, lets more gather for BURST_WINDOW_S, publishes them all, in order;
-        until _STOP."""
-        while True:
-            burst = [self._queue.get()]
-            time.sleep(BURST_WINDOW_S)
-            while not self._queue.empty():
-                burst.append(self._queue.get_nowait())
-            for item in burst:
-                if item is _STOP:
+    def _send(self, record: tuple, droppable: bool) -> None:
+        """Writes one record without waiting: a droppable one (a frame, under PIPE_BUF bytes, so
+        written whole or not at all) is dropped if the pipe is full or a backlog waits; any other
+        goes to the backlog."""
+        if self._proc is None or self._proc.stdin.closed:
+            return
+        payload = pickle.dumps(record, pickle.HIGHEST_PROTOCOL)
+        data = LENGTH.pack(len(payload)) + payload
+        try:
+            if self._backlog:
+                self._write_backlog()
+            if not self._backlog:
+                try:
+                    written = os.write(self._fd, data)
+                except BlockingIOError:
+                    written = 0
+                if written == len(data):
                     return
-                self._publish(*item)
+                if written == 0 and droppable:
+                    self.dropped += 1
+                    return
+                data = data[written:]
+            elif droppable:
+                self.dropped += 1
+                return
+            self._backlog += data
+        except BrokenPipeError:
+            self._lost()
 
-    def _publish(self, topics: list[str], data) -> None:
-        """data: a frame's snapshot (the samples of `topics` are built from it) or a ready sample."""
-        for topic in topics:
-            payload = _encode(_BUILDERS[topic](data, self._id) if topic in _BUILDERS else data)
-            if topic == "params":
-                self._latest_params = payload
-            try:
-                self._publishers[topic].put(payload)
-            except zenoh.ZError as e:
-                log.warning("Zenoh put on %s failed: %s", self.keys[topic], e)
+    def _write_backlog(self) -> None:
+        try:
+            del self._backlog[:os.write(self._fd, self._backlog)]
+        except BlockingIOError:
+            pass
 
-    def _track_matching(self, topic: str) -> zenoh.MatchingListener:
-        publisher = self._publishers[topic]
+    def _lost(self) -> None:
+        code = self._proc.poll()
+        log.warning("the Zenoh publisher stopped (status %s): no more telemetry", code)
+        self._proc.stdin.close()
+        self._backlog.clear()
 
-        def note(status: zenoh.MatchingStatus) -> None:
-            self._subscribed[topic] = status.matching
-        listener = publisher.declare_matching_listener(note)
-        self._subscribed[topic] = publisher.matching_status.matching
-        return listener
-
-    def _reply_state(self, query: zenoh.Query) -> None:
-        """The state queryable (run on a Zenoh thread): the last frame, encoded now."""
-        frozen = self._latest_frame
-        if frozen is not None:
-            query.reply(self.keys["state"], _encode(state_sample(frozen, self._id)),
-                        encoding=zenoh.Encoding.APPLICATION_JSON)
-
-    def _reply_params(self, query: zenoh.Query) -> None:
-        payload = self._latest_params
-        if payload is not None:
-            query.reply(self.keys["params"], payload, encoding=zenoh.Encoding.APPLICATION_JSON)
-
-
-def _encode(sample: dict) -> bytes:
-    """Compact JSON, UTF-8, floats as their shortest round-trip decimal (full double precision)."""
-    return orjson.dumps(sample)

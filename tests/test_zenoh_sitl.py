@@ -5,8 +5,10 @@ endpoints, no multicast), bounded in time, and killed at the end.
 """
 import json
 import math
+import os
 import queue
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -212,12 +214,50 @@ def test_without_zenoh_the_sitl_is_unchanged(spawn):
     assert runs[0] == runs[1]
 
 
+def publisher_of(sitl_process: Process) -> int:
+    """The pid of the SITL's Zenoh publisher process (its only child)."""
+    pid = sitl_process.proc.pid
+    children = open(f"/proc/{pid}/task/{pid}/children").read().split()
+    assert len(children) == 1, children
+    return int(children[0])
+
+
+def ended(pid: int, timeout_s: float = DEADLINE_S) -> bool:
+    """Whether process pid is gone (or a zombie) within timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z":
+                return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL])
+def test_the_publisher_process_runs_idle_and_ends_with_its_sitl(spawn, stop):
+    proc, driver = sitl(spawn, "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+    publisher = publisher_of(proc)
+    assert os.sched_getscheduler(publisher) == os.SCHED_IDLE
+    driver.run(10)
+    proc.proc.send_signal(stop)
+    assert proc.proc.wait(timeout=DEADLINE_S) == (0 if stop == signal.SIGTERM else -signal.SIGKILL)
+    assert ended(publisher)
+
+
+def test_zenoh_priority_normal(spawn):
+    proc, driver = sitl(spawn, "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--zenoh-priority", "normal")
+    assert os.sched_getscheduler(publisher_of(proc)) == os.SCHED_OTHER
+
+
 @pytest.mark.parametrize("options, named", [
     (["--zenoh-listen", "garbage"], "garbage"),
     (["--zenoh-connect", "tcp/127.0.0.1"], "tcp/127.0.0.1"),
     (["--zenoh-config", "/nonexistent/zenoh.json5"], "zenoh.json5"),
     (["--zenoh-mode", "router"], "--zenoh-mode"),
     (["--zenoh-every", "0"], "--zenoh-every"),
+    (["--zenoh-priority", "high"], "--zenoh-priority"),
 ])
 def test_bad_zenoh_options_exit_2_with_one_line(options, named):
     done = subprocess.run([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", *options],

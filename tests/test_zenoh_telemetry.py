@@ -1,6 +1,11 @@
-"""The Zenoh publisher driven directly with a vehicle.Simulation: samples, snapshots, order, get."""
+"""Zenoh telemetry driven directly with a vehicle.Simulation: the samples, frames through the
+process boundary, the publisher process fed through its pipe (order, every K, get, drops, its end)."""
 import argparse
 import json
+import logging
+import os
+import pickle
+import signal
 import threading
 import time
 
@@ -10,8 +15,9 @@ import zenoh
 from test_sitl_support import free_tcp_port
 from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind_sample
 from sitl.zenoh_session import open_session, session_config
-from sitl import zenoh_telemetry
-from sitl.zenoh_telemetry import ZenohTelemetry, snapshot
+from sitl import zenoh_publisher
+from sitl.zenoh_publisher import Publisher
+from sitl.zenoh_telemetry import ZenohTelemetry
 from vehicle import Params, Simulation, frames, hover_voltage_v
 
 REQUIRED_STATE = ("t_us", "t_s", "pos_enu_m", "vel_enu_mps", "quat_wxyz_enu_flu", "euler_rad_enu",
@@ -26,6 +32,16 @@ def windy_tilted_sim() -> Simulation:
                   euler_rad=(0.1, -0.2, 0.3), rates_radps_flu=(0.2, 0.1, -0.3), rotor_radps=(600.0,) * 4)
     p = p.replace("wind", enabled=True, gust_t0_s=0.0, gust_t1_s=1.0)
     return Simulation(p)
+
+
+def send_frames(tel: ZenohTelemetry, sim: Simulation, n: int) -> None:
+    """Steps and sends n frames at about a fast lock-step loop's pace (5,000 frames per second):
+    Zenoh's congestion control may drop samples of faster bursts, by design."""
+    for k in range(n):
+        step(sim, 1)
+        tel.frame(sim)
+        if k % 10 == 9:
+            time.sleep(0.002)
 
 
 def step(sim: Simulation, n: int) -> None:
@@ -62,40 +78,60 @@ def test_motors_and_wind_samples():
     assert wind_sample(calm, "1")["force_enu_n"] == wind_sample(calm, "1")["random_enu_n"] == [0.0, 0.0, 0.0]
 
 
-def test_snapshot_stays_at_its_frame_while_the_simulation_goes_on():
+def test_a_frame_through_pickle_shows_the_samples_it_had():
+    """What the publisher process builds from a frame's record equals what the live simulation
+    gave at that frame, also across a parameter change (each frame shown with its own params)."""
     sim = windy_tilted_sim()
-    frozen, expected = [], []
-    for _ in range(5):
+    records, expected = [], []
+    for n in range(6):
         step(sim, 1)
-        frozen.append(snapshot(sim))
+        if n == 3:
+            sim.set_params(sim.params.replace("airframe", mass_kg=0.6, thrust_coeff_b=3.0e-5))
+        records.append(pickle.dumps((sim.params, sim.frame())))
         expected.append([build(sim, "1") for build in (state_sample, motors_sample, wind_sample)])
     step(sim, 3)
-    sim.set_params(sim.params.replace("airframe", mass_kg=0.6))
-    step(sim, 1)
-    assert [[build(f, "1") for build in (state_sample, motors_sample, wind_sample)] for f in frozen] == expected
+    shown = []
+    for record in records:
+        params, frame = pickle.loads(record)
+        view = Simulation(params).showing(frame)
+        shown.append([build(view, "1") for build in (state_sample, motors_sample, wind_sample)])
+    assert shown == expected
+    first = Simulation(sim.params)
+    assert state_sample(first, "1") == state_sample(first.showing(first.frame()), "1")  # before any step
 
 
 # --- over a real Zenoh session on loopback -------------------------------------------------------
 
 class Collector:
-    """A second Zenoh session connected to the telemetry's, collecting the samples of a key."""
+    """A second Zenoh session connected to the telemetry's, collecting the samples of a key (kept
+    raw and decoded when asked for, so that it keeps up with the publisher)."""
 
     def __init__(self, endpoint: str, key: str):
         options = argparse.Namespace(zenoh_mode=None, zenoh_connect=[endpoint], zenoh_listen=[], zenoh_config=None)
         self.session = open_session(session_config(options, serves=False))
-        self.samples: list[tuple[str, dict]] = []
+        self._raw: list[tuple[str, bytes, zenoh.Encoding]] = []
         self._arrived = threading.Condition()
         self.session.declare_subscriber(key, self._keep)
 
     def _keep(self, sample: zenoh.Sample) -> None:
-        assert sample.encoding == zenoh.Encoding.APPLICATION_JSON
         with self._arrived:
-            self.samples.append((str(sample.key_expr), json.loads(sample.payload.to_string())))
+            self._raw.append((str(sample.key_expr), sample.payload.to_bytes(), sample.encoding))
             self._arrived.notify_all()
 
-    def wait_for(self, done) -> None:
+    @property
+    def samples(self) -> list[tuple[str, dict]]:
         with self._arrived:
-            assert self._arrived.wait_for(lambda: done(self.samples), timeout=DEADLINE_S), self.samples[-3:]
+            raw = list(self._raw)
+        assert all(encoding == zenoh.Encoding.APPLICATION_JSON for _, _, encoding in raw)
+        return [(key, json.loads(payload)) for key, payload, _ in raw]
+
+    def wait_for_event(self, kind: str) -> None:
+        """Until an event of `kind` arrived (events are sent after the frames before them)."""
+        marker = f'"kind":"{kind}"'.encode()
+        with self._arrived:
+            assert self._arrived.wait_for(lambda: any(key.endswith("/events") and marker in payload
+                                                      for key, payload, _ in self._raw),
+                                          timeout=DEADLINE_S), self._raw[-3:]
 
     def topic(self, name: str) -> list[dict]:
         return [s for key, s in self.samples if key.endswith("/" + name)]
@@ -104,32 +140,32 @@ class Collector:
         return [json.loads(r.ok.payload.to_string()) for r in self.session.get(key, timeout=DEADLINE_S)]
 
 
-@pytest.fixture
-def telemetry_and_collector():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    options = argparse.Namespace(zenoh_mode=None, zenoh_connect=[], zenoh_listen=[endpoint], zenoh_config=None)
-    made = []
-
-    def make(every=1, key="test/*/*"):
-        tel = ZenohTelemetry(open_session(session_config(options, serves=True)), "test", "v1", every)
-        collector = Collector(endpoint, key)
-        made.append((tel, collector))
-        sync(tel, collector)
-        return tel, collector
-    yield make
-    for tel, collector in made:
-        tel.close()
-        collector.session.close()
-
-
-def sync(tel: ZenohTelemetry, collector: Collector) -> None:
+def sync(send_event, collector: Collector) -> None:
     """Sends 'sync' events until one arrives: from then on the subscriber is known to the publisher
     (the collector's key must cover the events)."""
     deadline = time.monotonic() + DEADLINE_S
     while not collector.topic("events"):
         assert time.monotonic() < deadline, "the subscriber never got a sync event"
-        tel.event("sync", "")
+        send_event("sync", "")
         time.sleep(0.05)
+
+
+@pytest.fixture
+def telemetry_and_collector():
+    """make(every, key) -> (ZenohTelemetry with its publisher process, Collector), synchronised."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    made = []
+
+    def make(every=1, key="test/*/*"):
+        tel = ZenohTelemetry([f"--zenoh-listen={endpoint}"], "test", "v1", every)
+        collector = Collector(endpoint, key)
+        made.append((tel, collector))
+        sync(tel.event, collector)
+        return tel, collector
+    yield make
+    for tel, collector in made:
+        tel.close()
+        collector.session.close()
 
 
 def test_every_frame_arrives_in_order_and_get_answers_the_latest(telemetry_and_collector):
@@ -138,14 +174,18 @@ def test_every_frame_arrives_in_order_and_get_answers_the_latest(telemetry_and_c
     tel.params({"SIM_MASS": 0.468, "WIND_ENABLE": 1.0})
     tel.frame(sim)
     expected = [state_sample(sim, "v1")]
-    for _ in range(300):
-        step(sim, 1)
-        tel.frame(sim)
+    for n in range(300):
+        if n == 150:
+            sim.set_params(sim.params.replace("airframe", mass_kg=0.6))
+        send_frames(tel, sim, 1)
         expected.append(state_sample(sim, "v1"))
+        if n % 10 == 9:
+            time.sleep(0.002)  # the pace of send_frames
     tel.event("reset", "reset to t=0")
-    collector.wait_for(lambda samples: any(s.get("kind") == "reset" for _, s in samples))
+    collector.wait_for_event("reset")
     assert json.loads(json.dumps(expected)) == collector.topic("state")
     assert [m["t_us"] for m in collector.topic("motors")] == [s["t_us"] for s in expected]
+    assert collector.topic("motors")[-1] == json.loads(json.dumps(motors_sample(sim, "v1")))
     assert [w["t_us"] for w in collector.topic("wind")] == [s["t_us"] for s in expected]
     assert collector.topic("events")[-1] == {"schema_version": 1, "vehicle_id": "v1", "t_us": 3000000,
                                              "kind": "reset", "text": "reset to t=0"}
@@ -153,6 +193,7 @@ def test_every_frame_arrives_in_order_and_get_answers_the_latest(telemetry_and_c
     assert collector.get("test/*/params") == [{"schema_version": 1, "vehicle_id": "v1",
                                                "params": {"SIM_MASS": 0.468, "WIND_ENABLE": 1.0}}]
     assert tel.dropped == 0
+    assert tel.keys["state"] == "test/v1/state"
 
 
 def test_every_k_th_frame(telemetry_and_collector):
@@ -162,19 +203,101 @@ def test_every_k_th_frame(telemetry_and_collector):
         tel.frame(sim)
         step(sim, 1)
     tel.event("done", "")
-    collector.wait_for(lambda samples: any(s.get("kind") == "done" for _, s in samples))
+    collector.wait_for_event("done")
     assert [s["t_us"] for s in collector.topic("state")] == [0, 40000, 80000]
 
 
-def test_frames_nobody_subscribes_to_are_not_built_but_get_answers(telemetry_and_collector, monkeypatch):
-    built = []
-    monkeypatch.setattr(zenoh_telemetry, "_BUILDERS", {topic: lambda *a, topic=topic: built.append(topic) or {}
-                                                       for topic in zenoh_telemetry.FRAME_TOPICS})
-    tel, collector = telemetry_and_collector(key="test/v1/events")
+def test_close_publishes_everything_sent(telemetry_and_collector):
+    tel, collector = telemetry_and_collector()
     sim = windy_tilted_sim()
-    for _ in range(20):
-        step(sim, 1)
-        tel.frame(sim)
-    assert collector.get("test/v1/state") == [json.loads(json.dumps(state_sample(sim, "v1")))]
+    send_frames(tel, sim, 100)
+    tel.event("last", "")
     tel.close()
-    assert built == []
+    collector.wait_for_event("last")
+    assert [s["t_us"] for s in collector.topic("state")] == [10000 * k for k in range(1, 101)]
+    tel.close()  # a second close does nothing
+
+
+def test_a_stalled_publisher_drops_frames_never_events_and_never_blocks(telemetry_and_collector):
+    tel, collector = telemetry_and_collector()
+    sim = windy_tilted_sim()
+    publisher = tel.publisher_pid
+    os.kill(publisher, signal.SIGSTOP)
+    try:
+        started = time.monotonic()
+        while tel.dropped == 0:
+            assert time.monotonic() - started < DEADLINE_S, "the pipe never filled"
+            step(sim, 1)
+            tel.frame(sim)
+        tel.event("after-drops", "")
+        tel.params({"SIM_MASS": 0.5})
+        for _ in range(10):
+            step(sim, 1)
+            tel.frame(sim)
+        sent = sim.k
+    finally:
+        os.kill(publisher, signal.SIGCONT)
+    tel.event("end", "")
+    tel.close()  # hands the backlog over (in the SITL, the next frame would)
+    collector.wait_for_event("end")
+    assert tel.dropped >= 11  # from the first drop on, the pipe full
+    times = [s["t_us"] for s in collector.topic("state")]
+    assert len(times) <= sent - tel.dropped and times == sorted(set(times))
+    assert [s["kind"] for s in collector.topic("events")][-2:] == ["after-drops", "end"]
+    assert collector.topic("params")[-1]["params"] == {"SIM_MASS": 0.5}
+
+
+def test_a_publisher_that_dies_ends_telemetry_not_the_loop(telemetry_and_collector, caplog):
+    tel, collector = telemetry_and_collector()
+    sim = windy_tilted_sim()
+    os.kill(tel.publisher_pid, signal.SIGKILL)
+    deadline = time.monotonic() + DEADLINE_S
+    with caplog.at_level(logging.WARNING):
+        while "the Zenoh publisher stopped" not in caplog.text:  # once its pipe is closed
+            assert time.monotonic() < deadline
+            step(sim, 1)
+            tel.frame(sim)
+            tel.event("after", "")
+            time.sleep(0.001)
+        for _ in range(5):
+            step(sim, 1)
+            tel.frame(sim)
+            tel.params({"SIM_MASS": 0.5})
+    assert caplog.text.count("stopped") == 1
+    tel.close()
+
+
+def children() -> set[int]:
+    return {int(pid) for task in os.listdir("/proc/self/task")
+            for pid in open(f"/proc/self/task/{task}/children").read().split()}
+
+
+def test_a_bad_endpoint_is_a_one_line_error_and_no_process_is_left():
+    before = children()
+    with pytest.raises(ValueError, match="foo/bar") as err:
+        ZenohTelemetry(["--zenoh-listen=foo/bar"], "test", "v1")
+    assert "\n" not in str(err.value) and children() == before
+
+
+# --- the publisher's own logic, in this process --------------------------------------------------
+
+def test_frames_nobody_subscribes_to_are_not_built_but_get_answers(monkeypatch):
+    built = []
+    monkeypatch.setattr(zenoh_publisher, "_BUILDERS", {topic: lambda *a, topic=topic: built.append(topic) or {}
+                                                       for topic in zenoh_publisher.FRAME_TOPICS})
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    options = argparse.Namespace(zenoh_mode=None, zenoh_connect=[], zenoh_listen=[endpoint], zenoh_config=None)
+    publisher = Publisher(open_session(session_config(options, serves=True)), "test", "v1")
+    collector = Collector(endpoint, "test/v1/events")
+    try:
+        sync(lambda kind, text: publisher.handle(("event", 0, kind, text)), collector)
+        sim = windy_tilted_sim()
+        publisher.handle(("model", sim.params))
+        for _ in range(20):
+            step(sim, 1)
+            publisher.handle(("frame", sim.frame()))
+        assert collector.get("test/v1/state") == [json.loads(json.dumps(state_sample(sim, "v1")))]
+        assert built == []
+    finally:
+        publisher.close()
+        collector.session.close()

@@ -1,0 +1,220 @@
+"""`python -m sitl.zenoh_publisher`: the SITL's Zenoh publisher, a process of its own (README.md).
+
+The SITL starts it (sitl.zenoh_telemetry) and feeds it records on its standard input. It owns
+the Zenoh session and does all that publishing costs: building the samples, encoding them,
+putting them, answering queries. The lock-step loop pays a pickle and a pipe write per frame and
+shares no interpreter lock with any of it. Keys under <prefix>/<id>/:
+
+  state   each frame it is sent; queryable: the latest state
+  motors  with each state sample
+  wind    with each state sample
+  events  on each event (reset, rejected command, STATUSTEXT, ...)
+  params  at start and on every change; queryable: all parameters
+
+Samples are JSON (Zenoh encoding application/json, schema in sitl.zenoh_samples), encoded with
+orjson (the standard json module takes 40 us for a state sample, orjson 1 us). Frame samples go
+with congestion control DROP: a slow network or subscriber loses samples, it never holds the
+publisher up; events and parameters with BLOCK (they are few, and must not be lost). A frame
+topic nobody subscribes to is not built at all (Zenoh's matching status).
+
+Records on stdin: a 4-byte little-endian length, then a pickle of one of
+  ("model", params)        the vehicle.Params of the frames that follow
+  ("frame", frame)         a frame of vehicle.Simulation.frame()
+  ("event", t_us, kind, text)
+  ("params", {name: value})
+The publisher waits for a record, lets more gather for BURST_WINDOW_S, then handles them all in
+order. It runs at the lowest CPU priority unless told `--priority normal` (PRIORITIES). On stdout it writes one line: "ready <how it joined Zenoh>" once the session is open, or
+"error <message>" (then exits 2). At the end of its input it publishes what it has, closes the
+session and exits 0. It ignores SIGINT: a Ctrl-C reaches the SITL, which then closes its input.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import pickle
+import select
+import signal
+import struct
+import sys
+import time
+
+import orjson
+import zenoh
+
+from vehicle import Simulation
+
+from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
+from .zenoh_session import add_session_arguments, describe, open_session, session_config
+
+DEFAULT_PREFIX = "quadsitl"
+TOPICS = ("state", "motors", "wind", "events", "params")
+FRAME_TOPICS = ("state", "motors", "wind")
+_BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
+LENGTH = struct.Struct("<I")
+"""The length prefix of each record."""
+BURST_WINDOW_S = 0.005
+"""How long the publisher lets records gather before it handles them: Zenoh then sends a burst in
+a few writes, a quarter of the CPU of one write a sample (the latency it adds is this)."""
+_CONGESTION = {True: zenoh.CongestionControl.DROP, False: zenoh.CongestionControl.BLOCK}
+"""Frame samples are dropped where a link is congested; events and parameters wait (at most
+Zenoh's wait_before_close, 5 s, for a stalled subscriber): only this process waits, never the loop."""
+_READ_SIZE = 1 << 20
+PRIORITIES = ("idle", "normal")
+"""--priority: idle (default) publishes on CPU time the lock-step loop and everything else on the
+machine leave over, so publishing never takes CPU from a step; normal competes like any process
+(every sample even on a saturated machine, at the cost of step rate)."""
+log = logging.getLogger("sitl.zenoh")
+
+
+class Publisher:
+    """Handles records on an open Zenoh session, which it owns and closes."""
+
+    def __init__(self, session: zenoh.Session, prefix: str, vehicle_id: str):
+        self.keys = {topic: f"{prefix}/{vehicle_id}/{topic}" for topic in TOPICS}
+        self._session = session
+        self._id = vehicle_id
+        self._model: Simulation | None = None
+        """A simulation with the parameters of the coming frames; frames are shown through it."""
+        self._latest: Simulation | None = None
+        """The view of the last frame (a fresh object per frame: Zenoh's threads may read it)."""
+        self._latest_params: bytes | None = None
+        self._publishers = {
+            topic: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
+                                             congestion_control=_CONGESTION[topic in FRAME_TOPICS])
+            for topic, key in self.keys.items()}
+        self._subscribed = dict.fromkeys(FRAME_TOPICS, False)
+        """Whether anyone subscribes to each frame topic, kept up to date by Zenoh."""
+        self._listeners = [self._track_matching(topic) for topic in FRAME_TOPICS]
+        self._queryables = [session.declare_queryable(self.keys["state"], self._reply_state),
+                            session.declare_queryable(self.keys["params"], self._reply_params)]
+
+    def handle(self, record: tuple) -> None:
+        kind = record[0]
+        if kind == "frame":
+            self._frame(record[1])
+        elif kind == "model":
+            self._model = Simulation(record[1])
+        elif kind == "event":
+            _, t_us, what, text = record
+            self._put("events", event_sample(self._id, t_us, what, text))
+        elif kind == "params":
+            self._latest_params = self._put("params", params_sample(self._id, record[1]))
+        else:
+            log.warning("unknown record %r ignored", kind)
+
+    def close(self) -> None:
+        if not self._session.is_closed():
+            self._session.close()
+
+    def _frame(self, frame: tuple) -> None:
+        view = self._latest = self._model.showing(frame)
+        for topic in FRAME_TOPICS:
+            if self._subscribed[topic]:
+                self._put(topic, _BUILDERS[topic](view, self._id))
+
+    def _put(self, topic: str, sample: dict) -> bytes:
+        payload = encode(sample)
+        try:
+            self._publishers[topic].put(payload)
+        except zenoh.ZError as e:
+            log.warning("Zenoh put on %s failed: %s", self.keys[topic], e)
+        return payload
+
+    def _track_matching(self, topic: str) -> zenoh.MatchingListener:
+        publisher = self._publishers[topic]
+
+        def note(status: zenoh.MatchingStatus) -> None:
+            self._subscribed[topic] = status.matching
+        listener = publisher.declare_matching_listener(note)
+        self._subscribed[topic] = publisher.matching_status.matching
+        return listener
+
+    def _reply_state(self, query: zenoh.Query) -> None:
+        """The state queryable (run on a Zenoh thread): the last frame, encoded now."""
+        view = self._latest
+        if view is not None:
+            query.reply(self.keys["state"], encode(state_sample(view, self._id)),
+                        encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    def _reply_params(self, query: zenoh.Query) -> None:
+        payload = self._latest_params
+        if payload is not None:
+            query.reply(self.keys["params"], payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+
+def encode(sample: dict) -> bytes:
+    """Compact JSON, UTF-8, floats as their shortest round-trip decimal (full double precision)."""
+    return orjson.dumps(sample)
+
+
+def serve(publisher: Publisher, fd: int) -> None:
+    """Handles the records read from `fd` in bursts, until its end."""
+    os.set_blocking(fd, False)
+    pending = bytearray()
+    while True:
+        select.select([fd], [], [])
+        time.sleep(BURST_WINDOW_S)
+        ended = _read_available(fd, pending)
+        used = 0
+        while len(pending) - used >= LENGTH.size:
+            (size,) = LENGTH.unpack_from(pending, used)
+            end = used + LENGTH.size + size
+            if end > len(pending):
+                break
+            publisher.handle(pickle.loads(pending[used + LENGTH.size:end]))
+            used = end
+        del pending[:used]
+        if ended:
+            return
+
+
+def _read_available(fd: int, into: bytearray) -> bool:
+    """Appends what can be read now; True at the end of the input."""
+    while True:
+        try:
+            chunk = os.read(fd, _READ_SIZE)
+        except BlockingIOError:
+            return False
+        if not chunk:
+            return True
+        into += chunk
+
+
+def lower_priority() -> None:
+    """Run on CPU time nobody else wants: Linux's SCHED_IDLE class (a normal process preempts it
+    at once), elsewhere the lowest nice value. Its threads, Zenoh's included, inherit it."""
+    if hasattr(os, "SCHED_IDLE"):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    else:
+        os.nice(19)
+
+
+def main(argv: list[str] | None = None) -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parser = argparse.ArgumentParser(prog="python -m sitl.zenoh_publisher", description=__doc__.split("\n")[0])
+    add_session_arguments(parser)
+    parser.add_argument("--zenoh-prefix", required=True)
+    parser.add_argument("--vehicle-id", required=True)
+    parser.add_argument("--priority", choices=PRIORITIES, default="idle")
+    args = parser.parse_args(argv)
+    if args.priority == "idle":
+        lower_priority()
+    logging.basicConfig(format="quadsitl %(levelname)s: %(message)s")
+    try:
+        config = session_config(args, serves=True)
+        session = open_session(config)
+    except ValueError as e:
+        print(f"error {e}", flush=True)
+        return 2
+    publisher = Publisher(session, args.zenoh_prefix, args.vehicle_id)
+    print(f"ready {describe(config)}", flush=True)
+    try:
+        serve(publisher, sys.stdin.fileno())
+    finally:
+        publisher.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
