@@ -9,7 +9,10 @@ One driver (this process, pymavlink) steps, in alternating rounds:
 - ours-nospin: our SITL with --spin-us 0;
 - ours-zenoh: our SITL with Zenoh on, publishing every frame to a subscriber of its state (this
   script with --count: a process that receives and counts every sample, and at the end says how
-  many it received, to set against the frames stepped).
+  many it received, to set against the frames stepped), run at idle CPU priority like our
+  publisher, so that on these two CPUs the row measures publishing and not the subscriber's work
+  (which on a real set-up runs elsewhere or on a core of its own);
+- ours-zenoh-busy: the same with the subscriber at normal priority, competing for the CPUs.
 An exchange is one HIL_ACTUATOR_CONTROLS out and its bundle back, parsed. All servers run at once,
 each pinned to CPU 0, the driver pinned to CPU 1 (os.sched_setaffinity), identically for every
 kind; our SITL's Zenoh publisher process and the subscriber, which the lock-step loop never
@@ -112,11 +115,11 @@ def free_tcp_port() -> int:
 
 
 def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False,
-               topic: str | None = None) -> Server:
+               topic: str | None = None, subscriber_priority: str = "idle") -> Server:
     """Our SITL with `options`, Zenoh off or on (on a free loopback port), its process (the main
     thread: the lock-step loop) pinned to `cpu` and its Zenoh publisher process left to the
-    scheduler; for a Zenoh `topic`, a counting subscriber to it that has seen a sample. All
-    processes go to `procs`."""
+    scheduler; for a Zenoh `topic`, a counting subscriber to it at `subscriber_priority` that has
+    seen a sample. All processes go to `procs`."""
     zenoh = ["--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"] if zenoh or topic else ["--no-zenoh"]
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", *zenoh, *options],
                             cwd=ROOT, stdout=subprocess.PIPE, text=True)
@@ -127,20 +130,23 @@ def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False,
     if topic:
         key = f"quadsitl/*/{topic}"  # with topic '*', every sample of every topic is counted
         subscriber = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--count", key,
-                                       "--zenoh-connect", zenoh[1]],
+                                       "--zenoh-connect", zenoh[1], "--priority", subscriber_priority],
                                       cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         procs.append(subscriber)
         _await_subscriber(port, subscriber)
     return Server(sitl.pid, port, subscriber)
 
 
-def count_samples(key: str, endpoint: str) -> None:
+def count_samples(key: str, endpoint: str, priority: str) -> None:
     """The bench's subscriber: receives every sample of `key` and counts them, nothing more (what
-    a subscriber does with its samples is its own cost, not publishing's). It prints a line at the
-    first sample, starts counting afresh at each line of its input, and at the end of its input
-    prints the count."""
+    a subscriber does with its samples is its own cost, not publishing's), at CPU `priority`
+    ('idle' or 'normal'). It prints a line at the first sample, starts counting afresh at each
+    line of its input, and at the end of its input prints the count."""
     import argparse as ap
+    from sitl.zenoh_publisher import lower_priority
     from sitl.zenoh_session import open_session, session_config
+    if priority == "idle":
+        lower_priority()
     options = ap.Namespace(zenoh_mode=None, zenoh_connect=[endpoint], zenoh_listen=[], zenoh_config=None)
     session = open_session(session_config(options, serves=False))
     first = threading.Event()
@@ -287,12 +293,13 @@ def main() -> int:
     ap.add_argument("--port-file", help=argparse.SUPPRESS)
     ap.add_argument("--count", metavar="KEY", help=argparse.SUPPRESS)
     ap.add_argument("--zenoh-connect", help=argparse.SUPPRESS)
+    ap.add_argument("--priority", choices=("idle", "normal"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.serve:
         bare_server(args.port_file, full=args.serve == "bare")
         return 0
     if args.count:
-        count_samples(args.count, args.zenoh_connect)
+        count_samples(args.count, args.zenoh_connect, args.priority)
         return 0
     import tempfile
     server_cpu, driver_cpu = 0, 1
@@ -304,7 +311,8 @@ def main() -> int:
                        "bare": start_bare("bare", server_cpu, procs, tmp),
                        "pair": start_bare("pair", server_cpu, procs, tmp),
                        "ours-nospin": start_sitl(["--spin-us", "0"], server_cpu, procs),
-                       "ours-zenoh": start_sitl([], server_cpu, procs, topic="state")}
+                       "ours-zenoh": start_sitl([], server_cpu, procs, topic="state"),
+                       "ours-zenoh-busy": start_sitl([], server_cpu, procs, topic="state", subscriber_priority="normal")}
             res = interleaved(servers, args.seconds, args.rounds)
             delivered = received(servers, res)
         finally:
@@ -312,7 +320,8 @@ def main() -> int:
     rate = {k: r.rate for k, r in res.items()}
     cpu_us = {k: r.cpu_us for k, r in res.items()}
     ratios = [o / b for o, b in zip(res["ours"].rounds, res["bare"].rounds)]
-    zenoh_ratios = [z / o for z, o in zip(res["ours-zenoh"].rounds, res["ours"].rounds)]
+    zenoh_ratios = {kind: [z / o for z, o in zip(res[kind].rounds, res["ours"].rounds)]
+                    for kind in ("ours-zenoh", "ours-zenoh-busy")}
     print(f"pinning: every server (our SITL's lock-step process) on CPU {server_cpu}, the driver on CPU "
           f"{driver_cpu} of {os.cpu_count()} (os.sched_setaffinity); our Zenoh publisher and the subscriber "
           f"unpinned; {args.rounds} rounds of one {args.seconds:g} s slice per kind, in turn")
@@ -323,7 +332,8 @@ def main() -> int:
     print(f"bare pymavlink server (same bundle):    {rate['bare']:8,.0f} exchanges/s")
     print(f"bare pair (controls <-> HIL_STATE_Q):   {rate['pair']:8,.0f} exchanges/s  "
           f"({rate['pair'] * DT_US * 1e-6:5.1f}x real time)")
-    print(f"our SITL, Zenoh publishing every frame to a state subscriber: {rate['ours-zenoh']:8,.0f} exchanges/s "
+    print(f"our SITL, Zenoh publishing every frame to a state subscriber: {rate['ours-zenoh']:8,.0f} exchanges/s; "
+          f"with the subscriber at normal priority: {rate['ours-zenoh-busy']:,.0f} "
           f"(samples received for frames stepped: {delivered})")
     print(f"server CPU per exchange (user + system): ours {cpu_us['ours']:.0f} us, ours --spin-us 0 "
           f"{cpu_us['ours-nospin']:.0f} us, ours with Zenoh {cpu_us['ours-zenoh']:.0f} us "
@@ -331,8 +341,10 @@ def main() -> int:
           f"bare {cpu_us['bare']:.0f} us, pair {cpu_us['pair']:.0f} us")
     print(f"ratio ours / bare: {statistics.median(ratios):.2f} (median of the {len(ratios)} rounds, range "
           f"{min(ratios):.2f}-{max(ratios):.2f}; over all slices {rate['ours'] / rate['bare']:.2f}); target >= 0.8")
-    print(f"ratio Zenoh on / off: {statistics.median(zenoh_ratios):.2f} (median of the rounds; over all slices "
-          f"{rate['ours-zenoh'] / rate['ours']:.2f}); target >= 0.9")
+    for kind, what in (("ours-zenoh", "subscriber at idle priority: the cost of publishing"),
+                       ("ours-zenoh-busy", "subscriber at normal priority, its own work competing too")):
+        print(f"ratio Zenoh on / off, {what}: {statistics.median(zenoh_ratios[kind]):.2f} (median of the rounds; "
+              f"over all slices {rate[kind] / rate['ours']:.2f}); target >= 0.9")
     return 0
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """What Zenoh telemetry costs the lock-step loop, in detail, with bench/lockstep.py's method.
 
-Four SITLs (`python -m sitl`) run at once, their lock-step processes pinned to CPU 0: with
+Five SITLs (`python -m sitl`) run at once, their lock-step processes pinned to CPU 0: with
 --no-zenoh; with Zenoh on and nobody listening; with a subscriber to the state; with a subscriber
-to every topic (bench/lockstep.py's counting subscriber). The driver
+to every topic (bench/lockstep.py's counting subscriber); with a state subscriber and the
+publisher at --zenoh-priority normal. The driver
 (bench/lockstep.py's Driver, pymavlink) is pinned to CPU 1; the SITLs' Zenoh publisher processes
 and the subscribers are left to the scheduler. The driver steps the SITLs in turn in short
 slices, so that a change of the machine's load falls on all alike. Printed per kind: exchanges
@@ -22,11 +23,13 @@ import sys
 import lockstep
 
 SITL_CPU, DRIVER_CPU = 0, 1
-KINDS = {  # name: (Zenoh on, subscriber topic or None)
-    "zenoh off": (False, None),
-    "zenoh on, no subscriber": (True, None),
-    "zenoh on, state subscriber": (True, "state"),
-    "zenoh on, all-topics subscriber": (True, "*"),
+KINDS = {  # name: (Zenoh on, subscriber topic or None, SITL options, subscriber priority)
+    "zenoh off": (False, None, [], None),
+    "zenoh on, no subscriber": (True, None, [], None),
+    "state subscriber": (True, "state", [], "idle"),
+    "all-topics subscriber": (True, "*", [], "idle"),
+    "state subscriber at normal priority": (True, "state", [], "normal"),
+    "state, publisher at normal priority": (True, "state", ["--zenoh-priority", "normal"], "idle"),
 }
 
 
@@ -40,8 +43,8 @@ def main() -> int:
     lockstep.pin(DRIVER_CPU)
     procs: list = []
     try:
-        servers = {kind: lockstep.start_sitl(spin, SITL_CPU, procs, zenoh, topic)
-                   for kind, (zenoh, topic) in KINDS.items()}
+        servers = {kind: lockstep.start_sitl([*spin, *options], SITL_CPU, procs, zenoh, topic, priority)
+                   for kind, (zenoh, topic, options, priority) in KINDS.items()}
         res = lockstep.interleaved(servers, args.seconds, args.rounds)
         delivered = lockstep.received(servers, res)
     finally:
@@ -51,7 +54,7 @@ def main() -> int:
           f"{args.seconds:g} s slice per kind, in turn; {' '.join(spin) or 'default --spin-us'}")
     off = res["zenoh off"]
     for kind, r in res.items():
-        print(f"  {kind:<32} {r.rate:7,.0f} exchanges/s  ratio to off {r.rate / off.rate:5.2f}   "
+        print(f"  {kind:<38} {r.rate:7,.0f} exchanges/s  ratio to off {r.rate / off.rate:5.2f}   "
               f"SITL CPU {r.cpu_us:4.0f} us/exchange ({r.cpu_us - off.cpu_us:+4.0f}), "
               f"its publisher {r.helper_cpu_us:3.0f} us")
     print(f"samples received for frames stepped: {delivered} (state, motors and wind for '*')")

@@ -17,11 +17,12 @@ with congestion control DROP: a slow network or subscriber loses samples, it nev
 publisher up; events and parameters with BLOCK (they are few, and must not be lost). A frame
 topic nobody subscribes to is not built at all (Zenoh's matching status).
 
-Records on stdin: a 4-byte little-endian length, then a pickle of one of
-  ("model", params)        the vehicle.Params of the frames that follow
-  ("frame", frame)         a frame of vehicle.Simulation.frame()
-  ("event", t_us, kind, text)
-  ("params", {name: value})
+Records on stdin (`record` writes one): a header (the body's length, 4 bytes little-endian; the
+kind's letter) and the body, a pickle of
+  m  model    the vehicle.Params of the frames that follow
+  f  frame    a frame of vehicle.Simulation.frame() (not even unpickled while nobody subscribes)
+  e  event    (t_us, kind, text)
+  p  params   {name: value}
 The publisher waits for a record, lets more gather for BURST_WINDOW_S, then handles them all in
 order. It runs at the lowest CPU priority unless told `--priority normal` (PRIORITIES). On stdout it writes one line: "ready <how it joined Zenoh>" once the session is open, or
 "error <message>" (then exits 2). At the end of its input it publishes what it has, closes the
@@ -51,8 +52,10 @@ DEFAULT_PREFIX = "quadsitl"
 TOPICS = ("state", "motors", "wind", "events", "params")
 FRAME_TOPICS = ("state", "motors", "wind")
 _BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
-LENGTH = struct.Struct("<I")
-"""The length prefix of each record."""
+HEADER = struct.Struct("<IB")
+"""A record's header: its body's length, its kind's letter."""
+_LETTERS = {"model": ord("m"), "frame": ord("f"), "event": ord("e"), "params": ord("p")}
+_KINDS = {letter: kind for kind, letter in _LETTERS.items()}
 BURST_WINDOW_S = 0.005
 """How long the publisher lets records gather before it handles them: Zenoh then sends a burst in
 a few writes, a quarter of the CPU of one write a sample (the latency it adds is this)."""
@@ -76,8 +79,8 @@ class Publisher:
         self._id = vehicle_id
         self._model: Simulation | None = None
         """A simulation with the parameters of the coming frames; frames are shown through it."""
-        self._latest: Simulation | None = None
-        """The view of the last frame (a fresh object per frame: Zenoh's threads may read it)."""
+        self._latest: tuple[Simulation, bytes] | None = None
+        """The last frame: (model, body), replaced whole at each frame (Zenoh's threads read it)."""
         self._latest_params: bytes | None = None
         self._publishers = {
             topic: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON,
@@ -89,28 +92,28 @@ class Publisher:
         self._queryables = [session.declare_queryable(self.keys["state"], self._reply_state),
                             session.declare_queryable(self.keys["params"], self._reply_params)]
 
-    def handle(self, record: tuple) -> None:
-        kind = record[0]
+    def handle(self, kind: str, body: bytes) -> None:
+        """One record: its kind ('model', 'frame', 'event', 'params') and pickled body."""
         if kind == "frame":
-            self._frame(record[1])
+            self._frame(body)
         elif kind == "model":
-            self._model = Simulation(record[1])
+            self._model = Simulation(pickle.loads(body))
         elif kind == "event":
-            _, t_us, what, text = record
+            t_us, what, text = pickle.loads(body)
             self._put("events", event_sample(self._id, t_us, what, text))
         elif kind == "params":
-            self._latest_params = self._put("params", params_sample(self._id, record[1]))
-        else:
-            log.warning("unknown record %r ignored", kind)
+            self._latest_params = self._put("params", params_sample(self._id, pickle.loads(body)))
 
     def close(self) -> None:
         if not self._session.is_closed():
             self._session.close()
 
-    def _frame(self, frame: tuple) -> None:
-        view = self._latest = self._model.showing(frame)
-        for topic in FRAME_TOPICS:
-            if self._subscribed[topic]:
+    def _frame(self, body: bytes) -> None:
+        self._latest = (self._model, body)
+        topics = [topic for topic in FRAME_TOPICS if self._subscribed[topic]]
+        if topics:
+            view = self._model.showing(pickle.loads(body))
+            for topic in topics:
                 self._put(topic, _BUILDERS[topic](view, self._id))
 
     def _put(self, topic: str, sample: dict) -> bytes:
@@ -132,8 +135,10 @@ class Publisher:
 
     def _reply_state(self, query: zenoh.Query) -> None:
         """The state queryable (run on a Zenoh thread): the last frame, encoded now."""
-        view = self._latest
-        if view is not None:
+        latest = self._latest
+        if latest is not None:
+            model, body = latest
+            view = model.showing(pickle.loads(body))
             query.reply(self.keys["state"], encode(state_sample(view, self._id)),
                         encoding=zenoh.Encoding.APPLICATION_JSON)
 
@@ -141,6 +146,12 @@ class Publisher:
         payload = self._latest_params
         if payload is not None:
             query.reply(self.keys["params"], payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+
+def record(kind: str, body) -> bytes:
+    """The bytes of one record of `kind` ('model', 'frame', 'event', 'params') with `body`."""
+    payload = pickle.dumps(body, pickle.HIGHEST_PROTOCOL)
+    return HEADER.pack(len(payload), _LETTERS[kind]) + payload
 
 
 def encode(sample: dict) -> bytes:
@@ -157,12 +168,12 @@ def serve(publisher: Publisher, fd: int) -> None:
         time.sleep(BURST_WINDOW_S)
         ended = _read_available(fd, pending)
         used = 0
-        while len(pending) - used >= LENGTH.size:
-            (size,) = LENGTH.unpack_from(pending, used)
-            end = used + LENGTH.size + size
+        while len(pending) - used >= HEADER.size:
+            size, letter = HEADER.unpack_from(pending, used)
+            end = used + HEADER.size + size
             if end > len(pending):
                 break
-            publisher.handle(pickle.loads(pending[used + LENGTH.size:end]))
+            publisher.handle(_KINDS[letter], bytes(pending[used + HEADER.size:end]))
             used = end
         del pending[:used]
         if ended:

@@ -12,12 +12,11 @@ from __future__ import annotations
 import fcntl
 import logging
 import os
-import pickle
 import select
 import subprocess
 import sys
 
-from .zenoh_publisher import DEFAULT_PREFIX, LENGTH, TOPICS
+from .zenoh_publisher import DEFAULT_PREFIX, TOPICS, record
 
 PIPE_BYTES = 1 << 20
 """The pipe's capacity asked for (Linux): about 2,500 frames, half a second of a fast lock-step run."""
@@ -113,15 +112,15 @@ class ZenohTelemetry:
             return
         if sim.params is not self._model:
             self._model = sim.params
-            self._send(("model", sim.params), droppable=False)
-        self._send(("frame", sim.frame()), droppable=True)
+            self._send(record("model", sim.params), droppable=False)
+        self._send(record("frame", sim.frame()), droppable=True)
 
     def event(self, kind: str, text: str) -> None:
         t_us = self._sim.t_us if self._sim is not None else 0
-        self._send(("event", t_us, kind, text), droppable=False)
+        self._send(record("event", (t_us, kind, text)), droppable=False)
 
     def params(self, values: dict[str, float]) -> None:
-        self._send(("params", values), droppable=False)
+        self._send(record("params", values), droppable=False)
 
     def close(self) -> None:
         """Hands over what is left, ends the publisher's input and waits for it to publish it and
@@ -145,14 +144,12 @@ class ZenohTelemetry:
 
     # --- the pipe ---------------------------------------------------------------------------------
 
-    def _send(self, record: tuple, droppable: bool) -> None:
+    def _send(self, data: bytes, droppable: bool) -> None:
         """Writes one record without waiting: a droppable one (a frame, under PIPE_BUF bytes, so
         written whole or not at all) is dropped if the pipe is full or a backlog waits; any other
         goes to the backlog."""
         if self._proc is None or self._proc.stdin.closed:
             return
-        payload = pickle.dumps(record, pickle.HIGHEST_PROTOCOL)
-        data = LENGTH.pack(len(payload)) + payload
         try:
             if self._backlog:
                 self._write_backlog()

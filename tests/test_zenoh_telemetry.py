@@ -290,12 +290,12 @@ def test_frames_nobody_subscribes_to_are_not_built_but_get_answers(monkeypatch):
     publisher = Publisher(open_session(session_config(options, serves=True)), "test", "v1")
     collector = Collector(endpoint, "test/v1/events")
     try:
-        sync(lambda kind, text: publisher.handle(("event", 0, kind, text)), collector)
+        sync(lambda kind, text: publisher.handle("event", pickle.dumps((0, kind, text))), collector)
         sim = windy_tilted_sim()
-        publisher.handle(("model", sim.params))
+        publisher.handle("model", pickle.dumps(sim.params))
         for _ in range(20):
             step(sim, 1)
-            publisher.handle(("frame", sim.frame()))
+            publisher.handle("frame", pickle.dumps(sim.frame()))
         assert collector.get("test/v1/state") == [json.loads(json.dumps(state_sample(sim, "v1")))]
         assert built == []
     finally:
