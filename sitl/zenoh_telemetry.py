@@ -127,6 +127,8 @@ class ZenohTelemetry:
         close its session; a second call does nothing."""
         if self._proc is None:
             return
+        if self.dropped:
+            log.warning("Zenoh: %d frames not published (the publisher was a full pipe behind)", self.dropped)
         try:
             os.set_blocking(self._fd, True)
             while self._backlog:

@@ -218,7 +218,7 @@ def test_close_publishes_everything_sent(telemetry_and_collector):
     tel.close()  # a second close does nothing
 
 
-def test_a_stalled_publisher_drops_frames_never_events_and_never_blocks(telemetry_and_collector):
+def test_a_stalled_publisher_drops_frames_never_events_and_never_blocks(telemetry_and_collector, caplog):
     tel, collector = telemetry_and_collector()
     sim = windy_tilted_sim()
     publisher = tel.publisher_pid
@@ -238,7 +238,9 @@ def test_a_stalled_publisher_drops_frames_never_events_and_never_blocks(telemetr
     finally:
         os.kill(publisher, signal.SIGCONT)
     tel.event("end", "")
-    tel.close()  # hands the backlog over (in the SITL, the next frame would)
+    with caplog.at_level(logging.WARNING):
+        tel.close()  # hands the backlog over (in the SITL, the next frame would)
+    assert f"{tel.dropped} frames not published" in caplog.text
     collector.wait_for_event("end")
     assert tel.dropped >= 11  # from the first drop on, the pipe full
     times = [s["t_us"] for s in collector.topic("state")]
