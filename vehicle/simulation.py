@@ -6,6 +6,7 @@ components (floats for one vehicle, (N,) arrays for a batch), in ENU/FLU unless 
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -145,13 +146,13 @@ class Simulation:
         v0, v1 = self._before[3:6], self.state[3:6]
         f_world = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + g)
         q_before = self.state_quat(self._before)
-        q_mid = frames.quat_normalise(tuple(a + b for a, b in zip(q_before, q_after)))
+        q_mid = frames.quat_normalise(tuple(map(operator.add, q_before, q_after)))
         return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
 
     def rotor_inputs(self):
         """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (MODEL.md section 2)."""
         sq = [w * w for w in self.rotor_radps]
-        return tuple(sum(c * w2 for c, w2 in zip(row, sq)) for row in self._mixer)
+        return tuple(sum(map(operator.mul, row, sq)) for row in self._mixer)
 
     def state_quat(self, state):
         """The attitude quaternion (w, x, y, z), ENU/FLU, of a state tuple."""
@@ -162,7 +163,7 @@ class Simulation:
 
     def _broadcast(self, comps):
         if self.n is None:
-            return tuple(float(c) for c in comps)
+            return tuple(map(float, comps))
         return tuple(np.full(self.n, c, dtype=float) if np.ndim(c) == 0 else np.array(c, dtype=float)
                      for c in comps)
 
