@@ -23,8 +23,8 @@ kind's letter) and the body, a pickle of
   f  frame    a frame of vehicle.Simulation.frame() (not even unpickled while nobody subscribes)
   e  event    (t_us, kind, text)
   p  params   {name: value}
-The publisher waits for a record, lets more gather for BURST_WINDOW_S, then handles them all in
-order. It runs at the lowest CPU priority unless told `--priority normal` (PRIORITIES). On
+The publisher waits for a record, lets more gather for BURST_WINDOW_S (QUIET_WINDOW_S while
+nobody subscribes to frames), then handles them all in order. It runs at the lowest CPU priority unless told `--priority normal` (PRIORITIES). On
 stdout it writes one line: "ready <how it joined Zenoh>" once the session is open, or
 "error <message>" (then exits 2). At the end of its input it publishes what it has, closes the
 session and exits 0. It ignores SIGINT: a Ctrl-C reaches the SITL, which then closes its input.
@@ -60,6 +60,9 @@ _KINDS = {letter: kind for kind, letter in _LETTERS.items()}
 BURST_WINDOW_S = 0.005
 """How long the publisher lets records gather before it handles them: Zenoh then sends a burst in
 a few writes, a quarter of the CPU of one write a sample (the latency it adds is this)."""
+QUIET_WINDOW_S = 0.05
+"""The same while nobody subscribes to a frame topic: fewer wake-ups, and the state a `get`
+answers is at most this much older than the loop's."""
 _CONGESTION = {True: zenoh.CongestionControl.DROP, False: zenoh.CongestionControl.BLOCK}
 """Frame samples are dropped where a link is congested; events and parameters wait (at most
 Zenoh's wait_before_close, 5 s, for a stalled subscriber): only this process waits, never the loop."""
@@ -104,6 +107,11 @@ class Publisher:
             self._put("events", event_sample(self._id, t_us, what, text))
         elif kind == "params":
             self._latest_params = self._put("params", params_sample(self._id, pickle.loads(body)))
+
+    @property
+    def window_s(self) -> float:
+        """How long to let records gather now (BURST_WINDOW_S, or QUIET_WINDOW_S)."""
+        return BURST_WINDOW_S if any(self._subscribed.values()) else QUIET_WINDOW_S
 
     def close(self) -> None:
         if not self._session.is_closed():
@@ -166,7 +174,7 @@ def serve(publisher: Publisher, fd: int) -> None:
     pending = bytearray()
     while True:
         select.select([fd], [], [])
-        time.sleep(BURST_WINDOW_S)
+        time.sleep(publisher.window_s)
         ended = _read_available(fd, pending)
         used = 0
         while len(pending) - used >= HEADER.size:
