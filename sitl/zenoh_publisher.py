@@ -47,7 +47,7 @@ import zenoh
 from vehicle import Simulation
 
 from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
-from .zenoh_session import add_session_arguments, describe, open_session, session_config
+from .zenoh_session import add_session_arguments, deepen_tx_queue, describe, open_session, session_config
 
 DEFAULT_PREFIX = "quadsitl"
 TOPICS = ("state", "motors", "wind", "events", "params")
@@ -223,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(format="quadsitl %(levelname)s: %(message)s")
     try:
         config = session_config(args, serves=True)
+        deepen_tx_queue(config)
         session = open_session(config)
     except ValueError as e:
         print(f"error {e}", flush=True)

@@ -16,6 +16,8 @@ import zenoh
 
 LOCAL_ENDPOINT = "tcp/127.0.0.1:7447"
 MODES = ("peer", "client")
+TX_QUEUE_BATCHES = 16
+"""deepen_tx_queue's depth, the most Zenoh allows."""
 _IP_PROTOCOLS = ("tcp", "udp", "tls", "quic")
 
 
@@ -52,6 +54,15 @@ def session_config(args: argparse.Namespace, *, serves: bool) -> zenoh.Config:
     if args.zenoh_connect or not (from_file and _configured(config, "connect/endpoints")):
         _insert(config, "connect/endpoints", connect)
     return config
+
+
+def deepen_tx_queue(config: zenoh.Config) -> None:
+    """Zenoh's queue of outgoing data at its deepest, 16 batches of up to 64 KiB instead of 2,
+    unless the configuration file sets it: a publisher's bursts then wait there rather than being
+    dropped while a subscriber catches up."""
+    key = "transport/link/tx/queue/size/data"
+    if _configured(config, key) == _configured(zenoh.Config(), key):
+        _insert(config, key, TX_QUEUE_BATCHES)
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:

@@ -21,6 +21,8 @@ from .zenoh_publisher import DEFAULT_PREFIX, TOPICS, record
 
 PIPE_BYTES = 1 << 20
 """The pipe's capacity asked for (Linux): about 2,500 frames, half a second of a fast lock-step run."""
+BACKLOG_BYTES = 4 << 20
+"""Events and parameter records waiting for the pipe beyond which they are dropped too (counted)."""
 START_TIMEOUT_S = 30.0
 CLOSE_TIMEOUT_S = 10.0
 _RESERVED = set("*$?#")
@@ -60,7 +62,10 @@ class ZenohTelemetry:
         """How the publisher joined Zenoh (mode, endpoints, scouting), for the log."""
         self.dropped = 0
         """Frames not published because the publisher was a full pipe behind."""
+        self.dropped_other = 0
+        """Events and parameter records dropped with BACKLOG_BYTES waiting (a publisher stalled)."""
         self._every = every
+        self._priority = priority
         self._sim = None
         """The simulation of the last frame: its time stamps events."""
         self._model = None
@@ -128,8 +133,9 @@ class ZenohTelemetry:
         close its session; a second call does nothing."""
         if self._proc is None:
             return
-        if self.dropped:
-            log.warning("Zenoh: %d frames not published (the publisher was a full pipe behind)", self.dropped)
+        if self.dropped or self.dropped_other:
+            log.warning("Zenoh: %d frames and %d other records not published (the publisher was a full "
+                        "pipe behind)", self.dropped, self.dropped_other)
         try:
             os.set_blocking(self._fd, True)
             while self._backlog:
@@ -150,7 +156,7 @@ class ZenohTelemetry:
     def _send(self, data: bytes, droppable: bool) -> None:
         """Writes one record without waiting: a droppable one (a frame, under PIPE_BUF bytes, so
         written whole or not at all) is dropped if the pipe is full or a backlog waits; any other
-        goes to the backlog."""
+        goes to the backlog (up to BACKLOG_BYTES)."""
         if self._proc is None or self._proc.stdin.closed:
             return
         try:
@@ -164,15 +170,25 @@ class ZenohTelemetry:
                 if written == len(data):
                     return
                 if written == 0 and droppable:
-                    self.dropped += 1
+                    self._drop_frame()
                     return
                 data = data[written:]
             elif droppable:
-                self.dropped += 1
+                self._drop_frame()
+                return
+            if len(self._backlog) > BACKLOG_BYTES:
+                self.dropped_other += 1
                 return
             self._backlog += data
         except BrokenPipeError:
             self._lost()
+
+    def _drop_frame(self) -> None:
+        if not self.dropped:
+            why = (" (at idle priority it only gets CPU time nobody else wants; --zenoh-priority normal "
+                   "publishes every frame, at the cost of step rate)" if self._priority == "idle" else "")
+            log.warning("the Zenoh publisher is a full pipe behind: frames are being dropped%s", why)
+        self.dropped += 1
 
     def _write_backlog(self) -> None:
         try:

@@ -6,7 +6,7 @@ import pytest
 
 from test_sitl_support import free_tcp_port
 from sitl import telemetry
-from sitl.zenoh_session import LOCAL_ENDPOINT, open_session, session_config
+from sitl.zenoh_session import LOCAL_ENDPOINT, TX_QUEUE_BATCHES, deepen_tx_queue, open_session, session_config
 
 
 def parse(*argv: str) -> argparse.Namespace:
@@ -45,6 +45,17 @@ def test_repeated_endpoints_and_config_file_precedence(tmp_path):
                                       "--zenoh-listen", "tcp/127.0.0.1:7603"), serves=True)
     assert setting(overridden, "listen/endpoints") == ["tcp/127.0.0.1:7602", "tcp/127.0.0.1:7603"]
     assert setting(overridden, "connect/endpoints") == ["tcp/127.0.0.1:7601"]
+
+
+def test_the_publisher_queue_is_deepened_unless_the_file_sets_it(tmp_path):
+    config = session_config(parse(), serves=True)
+    deepen_tx_queue(config)
+    assert setting(config, "transport/link/tx/queue/size/data") == TX_QUEUE_BATCHES
+    conf = tmp_path / "zenoh.json5"
+    conf.write_text("{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }")
+    config = session_config(parse("--zenoh-config", str(conf)), serves=True)
+    deepen_tx_queue(config)
+    assert setting(config, "transport/link/tx/queue/size/data") == 4
 
 
 def test_no_zenoh_is_the_null_telemetry():

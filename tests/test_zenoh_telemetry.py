@@ -17,6 +17,7 @@ from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind
 from sitl.zenoh_session import open_session, session_config
 from sitl import zenoh_publisher
 from sitl.zenoh_publisher import Publisher
+from sitl import zenoh_telemetry
 from sitl.zenoh_telemetry import ZenohTelemetry
 from vehicle import Params, Simulation, frames, hover_voltage_v
 
@@ -157,7 +158,9 @@ def telemetry_and_collector():
     made = []
 
     def make(every=1, key="test/*/*"):
-        tel = ZenohTelemetry([f"--zenoh-listen={endpoint}"], "test", "v1", every)
+        # normal priority: these tests are about the pipe, and must not wait on a busy machine's
+        # spare CPU time (the default, idle, is tested with the real SITL in test_zenoh_sitl.py)
+        tel = ZenohTelemetry([f"--zenoh-listen={endpoint}"], "test", "v1", every, priority="normal")
         collector = Collector(endpoint, key)
         made.append((tel, collector))
         sync(tel.event, collector)
@@ -240,13 +243,29 @@ def test_a_stalled_publisher_drops_frames_never_events_and_never_blocks(telemetr
     tel.event("end", "")
     with caplog.at_level(logging.WARNING):
         tel.close()  # hands the backlog over (in the SITL, the next frame would)
-    assert f"{tel.dropped} frames not published" in caplog.text
+    assert f"{tel.dropped} frames and 0 other records not published" in caplog.text
     collector.wait_for_event("end")
     assert tel.dropped >= 11  # from the first drop on, the pipe full
     times = [s["t_us"] for s in collector.topic("state")]
     assert len(times) <= sent - tel.dropped and times == sorted(set(times))
     assert [s["kind"] for s in collector.topic("events")][-2:] == ["after-drops", "end"]
     assert collector.topic("params")[-1]["params"] == {"SIM_MASS": 0.5}
+
+
+def test_a_stalled_publisher_bounds_the_backlog(telemetry_and_collector, monkeypatch):
+    monkeypatch.setattr(zenoh_telemetry, "BACKLOG_BYTES", 20_000)
+    tel, collector = telemetry_and_collector()
+    sim = windy_tilted_sim()
+    os.kill(tel.publisher_pid, signal.SIGSTOP)
+    try:
+        while tel.dropped == 0:
+            step(sim, 1)
+            tel.frame(sim)
+        for n in range(1000):
+            tel.event("flood", f"event {n}")
+        assert tel.dropped_other > 0 and len(tel._backlog) <= 20_000 + 200
+    finally:
+        os.kill(tel.publisher_pid, signal.SIGCONT)
 
 
 def test_a_publisher_that_dies_ends_telemetry_not_the_loop(telemetry_and_collector, caplog):
