@@ -37,6 +37,8 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sitl.zenoh_publisher import PRIORITIES, lower_priority
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DT_US = 10_000
 
@@ -143,7 +145,6 @@ def count_samples(key: str, endpoint: str, priority: str) -> None:
     ('idle' or 'normal'). It prints a line at the first sample, starts counting afresh at each
     line of its input, and at the end of its input prints the count."""
     import argparse as ap
-    from sitl.zenoh_publisher import lower_priority
     from sitl.zenoh_session import open_session, session_config
     if priority == "idle":
         lower_priority()
@@ -184,7 +185,8 @@ def _await_subscriber(sitl_port: int, subscriber: subprocess.Popen, timeout_s: f
             if time.monotonic() > deadline:
                 raise RuntimeError("the subscriber never saw the SITL")
             sock.sendto(reset.pack(mav), ("127.0.0.1", sitl_port))
-    assert subscriber.stdout.readline() == "first\n"
+    if subscriber.stdout.readline() != "first\n":
+        raise RuntimeError("the subscriber stopped")
     time.sleep(0.5)
     subscriber.stdin.write("start\n")
     subscriber.stdin.flush()
@@ -293,7 +295,7 @@ def main() -> int:
     ap.add_argument("--port-file", help=argparse.SUPPRESS)
     ap.add_argument("--count", metavar="KEY", help=argparse.SUPPRESS)
     ap.add_argument("--zenoh-connect", help=argparse.SUPPRESS)
-    ap.add_argument("--priority", choices=("idle", "normal"), help=argparse.SUPPRESS)
+    ap.add_argument("--priority", choices=PRIORITIES, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.serve:
         bare_server(args.port_file, full=args.serve == "bare")

@@ -3,8 +3,7 @@
 ZenohTelemetry starts `python -m sitl.zenoh_publisher` (which owns the Zenoh session, builds and
 puts the samples; keys and record protocol there) and writes it records through a pipe: per
 frame a pickle of vehicle.Simulation.frame() and one write, about 7 us in the lock-step loop,
-with no lock shared with publishing.
-The pipe never blocks the loop: it is non-blocking and enlarged to PIPE_BYTES where the system
+with no lock shared with publishing. The pipe never blocks the loop: it is non-blocking and enlarged to PIPE_BYTES where the system
 allows; a frame that finds it full is dropped and counted (`dropped`), and the other records
 (events, parameters) wait in a backlog for the next chance, in order.
 """

@@ -29,6 +29,12 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+def child_pids(pid: int) -> set[int]:
+    """The running child processes of process `pid`, of all its threads (Linux /proc)."""
+    return {int(child) for task in os.listdir(f"/proc/{pid}/task")
+            for child in open(f"/proc/{pid}/task/{task}/children").read().split()}
+
+
 def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
     """Terminate a child process, kill it if it has not exited after grace_s, and reap it."""
     if proc.poll() is None:

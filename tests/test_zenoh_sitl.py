@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from test_sitl_support import free_tcp_port
+from test_sitl_support import child_pids, free_tcp_port
 from vehicle import frames
 
 DEADLINE_S = 30.0
@@ -216,10 +216,9 @@ def test_without_zenoh_the_sitl_is_unchanged(spawn):
 
 def publisher_of(sitl_process: Process) -> int:
     """The pid of the SITL's Zenoh publisher process (its only child)."""
-    pid = sitl_process.proc.pid
-    children = open(f"/proc/{pid}/task/{pid}/children").read().split()
+    children = child_pids(sitl_process.proc.pid)
     assert len(children) == 1, children
-    return int(children[0])
+    return children.pop()
 
 
 def ended(pid: int, timeout_s: float = DEADLINE_S) -> bool:

@@ -12,7 +12,7 @@ import time
 import pytest
 import zenoh
 
-from test_sitl_support import free_tcp_port
+from test_sitl_support import child_pids, free_tcp_port
 from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind_sample
 from sitl.zenoh_session import open_session, session_config
 from sitl import zenoh_publisher
@@ -35,14 +35,18 @@ def windy_tilted_sim() -> Simulation:
     return Simulation(p)
 
 
-def send_frames(tel: ZenohTelemetry, sim: Simulation, n: int) -> None:
-    """Steps and sends n frames at about a fast lock-step loop's pace (5,000 frames per second):
-    Zenoh's congestion control may drop samples of faster bursts, by design."""
+def send_frames(tel: ZenohTelemetry, sim: Simulation, n: int) -> list[dict]:
+    """Steps and sends n frames at about a fast lock-step loop's pace (5,000 frames per second:
+    Zenoh's congestion control may drop samples of faster bursts, by design); returns the state
+    sample of each, as the live simulation gives it."""
+    sent = []
     for k in range(n):
         step(sim, 1)
         tel.frame(sim)
+        sent.append(state_sample(sim, "v1"))
         if k % 10 == 9:
             time.sleep(0.002)
+    return sent
 
 
 def step(sim: Simulation, n: int) -> None:
@@ -176,14 +180,9 @@ def test_every_frame_arrives_in_order_and_get_answers_the_latest(telemetry_and_c
     sim = windy_tilted_sim()
     tel.params({"SIM_MASS": 0.468, "WIND_ENABLE": 1.0})
     tel.frame(sim)
-    expected = [state_sample(sim, "v1")]
-    for n in range(300):
-        if n == 150:
-            sim.set_params(sim.params.replace("airframe", mass_kg=0.6))
-        send_frames(tel, sim, 1)
-        expected.append(state_sample(sim, "v1"))
-        if n % 10 == 9:
-            time.sleep(0.002)  # the pace of send_frames
+    expected = [state_sample(sim, "v1"), *send_frames(tel, sim, 150)]
+    sim.set_params(sim.params.replace("airframe", mass_kg=0.6))
+    expected += send_frames(tel, sim, 150)
     tel.event("reset", "reset to t=0")
     collector.wait_for_event("reset")
     assert json.loads(json.dumps(expected)) == collector.topic("state")
@@ -288,16 +287,11 @@ def test_a_publisher_that_dies_ends_telemetry_not_the_loop(telemetry_and_collect
     tel.close()
 
 
-def children() -> set[int]:
-    return {int(pid) for task in os.listdir("/proc/self/task")
-            for pid in open(f"/proc/self/task/{task}/children").read().split()}
-
-
 def test_a_bad_endpoint_is_a_one_line_error_and_no_process_is_left():
-    before = children()
+    before = child_pids(os.getpid())
     with pytest.raises(ValueError, match="foo/bar") as err:
         ZenohTelemetry(["--zenoh-listen=foo/bar"], "test", "v1")
-    assert "\n" not in str(err.value) and children() == before
+    assert "\n" not in str(err.value) and child_pids(os.getpid()) == before
 
 
 # --- the publisher's own logic, in this process --------------------------------------------------
