@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle import Airframe, frames
 
-from .wire import controls_from_volts
+from wire.controls import controls_from_volts
 
 MAV_CMD_USER_1 = 31010
 """Reset to the INIT_* state at t = 0."""

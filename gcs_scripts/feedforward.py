@@ -10,7 +10,7 @@ Newton's method on the RK4 step written out, for the drive Bm V whose stage-weig
     (1/dt) integral over the frame of W_ref(t)^2 dt   (3-point Gauss-Legendre, exact to degree 5)
 
 starting from the rotor speed the vehicle really has (known exactly: the motors depend on nothing
-but their voltages). V is then sent as float32 controls (gcs_scripts.wire), and what rounding
+but their voltages). V is then sent as float32 controls (wire.controls), and what rounding
 and clamping lost of the impulse is carried into the next frame's target (first-order noise
 shaping). This is the inverse motor model V = (dW/dt + Am2 W^2) / Bm made exact for the discrete
 vehicle; taking dW/dt at each frame's midpoint instead leaves 50 um (line) and 10 um (circle) RMS,
@@ -25,7 +25,8 @@ import numpy as np
 from vehicle import Params
 
 from .flatness import flat_state
-from .wire import controls_from_volts, volts_from_controls, wire_float
+from wire.controls import controls_from_volts, volts_from_controls
+from wire.params import as_param_set
 
 _GL_NODES = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
 _GL_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 18.0  # sum 1: a mean over the frame
@@ -55,10 +56,10 @@ def feedforward(reference, params: Params, n_frames: int) -> Feedforward:
     target_sq = np.einsum("j,kji->ki", _GL_WEIGHTS, w_gl ** 2)
 
     on_ref = params.replace("initial",
-                            pos_enu_m=wire_float(at_k.pos_enu_m[0]), vel_enu_mps=wire_float(at_k.vel_enu_mps[0]),
-                            euler_rad=wire_float(at_k.euler_rad[0]),
-                            rates_radps_flu=wire_float(at_k.rates_radps_flu[0]),
-                            rotor_radps=wire_float(at_k.rotor_radps[0]))
+                            pos_enu_m=as_param_set(at_k.pos_enu_m[0]), vel_enu_mps=as_param_set(at_k.vel_enu_mps[0]),
+                            euler_rad=as_param_set(at_k.euler_rad[0]),
+                            rates_radps_flu=as_param_set(at_k.rates_radps_flu[0]),
+                            rotor_radps=as_param_set(at_k.rotor_radps[0]))
     volts = np.empty((n_frames, 4))
     rotors = np.empty((n_frames + 1, 4))
     rotors[0] = on_ref.initial.rotor_radps

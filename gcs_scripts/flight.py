@@ -11,11 +11,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vehicle import Params, Simulation, param_names
+from vehicle import Params, Simulation
+from wire import params as wire_params
+from wire.controls import volts_from_controls
 from vehicle.wind import WindField
 
 from .client import SitlError
-from .wire import SCENARIO_SET, volts_from_controls
 
 
 @dataclass(frozen=True)
@@ -101,13 +102,17 @@ def wind_force_enu(params: Params, n_frames: int) -> np.ndarray:
     return out
 
 
+SCENARIO_SET = ("WIND_ENABLE", "WIND_SEED", "SIM_GROUND")
+"""Besides INIT_*, the parameters a scenario sets; the others it only checks (see fly_mavlink)."""
+
+
 def fly_mavlink(plan: Plan, client, progress=None) -> History:
     """Fly the plan through a SITL with a connected gcs_scripts.client.LockstepClient.
 
     Sets INIT_* (the plan's initial state), WIND_ENABLE and WIND_SEED, checks that every other
     model and wind parameter the SITL holds equals the plan's (the commands invert that model;
     a different one raises client.SitlError), resets, then steps once per frame."""
-    wanted = param_names.values(plan.params)
+    wanted = wire_params.values(plan.params)
     for name, value in wanted.items():
         if name.startswith("INIT_") or name in SCENARIO_SET:
             client.set_param(name, value)

@@ -1,7 +1,7 @@
 """The wind case over many seeds at once, on the vectorised core (vehicle.Simulation with n = N).
 
 This path bypasses MAVLink and the SITL: it flies the same plan (the same float32 controls turned
-into the same float64 voltages by gcs_scripts.wire, the same float32-rounded initial state) on a
+into the same float64 voltages by wire.controls, the same float32-rounded initial state) on a
 batch whose member i has wind seed seeds[i], so each member's trajectory is, bit for bit, the one
 the SITL flies with WIND_SEED = seeds[i] (tests/test_gcs_montecarlo.py checks it). The paper
 reports one wind realisation; this gives the distribution its figures come from.

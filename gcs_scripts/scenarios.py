@@ -23,7 +23,8 @@ from vehicle.mixer import mixer_matrix, rotor_layout, rotor_speeds_sq_from_input
 from .feedforward import feedforward
 from .flight import History, Plan
 from .references import Circle, Line
-from .wire import controls_from_volts, volts_from_controls, wire_float
+from wire.controls import controls_from_volts, volts_from_controls
+from wire.params import as_param_set
 
 HOVER_ALTITUDE_M = 1.0
 STEP_START_S = 0.5
@@ -66,7 +67,7 @@ def _hover(params: Params) -> Params:
     w_h = hover_rotor_speed_radps(params.airframe)
     return params.replace("initial", pos_enu_m=(0.0, 0.0, HOVER_ALTITUDE_M), vel_enu_mps=(0.0, 0.0, 0.0),
                           euler_rad=(0.0, 0.0, 0.0), rates_radps_flu=(0.0, 0.0, 0.0),
-                          rotor_radps=wire_float((w_h,) * 4))
+                          rotor_radps=as_param_set((w_h,) * 4))
 
 
 def _steady_controls(params: Params, inputs) -> np.ndarray:

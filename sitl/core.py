@@ -24,7 +24,9 @@ from collections import Counter
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from vehicle import ParamError, Params, Simulation, param_names
+from vehicle import ParamError, Params, Simulation
+from wire import params as wire_params
+from wire.controls import volts_from_controls
 
 from . import bundle
 from .gcs_stream import GcsStream
@@ -50,7 +52,7 @@ class VehicleCore:
         self.reset_listeners: list = []
         self.drops: Counter[str] = Counter()
         self._state = None
-        telemetry.params(param_names.values(self.requested))
+        telemetry.params(wire_params.values(self.requested))
         telemetry.frame(self.sim)
 
     # --- time and stepping -----------------------------------------------------------------------
@@ -66,11 +68,9 @@ class VehicleCore:
         return None if k == 0 else round((k - 1) * self.sim.params.integration.dt_s * 1e6)
 
     def volts_from_controls(self, controls) -> tuple[float, float, float, float]:
-        """V_i = Vmin + c_i (Vmax - Vmin), c_i = controls[i] clamped to [0, 1], in float64."""
-        a = self.sim.params.airframe
-        span = a.vmax_v - a.vmin_v
-        vmin = a.vmin_v
-        return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:4]])
+        """The motor voltages of HIL_ACTUATOR_CONTROLS.controls with the active SIM_VMIN, SIM_VMAX
+        (`wire.controls`)."""
+        return volts_from_controls(controls, self.sim.params.airframe)
 
     def step(self, volts_v) -> None:
         self.sim.step(volts_v)
@@ -153,7 +153,7 @@ class VehicleCore:
         [] for messages that need no answer."""
         mid = msg.id
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            return [self._param_value(s.name) for s in param_names.TABLE]
+            return [self._param_value(s.name) for s in wire_params.TABLE]
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             return self._param_read(msg)
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_SET:
@@ -169,35 +169,35 @@ class VehicleCore:
         return []
 
     def _param_value(self, name: str):
-        spec = param_names.BY_NAME[name]
+        spec = wire_params.BY_NAME[name]
         return mavlink2.MAVLink_param_value_message(
-            name.encode("ascii"), param_names.value_of(self.requested, spec), mavlink2.MAV_PARAM_TYPE_REAL32,
-            len(param_names.TABLE), param_names.INDEX[name])
+            name.encode("ascii"), wire_params.value_of(self.requested, spec), mavlink2.MAV_PARAM_TYPE_REAL32,
+            len(wire_params.TABLE), wire_params.INDEX[name])
 
     def _param_read(self, msg) -> list:
         if msg.param_index >= 0:
-            if msg.param_index < len(param_names.TABLE):
-                return [self._param_value(param_names.TABLE[msg.param_index].name)]
+            if msg.param_index < len(wire_params.TABLE):
+                return [self._param_value(wire_params.TABLE[msg.param_index].name)]
             return [self.statustext(f"PARAM_REQUEST_READ: no index {msg.param_index}", kind="rejected")]
-        if msg.param_id in param_names.BY_NAME:
+        if msg.param_id in wire_params.BY_NAME:
             return [self._param_value(msg.param_id)]
         return [self.statustext(f"PARAM_REQUEST_READ: unknown {msg.param_id}", kind="rejected")]
 
     def _param_set(self, msg) -> list:
         name = msg.param_id
-        if name not in param_names.BY_NAME:
+        if name not in wire_params.BY_NAME:
             return [self.statustext(f"PARAM_SET: unknown {name}", kind="rejected")]
-        value = param_names.from_float32(msg.param_value)
+        value = wire_params.from_float32(msg.param_value)
         try:
-            requested = param_names.with_value(self.requested, name, value)
-            active = param_names.split_active(requested, self.sim.params)
+            requested = wire_params.with_value(self.requested, name, value)
+            active = wire_params.split_active(requested, self.sim.params)
         except ParamError as e:
             self.drops["param_refused"] += 1
             return [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]
         self.requested = requested
         if active != self.sim.params:
             self.sim.set_params(active)
-        self.telemetry.params(param_names.values(self.requested))
+        self.telemetry.params(wire_params.values(self.requested))
         return [self._param_value(name)]
 
     def _ack(self, command: int, result: int):

@@ -10,7 +10,8 @@ import ipaddress
 import math
 from dataclasses import dataclass
 
-from vehicle import ParamError, Params, load_params, param_names
+from vehicle import ParamError, Params, load_params
+from wire import params as wire_params
 
 from .geo import Home
 from .tlog import Tlog
@@ -132,8 +133,8 @@ def _params(args) -> Params:
     try:
         params = load_params(args.params) if args.params else Params()
         for text in args.param:
-            name, value = param_names.parse_assignment(text)
-            params = param_names.with_value(params, name, value)
+            name, value = wire_params.parse_assignment(text)
+            params = wire_params.with_value(params, name, value)
     except ParamError as e:
         raise OptionError(str(e)) from None
     return params

@@ -6,7 +6,8 @@ import pytest
 
 from gcs_scripts import montecarlo
 from gcs_scripts.metrics import attitude_maxima_deg, batch_metrics, position_error_m, tracking_metrics
-from gcs_scripts.wire import controls_from_volts, volts_from_controls, wire_float, wire_volts
+from wire.controls import controls_from_volts, volts_from_controls, wire_volts
+from wire.params import as_param_set
 from vehicle import Airframe
 
 
@@ -55,5 +56,5 @@ def test_volts_survive_the_float32_controls_to_half_an_ulp():
     assert np.array_equal(volts_from_controls(controls_from_volts([-1.0, 20.0], a), a), [0.0, 16.8])
 
 
-def test_wire_float_is_the_shortest_decimal_of_the_float32():
-    assert wire_float([0.468, 620.6108412]) == (0.468, 620.61084)
+def test_as_param_set_is_the_shortest_decimal_of_the_float32():
+    assert as_param_set([0.468, 620.6108412]) == (0.468, 620.61084)

@@ -13,8 +13,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from vehicle import param_names
-from test_sitl_support import Client, running_sitl, stop_process
+from wire import params as wire_params
+from support.processes import stop_process
+from support.sitl import Client, running_sitl
 
 DT_US = 10_000
 
@@ -164,11 +165,11 @@ def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
     finally:
         stop_process(proc, 10.0)
         proc.stdout.close()
-    assert received == len(param_names.TABLE), "".join(out)
+    assert received == len(wire_params.TABLE), "".join(out)
     log = mavutil.mavlink_connection(str(tlog))
     seen = Counter()
     while (m := log.recv_msg()) is not None:
         seen[m.get_type()] += 1
-    assert seen["ATTITUDE"] >= 1 and seen["PARAM_VALUE"] >= len(param_names.TABLE), seen
+    assert seen["ATTITUDE"] >= 1 and seen["PARAM_VALUE"] >= len(wire_params.TABLE), seen
     saved = (tmp_path / "mav.parm").read_text() if (tmp_path / "mav.parm").exists() else ""
     assert not saved or "SIM_MASS" in saved

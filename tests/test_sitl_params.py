@@ -7,8 +7,8 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from vehicle import param_names
-from test_sitl_support import Client, running_sitl
+from wire import params as wire_params
+from support.sitl import Client, running_sitl
 from vehicle import ParamError, Params
 
 REQUIRED = ("SIM_MASS SIM_IXX SIM_IYY SIM_IZZ SIM_ARM_L SIM_KT SIM_KD SIM_JR SIM_MOT_AM2 SIM_MOT_BM SIM_VMIN "
@@ -23,7 +23,7 @@ C_H = 0.005 * W_H ** 2 / 900.0 / 16.8
 
 
 def test_table_covers_every_model_wind_and_initial_field():
-    covered = {(s.section, s.field, s.index) for s in param_names.TABLE}
+    covered = {(s.section, s.field, s.index) for s in wire_params.TABLE}
     p = Params()
     for section in ("airframe", "ground", "wind", "integration", "initial"):
         sec = getattr(p, section)
@@ -31,25 +31,25 @@ def test_table_covers_every_model_wind_and_initial_field():
             v = getattr(sec, f.name)
             for index in (range(len(v)) if isinstance(v, tuple) else (None,)):
                 assert (section, f.name, index) in covered, (section, f.name, index)
-    assert len(covered) == len(param_names.TABLE)
-    assert set(REQUIRED) <= set(param_names.BY_NAME)
+    assert len(covered) == len(wire_params.TABLE)
+    assert set(REQUIRED) <= set(wire_params.BY_NAME)
 
 
 def test_table_defaults_and_codes():
-    v = param_names.values(Params())
+    v = wire_params.values(Params())
     assert (v["SIM_FRAME"], v["SIM_ATT_EULER"], v["SIM_GROUND"], v["WIND_ENABLE"]) == (0.0, 0.0, 1.0, 0.0)
     assert v["SIM_MASS"] == 0.468 and v["INIT_Z"] == 0.0 and v["INIT_W1"] == 0.0
-    p = param_names.with_value(Params(), "SIM_FRAME", 1.0)
+    p = wire_params.with_value(Params(), "SIM_FRAME", 1.0)
     assert p.airframe.frame == "x"
     with pytest.raises(ParamError):
-        param_names.with_value(Params(), "SIM_FRAME", 0.5)
+        wire_params.with_value(Params(), "SIM_FRAME", 0.5)
     with pytest.raises(ParamError):
-        param_names.with_value(Params(), "SIM_DT", 0.0)
+        wire_params.with_value(Params(), "SIM_DT", 0.0)
 
 
 def test_float32_values_read_as_their_shortest_decimal():
     import numpy as np
-    assert param_names.from_float32(float(np.float32(0.468))) == 0.468
+    assert wire_params.from_float32(float(np.float32(0.468))) == 0.468
 
 
 @pytest.fixture(scope="module")
@@ -69,9 +69,9 @@ def test_param_list_complete_with_index_and_count(client):
     for m in client.messages(3.0):
         if m.get_type() == "PARAM_VALUE":
             got[m.param_index] = m
-            if len(got) == len(param_names.TABLE):
+            if len(got) == len(wire_params.TABLE):
                 break
-    n = len(param_names.TABLE)
+    n = len(wire_params.TABLE)
     assert sorted(got) == list(range(n))
     assert all(m.param_count == n and m.param_type == mavlink2.MAV_PARAM_TYPE_REAL32 for m in got.values())
     names = {m.param_id: m.param_value for m in got.values()}
@@ -80,7 +80,7 @@ def test_param_list_complete_with_index_and_count(client):
 
 
 def test_param_read_by_index_and_name(client):
-    i = param_names.INDEX["SIM_KT"]
+    i = wire_params.INDEX["SIM_KT"]
     client.send(mavlink2.MAVLink_param_request_read_message(1, 1, b"", i))
     by_index = client.wait("PARAM_VALUE")
     assert by_index.param_id == "SIM_KT" and by_index.param_index == i

@@ -14,7 +14,8 @@ import sys
 
 from sitl.core import VehicleCore
 from sitl.options import Options
-from vehicle import ParamError, param_names
+from vehicle import ParamError
+from wire import params as wire_params
 
 from .gcs import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
@@ -76,7 +77,7 @@ def run(core: VehicleCore, opts: Options) -> int:
         print(f"quadsitl: error: udp:{opts.host}:{udp_port}: cannot bind: {e}", file=sys.stderr)
         return 2
     server.listen(4)
-    core.telemetry.params(param_names.values(core.requested))
+    core.telemetry.params(wire_params.values(core.requested))
     gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog)
     link = Px4Link(core, server, SensorParams(seed=args.sensor_seed), wait_s=args.px4_wait_ms / 1e3,
                    speed=opts.realtime or 1.0, gcs=gcs, tlog=opts.tlog)

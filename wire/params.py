@@ -1,5 +1,5 @@
-"""Flat names of the parameters (SIM_*, GND_*, WIND_*, INIT_*): the one place that maps them to
-`Params` fields, with units, ranges and when a change acts.
+"""The MAVLink parameter table (SIM_*, GND_*, WIND_*, INIT_*): the one place that maps the names
+to `vehicle.Params` fields, with units, ranges and when a change acts.
 
 They are the SITL's MAVLink parameters and its `--param NAME=VALUE` names, and what its clients
 set and check. Values are floats: booleans and enumerations 0/1; WIND_SEED an integer in
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParamError, Params, validate
+from vehicle.params import ParamError, Params, validate
 
 FRAME_CODES = ("plus", "x")
 ATTITUDE_CODES = ("quaternion", "euler")
@@ -105,7 +105,9 @@ TABLE: tuple[ParamSpec, ...] = (
 
 BY_NAME: dict[str, ParamSpec] = {s.name: s for s in TABLE}
 INDEX: dict[str, int] = {s.name: i for i, s in enumerate(TABLE)}
-assert all(len(s.name) <= 16 for s in TABLE)
+PARAM_ID_LEN = 16
+"""MAVLink's param_id is 16 characters at most."""
+assert all(len(s.name) <= PARAM_ID_LEN for s in TABLE)
 
 
 def value_of(params: Params, spec: ParamSpec) -> float:
@@ -126,6 +128,11 @@ def values(params: Params) -> dict[str, float]:
 def from_float32(x: float) -> float:
     """The shortest decimal that rounds to the same float32 as x (x a float32 from the wire)."""
     return float(str(np.float32(x))) if math.isfinite(x) else x
+
+
+def as_param_set(values) -> tuple[float, ...]:
+    """Each value as a PARAM_SET delivers it: the shortest decimal of its float32, read as float64."""
+    return tuple(from_float32(float(v)) for v in np.asarray(values, dtype=float))
 
 
 def with_value(params: Params, name: str, value: float) -> Params:

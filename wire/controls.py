@@ -1,0 +1,45 @@
+"""HIL_ACTUATOR_CONTROLS' controls <-> motor voltages, as the SITL applies them.
+
+controls[0..3] travel as float32; the SITL clamps each to [0, 1] and drives motor i with
+V_i = Vmin + c_i (Vmax - Vmin), computed in float64 from the float32 value, with the active
+SIM_VMIN and SIM_VMAX. controls[4..15] are ignored. The offline paths of the clients (feedforward,
+Monte Carlo) apply the same round trip, so that they fly exactly the voltages the SITL flies.
+
+`volts_from_controls` is the mapping; for one message it works on Python floats (the SITL's
+per-frame path, no numpy call), for arrays of any shape elementwise in numpy, with the same
+float64 operations, so both give the same bits.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from vehicle import Airframe
+
+N_CONTROLS = 4
+"""Controls read from each HIL_ACTUATOR_CONTROLS: one per rotor, in the frame's numbering."""
+
+
+def volts_from_controls(controls, airframe: Airframe):
+    """Motor voltages [V] for normalised controls: Vmin + clamp(c, 0, 1) (Vmax - Vmin), float64.
+
+    A sequence of floats (one message; only its first four are read) gives a tuple of four floats;
+    a numpy array (e.g. (K, 4) controls of a whole flight, cast to float32 first as the wire
+    would) gives an array of the same shape."""
+    vmin = airframe.vmin_v
+    span = airframe.vmax_v - vmin
+    if isinstance(controls, np.ndarray):
+        c = np.clip(controls.astype(np.float32).astype(float), 0.0, 1.0)
+        return vmin + c * span
+    return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:N_CONTROLS]])
+
+
+def controls_from_volts(volts_v, airframe: Airframe) -> np.ndarray:
+    """Normalised controls c = (V - Vmin) / (Vmax - Vmin), clipped to [0, 1], as float32."""
+    span = airframe.vmax_v - airframe.vmin_v
+    c = (np.asarray(volts_v, dtype=float) - airframe.vmin_v) / span
+    return np.clip(c, 0.0, 1.0).astype(np.float32)
+
+
+def wire_volts(volts_v, airframe: Airframe) -> np.ndarray:
+    """Voltages after the round trip through float32 controls: what the vehicle really gets, V."""
+    return volts_from_controls(controls_from_volts(volts_v, airframe), airframe)
