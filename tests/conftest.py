@@ -1,7 +1,7 @@
 """Shared fixtures: the paper's vehicle hovering at 1 m; a client of a test module's SITL."""
 import pytest
 
-from test_sitl_support import Client
+from support.sitl import Client
 from vehicle import Params, hover_rotor_speed_radps
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from test_sitl_support import ROOT, stop_process
+from support.processes import ROOT, stop_process
 
 DT_US = 4000
 HOME_LAT_E7, HOME_LON_E7, HOME_ALT_MM = 473977420, 85455940, 488000

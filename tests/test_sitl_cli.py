@@ -11,7 +11,7 @@ import pytest
 
 from sitl import telemetry
 from sitl.options import OptionError, build_parser, parse
-from test_sitl_support import ROOT
+from support.processes import ROOT
 
 
 def _run(*args: str, timeout: float = 30.0):

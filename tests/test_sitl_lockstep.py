@@ -11,7 +11,7 @@ import threading
 import numpy as np
 import pytest
 
-from test_sitl_support import Client, running_sitl
+from support.sitl import Client, running_sitl
 from vehicle import Params, Simulation, frames
 
 M, G, B = 0.468, 9.81, 2.98e-6          # MODEL.md section 6

@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from test_sitl_support import Client, running_sitl
+from support.sitl import Client, running_sitl
 
 DT_US = 10_000
 C = [0.2, 0.2, 0.2, 0.2]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from test_sitl_support import Client, running_sitl
+from support.sitl import Client, running_sitl
 
 KEY = bytes(range(1, 33))
 OTHER = bytes(range(101, 133))

@@ -10,7 +10,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sitl.core import VehicleCore
 from sitl.geo import EARTH_RADIUS_M, Home, MapProjection
 from sitl.lockstep import LockStep, Verdict
-from sitl.mavio import Decoder, Encoder, _setup_signing
+from sitl.mavio import Decoder, Encoder
+from support.sitl import setup_signing
 from sitl.telemetry import NullTelemetry
 from vehicle import Params
 
@@ -26,7 +27,7 @@ def _messages():
 def test_encoder_writes_what_pymavlink_writes(key):
     enc = Encoder(7, 1, key)
     mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
-    _setup_signing(mav, key, sign_outgoing=True)
+    setup_signing(mav, key, sign_outgoing=True)
     mav.signing.timestamp = enc._signing.timestamp
     for _ in range(2):
         for m in _messages():

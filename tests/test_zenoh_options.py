@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from test_sitl_support import free_tcp_port
+from support.processes import free_tcp_port
 from sitl import telemetry
 from sitl.zenoh_session import LOCAL_ENDPOINT, TX_QUEUE_BATCHES, deepen_tx_queue, open_session, session_config
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from test_sitl_support import child_pids, free_tcp_port
+from support.processes import child_pids, free_tcp_port
 from vehicle import frames
 
 DEADLINE_S = 30.0

@@ -12,7 +12,7 @@ import time
 import pytest
 import zenoh
 
-from test_sitl_support import child_pids, free_tcp_port
+from support.processes import child_pids, free_tcp_port
 from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind_sample
 from sitl.zenoh_session import open_session, session_config
 from sitl import zenoh_publisher

@@ -1,0 +1,33 @@
+"""Process helpers of the tests: free loopback ports, child processes, stopping a process."""
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+"""The repository root (the tests start the product's processes there)."""
+
+
+def free_tcp_port() -> int:
+    """A TCP port of the loopback interface that was free a moment ago (for Zenoh endpoints)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def child_pids(pid: int) -> set[int]:
+    """The running child processes of process `pid`, of all its threads (Linux /proc)."""
+    return {int(child) for task in os.listdir(f"/proc/{pid}/task")
+            for child in open(f"/proc/{pid}/task/{task}/children").read().split()}
+
+
+def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    """Terminate a child process, kill it if it has not exited after grace_s, and reap it."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
