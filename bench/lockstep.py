@@ -20,7 +20,11 @@ waits for, are left to the scheduler. The driver steps the servers in turn in sh
 that a change of the machine's load falls on all kinds alike. Rates are total exchanges over
 total time per kind.
 
-    python bench/lockstep.py [--seconds S] [--rounds R]
+With `--baseline DIR` (a checkout of another commit, e.g. `git worktree add /tmp/base HEAD~5`),
+that checkout's SITL is stepped in the same rounds as ours, and the ratio of the two is printed:
+a change's cost measured in one run.
+
+    python bench/lockstep.py [--seconds S] [--rounds R] [--baseline DIR]
 """
 from __future__ import annotations
 
@@ -117,14 +121,14 @@ def free_tcp_port() -> int:
 
 
 def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False,
-               topic: str | None = None, subscriber_priority: str = "idle") -> Server:
+               topic: str | None = None, subscriber_priority: str = "idle", root: str = ROOT) -> Server:
     """Our SITL with `options`, Zenoh off or on (on a free loopback port), its process (the main
     thread: the lock-step loop) pinned to `cpu` and its Zenoh publisher process left to the
     scheduler; for a Zenoh `topic`, a counting subscriber to it at `subscriber_priority` that has
-    seen a sample. All processes go to `procs`."""
+    seen a sample. All processes go to `procs`. `root`: the checkout whose SITL runs."""
     zenoh = ["--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"] if zenoh or topic else ["--no-zenoh"]
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", *zenoh, *options],
-                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                            cwd=root, env={**os.environ, "PYTHONPATH": root}, stdout=subprocess.PIPE, text=True)
     procs.append(sitl)
     port = int(sitl.stdout.readline().split("udp:")[1].split()[0].rsplit(":", 1)[1])
     os.sched_setaffinity(sitl.pid, {cpu % (os.cpu_count() or 1)})
@@ -291,6 +295,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=0.5, help="length of one slice of one kind")
     ap.add_argument("--rounds", type=int, default=20, help="rounds, each one slice of every kind in turn")
+    ap.add_argument("--baseline", metavar="DIR", help="also step the SITL of this checkout and print ours / its")
     ap.add_argument("--serve", choices=("bare", "pair"), help=argparse.SUPPRESS)
     ap.add_argument("--port-file", help=argparse.SUPPRESS)
     ap.add_argument("--count", metavar="KEY", help=argparse.SUPPRESS)
@@ -315,6 +320,8 @@ def main() -> int:
                        "ours-nospin": start_sitl(["--spin-us", "0"], server_cpu, procs),
                        "ours-zenoh": start_sitl([], server_cpu, procs, topic="state"),
                        "ours-zenoh-busy": start_sitl([], server_cpu, procs, topic="state", subscriber_priority="normal")}
+            if args.baseline:
+                servers["baseline"] = start_sitl([], server_cpu, procs, root=os.path.abspath(args.baseline))
             res = interleaved(servers, args.seconds, args.rounds)
             delivered = received(servers, res)
         finally:
@@ -347,7 +354,13 @@ def main() -> int:
                        ("ours-zenoh-busy", "subscriber at normal priority, its own work competing too")):
         print(f"ratio Zenoh on / off, {what}: {statistics.median(zenoh_ratios[kind]):.2f} (median of the rounds; "
               f"over all slices {rate[kind] / rate['ours']:.2f}); target >= 0.9")
+    if args.baseline:
+        base = [o / b for o, b in zip(res["ours"].rounds, res["baseline"].rounds)]
+        print(f"ratio ours / baseline ({args.baseline}, {rate['baseline']:,.0f} exchanges/s): "
+              f"{statistics.median(base):.3f} (median of the rounds, range {min(base):.2f}-{max(base):.2f}; "
+              f"over all slices {rate['ours'] / rate['baseline']:.3f})")
     return 0
+
 
 if __name__ == "__main__":
     sys.exit(main())
