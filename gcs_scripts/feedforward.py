@@ -25,7 +25,7 @@ import numpy as np
 from vehicle import Params
 
 from .flatness import flat_state
-from wire.controls import controls_from_volts, volts_from_controls
+from wire.controls import controls_from_volts, wire_volts
 from wire.params import as_param_set
 
 _GL_NODES = np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)])
@@ -75,7 +75,7 @@ def feedforward(reference, params: Params, n_frames: int) -> Feedforward:
                 drive -= (mean_sq - target) / slope
             wanted = drive / a.motor_bm_radps2_per_v
             wanted_outside[k] |= not a.vmin_v <= wanted <= a.vmax_v
-            v = float(volts_from_controls(controls_from_volts(wanted, a), a))
+            v = float(wire_volts([wanted], a)[0])  # what the SITL applies for its float32 control
             w_next, mean_sq, _ = motor(w, a.motor_bm_radps2_per_v * v)
             volts[k, i], rotors[k + 1, i] = v, w_next
             carry = target - mean_sq
