@@ -1,4 +1,4 @@
-"""Sensor models of the PX4 profile: statistics (noise std per sample period, bias) against their
+"""Sensor models (sitl.sensors, flown by the PX4 profile): statistics (noise std per sample period, bias) against their
 parameters, frames and units, and reproducibility from the seed."""
 import math
 
@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 
 from sitl.geo import Home
-from sitl.px4.sensors import (AccelParams, BaroParams, GpsParams, GyroParams, MagParams, SensorParams,
-                              SensorSuite)
-from sitl.px4.sensors.accel import Accelerometer
-from sitl.px4.sensors.baro import Barometer, isa_altitude_m, isa_pressure_hpa
-from sitl.px4.sensors.gps import Gps
-from sitl.px4.sensors.gyro import Gyroscope
-from sitl.px4.sensors.mag import Magnetometer
+from sitl.sensors import AccelParams, BaroParams, GpsParams, GyroParams, MagParams, SensorParams, SensorSuite
+from sitl.sensors.accel import Accelerometer
+from sitl.sensors.baro import Barometer, isa_altitude_m, isa_pressure_hpa
+from sitl.sensors.gps import Gps
+from sitl.sensors.gyro import Gyroscope
+from sitl.sensors.mag import Magnetometer
 from vehicle import Params, Simulation, frames
 
 N = 20000

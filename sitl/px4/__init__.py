@@ -2,7 +2,7 @@
 
 Our vehicle as the simulator of a PX4 SITL: TCP server on 4560+N, X frame with PX4's rotor
 numbering, ground contact on, the vehicle on the ground at home, frame dt 4 ms, sensors from the
-true state (sensors/), PX4's lock-step rule (lockstep.py, link.py). The SITL's ground-station UDP
+true state (sitl.sensors), PX4's lock-step rule (lockstep.py, link.py). The SITL's ground-station UDP
 link and telemetry keep serving the true state.
 """
 from __future__ import annotations
@@ -14,13 +14,13 @@ import sys
 
 from sitl.core import VehicleCore
 from sitl.options import Options
+from sitl.sensors import SensorParams
 from vehicle import ParamError
 from wire import params as wire_params
 
 from .gcs import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
 from .profile import px4_vehicle
-from .sensors import SensorParams
 
 log = logging.getLogger("sitl.px4")
 

@@ -23,11 +23,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.core import VehicleCore
 from sitl.mavio import Decoder, Encoder
+from sitl.sensors import SensorParams, SensorSuite
 
 from . import messages
 from .lockstep import Px4LockStep, Verdict
 from .profile import px4_vehicle
-from .sensors import SensorParams, SensorSuite
 from .tcp import Connection
 
 log = logging.getLogger("sitl.px4")

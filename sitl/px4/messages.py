@@ -13,8 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl import bundle
 from sitl.bundle import I16, I32, U16, saturate
-
-from .sensors import GpsReading, ImuReading
+from sitl.sensors import GpsReading, ImuReading
 
 ACCEL_BITS = 0b111
 GYRO_BITS = 0b111 << 3

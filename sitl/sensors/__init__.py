@@ -1,4 +1,5 @@
-"""The sensors PX4 flies on, read from the true state of a vehicle.Simulation.
+"""Sensor models read from the true state of a vehicle.Simulation, for any profile that flies an
+autopilot on them (the PX4 profile's HIL_SENSOR and HIL_GPS; defaults tuned to pass PX4's checks).
 
 Each sensor is its own module with its parameters (noise as a density, so that the per-sample
 standard deviation follows the sample period, and a constant bias) and a seeded numpy Generator
