@@ -9,7 +9,7 @@ its own lock-step rule, and uses the core for everything else:
     core.volts_from_controls(c)    # controls[0..3] in [0, 1] -> volts, float64
     core.bundle()                  # the state bundle of t_k (list of pymavlink messages)
     core.state()                   # the state of t_k in NED/FRD and MAVLink units (bundle.VehicleState)
-    core.handle(msg, stream, now_s)  # parameters, commands, stream requests -> replies to the sender
+    core.handle(msg, stream, now_s)  # parameters, commands, streams, FTP -> replies to the sender
     core.stream_messages(stream, now_s)  # the ground-station messages due for one peer
     core.heartbeat(active)
     core.reset_listeners.append(f)  # called after every reset (MAV_CMD_USER_1 or core.reset())
@@ -37,6 +37,16 @@ log = logging.getLogger("sitl")
 MAV_CMD_USER_1 = mavlink2.MAV_CMD_USER_1  # 31010: reset
 MAV_CMD_USER_2 = mavlink2.MAV_CMD_USER_2  # 31011: report the drop counters as STATUSTEXTs
 _STATUSTEXT_LEN = 50
+SENSORS = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | mavlink2.MAV_SYS_STATUS_AHRS | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+"""SYS_STATUS: present, enabled and healthy (rates, specific force and attitude are the model's own,
+the motor voltages are applied every frame)."""
+HEALTH = SENSORS | mavlink2.MAV_SYS_STATUS_GEOFENCE
+"""SYS_STATUS health: 1 means no error, so the fence bit is set too: there is no fence (not present,
+not enabled), hence no breach (as ArduPilot reports it; MAVProxy says "fence breach" otherwise)."""
+_FTP_ACKED = (mavlink2.MAV_FTP_OPCODE_TERMINATESESSION, mavlink2.MAV_FTP_OPCODE_RESETSESSION)
+_FTP_NOT_FOUND = (mavlink2.MAV_FTP_OPCODE_LISTDIRECTORY, mavlink2.MAV_FTP_OPCODE_OPENFILERO,
+                  mavlink2.MAV_FTP_OPCODE_CALCFILECRC)
 
 
 class VehicleCore:
@@ -132,7 +142,7 @@ class VehicleCore:
 
     def _sys_status(self):
         errors = min(65535, sum(self.drops.values()))
-        return mavlink2.MAVLink_sys_status_message(0, 0, 0, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0)
+        return mavlink2.MAVLink_sys_status_message(SENSORS, SENSORS, HEALTH, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0)
 
     def _autopilot_version(self):
         caps = mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -149,7 +159,7 @@ class VehicleCore:
         return False
 
     def handle(self, msg, stream: GcsStream, now_s: float = 0.0) -> list:
-        """Replies to the sender of a ground-station message (parameters, commands, streams);
+        """Replies to the sender of a ground-station message (parameters, commands, streams, FTP);
         [] for messages that need no answer."""
         mid = msg.id
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
@@ -166,6 +176,8 @@ class VehicleCore:
             if msg.req_stream_id == mavlink2.MAV_DATA_STREAM_ALL:
                 stream.set_all_rate_hz(msg.req_message_rate if msg.start_stop else 0, now_s)
             return []
+        if mid == mavlink2.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL:
+            return self._ftp(msg)
         return []
 
     def _param_value(self, name: str):
@@ -199,6 +211,25 @@ class VehicleCore:
             self.sim.set_params(active)
         self.telemetry.params(wire_params.values(self.requested))
         return [self._param_value(name)]
+
+    def _ftp(self, msg) -> list:
+        """MAVLink FTP without a file system: TerminateSession and ResetSessions are ACKed, opening,
+        listing and CRC NAKed FileNotFound, anything else NAKed UnknownCommand, so that a client
+        (MAVProxy's parameter download) falls back at once instead of retrying until it times out."""
+        if msg.target_component not in (0, self.compid):
+            return []
+        opcode = msg.payload[3]
+        if opcode in _FTP_ACKED:
+            reply, data = mavlink2.MAV_FTP_OPCODE_ACK, []
+        elif opcode in _FTP_NOT_FOUND:
+            reply, data = mavlink2.MAV_FTP_OPCODE_NAK, [mavlink2.MAV_FTP_ERR_FILENOTFOUND]
+        else:
+            reply, data = mavlink2.MAV_FTP_OPCODE_NAK, [mavlink2.MAV_FTP_ERR_UNKNOWNCOMMAND]
+        seq = (msg.payload[0] | msg.payload[1] << 8) + 1 & 0xFFFF
+        # the header: seq (the request's + 1), session, opcode, size, req_opcode, burst, padding, offset
+        payload = [seq & 0xFF, seq >> 8, msg.payload[2], reply, len(data), opcode, 0, 0, 0, 0, 0, 0, *data]
+        return [mavlink2.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), payload + [0] * (251 - len(payload)))]
 
     def _ack(self, command: int, result: int):
         return mavlink2.MAVLink_command_ack_message(command, result)

@@ -142,18 +142,18 @@ def test_tlog_records_in_and_out(tmp_path):
     assert seen["HIL_STATE_QUATERNION"] == 11 and seen["COMMAND_ACK"] == 1
 
 
-def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
-    tlog = tmp_path / "mavproxy.tlog"
-    cmd = [os.path.join(os.path.dirname(sys.executable), "mavproxy.py"), f"--master=udpout:127.0.0.1:{sitl.port}",
-           "--non-interactive", f"--state-basedir={tmp_path}", f"--logfile={tlog}", "--default-modules=param",
-           "--cmd=param fetch"]
+def run_mavproxy(port: int, tmp_path, *args: str, timeout_s: float = 45.0) -> tuple[int | None, list[str]]:
+    """A real MAVProxy, non-interactive, until it has received the parameters and 1.5 s more:
+    (the count it announced or None, every line it printed)."""
+    cmd = [os.path.join(os.path.dirname(sys.executable), "mavproxy.py"), f"--master=udpout:127.0.0.1:{port}",
+           "--non-interactive", f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mavproxy.tlog'}", *args]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     received = None
+    out = []
     try:
-        end = time.monotonic() + 45
-        out = []
-        while received is None and time.monotonic() < end:
-            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            ready, _, _ = select.select([proc.stdout], [], [], 0.2)
             if ready:
                 line = proc.stdout.readline()
                 if not line:
@@ -161,15 +161,32 @@ def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
                 out.append(line)
                 if line.startswith("Received ") and "parameters" in line:
                     received = int(line.split()[1])
-        time.sleep(1.5)   # let the stream run into its log
+                    end = min(end, time.monotonic() + 1.5)   # let the stream run into its log
     finally:
         stop_process(proc, 10.0)
         proc.stdout.close()
+    return received, out
+
+
+def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
+    received, out = run_mavproxy(sitl.port, tmp_path, "--default-modules=param", "--cmd=param fetch")
     assert received == len(wire_params.TABLE), "".join(out)
-    log = mavutil.mavlink_connection(str(tlog))
+    log = mavutil.mavlink_connection(str(tmp_path / "mavproxy.tlog"))
     seen = Counter()
     while (m := log.recv_msg()) is not None:
         seen[m.get_type()] += 1
     assert seen["ATTITUDE"] >= 1 and seen["PARAM_VALUE"] >= len(wire_params.TABLE), seen
     saved = (tmp_path / "mav.parm").read_text() if (tmp_path / "mav.parm").exists() else ""
     assert not saved or "SIM_MASS" in saved
+
+
+def test_mavproxy_first_screen_is_clean(sitl, tmp_path):
+    """All of MAVProxy's default modules: no fence breach (SYS_STATUS health), no FTP time-out (the
+    SITL NAKs the FTP parameter download, so MAVProxy falls back to PARAM_REQUEST_LIST at once)."""
+    start = time.monotonic()
+    received, out = run_mavproxy(sitl.port, tmp_path)
+    text = "".join(out)
+    assert received == len(wire_params.TABLE), text
+    assert time.monotonic() - start < 15, text   # a timed-out FTP download alone takes longer
+    for bad in ("fence", "FTP", "timed out", "ftp open failed"):
+        assert bad not in text, text
