@@ -135,8 +135,8 @@ class Encoder:
         self._key = signing_key
         holder = mavlink2.MAVLink(None)
         _setup_signing(holder, signing_key, sign_outgoing=True)
-        self._signing = holder.signing
-        """pymavlink's signing state: link id and the outgoing timestamp (10 us units since 2015)."""
+        self.signing = holder.signing
+        """pymavlink's signing state: link id and the next outgoing timestamp (10 us units since 2015)."""
         self._packers: dict[type, object] = {}
 
     def encode(self, msg) -> bytes:
@@ -151,7 +151,7 @@ class Encoder:
         crc = _crc(frame[1:] + _CRC_EXTRA[cls.crc_extra])
         frame += struct.pack("<H", crc)
         if signed:
-            sig = self._signing
+            sig = self.signing
             frame += struct.pack("<BQ", sig.link_id, sig.timestamp)[:7]
             frame += hashlib.sha256(self._key + frame).digest()[:6]
             sig.timestamp += 1

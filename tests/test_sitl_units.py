@@ -7,7 +7,8 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl.core import VehicleCore
+from sitl.core import HEALTH, SENSORS, VehicleCore
+from sitl.gcs_stream import GcsStream
 from sitl.geo import EARTH_RADIUS_M, Home, MapProjection
 from sitl.lockstep import LockStep, Verdict
 from sitl.mavio import Decoder, Encoder
@@ -19,8 +20,10 @@ from vehicle import Params
 def _messages():
     core = VehicleCore(Params(), Home(), 1, NullTelemetry())
     core.step((3.0, 3.0, 3.0, 3.0))
+    read = mavlink2.MAVLink_param_request_read_message(1, 1, b"SIM_MASS", -1)
+    interval = mavlink2.MAVLink_command_long_message(1, 1, 511, 0, 30, 1e5, 0, 0, 0, 0, 0)
     return [*core.bundle(), *(core.message(i) for i in (0, 1, 30, 33, 148)), core.statustext("hello"),
-            core._param_value("SIM_MASS"), core._ack(511, 0)]
+            *core.handle(read, GcsStream(0.0)), *core.handle(interval, GcsStream(0.0))]
 
 
 @pytest.mark.parametrize("key", [None, bytes(range(32))])
@@ -28,11 +31,46 @@ def test_encoder_writes_what_pymavlink_writes(key):
     enc = Encoder(7, 1, key)
     mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
     setup_signing(mav, key, sign_outgoing=True)
-    mav.signing.timestamp = enc._signing.timestamp
+    mav.signing.timestamp = enc.signing.timestamp
     for _ in range(2):
         for m in _messages():
             assert enc.encode(m) == m.pack(mav), m.get_type()
             mav.seq = (mav.seq + 1) & 0xFF
+
+
+def test_types_of_the_encoded_messages():
+    types = [m.get_type() for m in _messages()]
+    assert types[-3:] == ["STATUSTEXT", "PARAM_VALUE", "COMMAND_ACK"]
+
+
+def test_sys_status_claims_what_the_vehicle_has_and_no_fence():
+    status = VehicleCore(Params(), Home(), 1, NullTelemetry()).message(mavlink2.MAVLINK_MSG_ID_SYS_STATUS)
+    assert status.onboard_control_sensors_present == status.onboard_control_sensors_enabled == SENSORS
+    assert status.onboard_control_sensors_health == HEALTH
+    assert not SENSORS & mavlink2.MAV_SYS_STATUS_GEOFENCE and HEALTH & mavlink2.MAV_SYS_STATUS_GEOFENCE
+
+
+def _ftp_request(seq: int, opcode: int, target_component: int = 1):
+    payload = [seq & 0xFF, seq >> 8, 7, opcode, 3, 0, 0, 0, 0, 0, 0, 0, *b"/x"]
+    return mavlink2.MAVLink_file_transfer_protocol_message(0, 1, target_component, payload + [0] * (251 - len(payload)))
+
+
+@pytest.mark.parametrize("opcode, reply, error", [
+    (mavlink2.MAV_FTP_OPCODE_OPENFILERO, mavlink2.MAV_FTP_OPCODE_NAK, mavlink2.MAV_FTP_ERR_FILENOTFOUND),
+    (mavlink2.MAV_FTP_OPCODE_LISTDIRECTORY, mavlink2.MAV_FTP_OPCODE_NAK, mavlink2.MAV_FTP_ERR_FILENOTFOUND),
+    (mavlink2.MAV_FTP_OPCODE_CREATEFILE, mavlink2.MAV_FTP_OPCODE_NAK, mavlink2.MAV_FTP_ERR_UNKNOWNCOMMAND),
+    (mavlink2.MAV_FTP_OPCODE_TERMINATESESSION, mavlink2.MAV_FTP_OPCODE_ACK, None),
+])
+def test_ftp_is_refused_at_once(opcode, reply, error):
+    core = VehicleCore(Params(), Home(), 1, NullTelemetry())
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    (request,) = mavlink2.MAVLink(None).parse_buffer(_ftp_request(0x1FF, opcode).pack(mav))
+    (answer,) = core.handle(request, GcsStream(0.0))
+    assert (answer.target_system, answer.target_component) == (255, 190)
+    p = answer.payload
+    assert (p[0] | p[1] << 8, p[2], p[3], p[5]) == (0x200, 7, reply, opcode)   # seq + 1, session, opcode, req
+    assert list(p[12:12 + p[4]]) == ([] if error is None else [error])
+    assert core.handle(_ftp_request(0, opcode, target_component=42), GcsStream(0.0)) == []
 
 
 def test_decoder_counts_and_survives():
