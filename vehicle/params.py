@@ -13,6 +13,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .mixer import rotor_layout
+
 FRAMES = ("plus", "x")
 ATTITUDE_FORMS = ("quaternion", "euler")
 
@@ -46,6 +48,11 @@ class Airframe:
     wmax_radps: float = 1300.0
     frame: str = "plus"
     """'plus' (the paper's rotors 1..4) or 'x' (PX4 quad-x rotors 0..3)."""
+
+    @property
+    def rotor_count(self) -> int:
+        """The number of rotors of the frame's rotor layout (vehicle/mixer.py)."""
+        return len(rotor_layout(self.frame, self.arm_length_m))
 
 
 @dataclass(frozen=True)
@@ -129,8 +136,8 @@ class Params:
 
 
 def hover_rotor_speed_radps(a: Airframe) -> float:
-    """W_h = sqrt(m g / (4 b)): each rotor's speed when thrust equals weight (620.61 rad/s)."""
-    return math.sqrt(a.mass_kg * a.gravity_mps2 / (4.0 * a.thrust_coeff_b))
+    """W_h = sqrt(m g / (n b)), n rotors: each rotor's speed when thrust equals weight (620.61 rad/s)."""
+    return math.sqrt(a.mass_kg * a.gravity_mps2 / (a.rotor_count * a.thrust_coeff_b))
 
 
 def hover_voltage_v(a: Airframe) -> float:
@@ -182,6 +189,8 @@ def validate(p: Params, source: str = "<params>") -> None:
         raise ParamError(f"{source}: wind.gust_t0_s ({w.gust_t0_s}) must be < wind.gust_t1_s ({w.gust_t1_s})")
     if not 0 <= w.seed < 2**32:
         raise ParamError(f"{source}: wind.seed must be in [0, 2^32), got {w.seed}")
+    if len(p.initial.rotor_radps) != a.rotor_count:
+        raise ParamError(f"{source}: initial.rotor_radps must have {a.rotor_count} entries (one per rotor)")
     if any(r < 0 or r > a.wmax_radps for r in p.initial.rotor_radps):
         raise ParamError(f"{source}: initial.rotor_radps must lie in [0, airframe.wmax_radps]")
 
