@@ -10,6 +10,7 @@ its own lock-step rule, and uses the core for everything else:
     core.bundle()                  # the state bundle of t_k (list of pymavlink messages)
     core.state()                   # the state of t_k in NED/FRD and MAVLink units (bundle.VehicleState)
     core.handle(msg, stream, now_s)  # parameters, commands, streams, FTP -> replies to the sender
+    core.set_param(msg)            # PARAM_SET -> (accepted, replies): a link sends an accepted one to all
     core.stream_messages(stream, now_s)  # the ground-station messages due for one peer
     core.heartbeat(active)
     core.reset_listeners.append(f)  # called after every reset (MAV_CMD_USER_1 or core.reset())
@@ -113,10 +114,12 @@ class VehicleCore:
             mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_GENERIC, mavlink2.MAV_MODE_FLAG_HIL_ENABLED,
             0, status, 3)
 
-    def statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_WARNING, kind: str = "statustext"):
-        """A STATUSTEXT (cut to 50 characters); the telemetry hook sees it as an event of `kind`."""
-        log.info("%s: %s", kind, text)
-        self.telemetry.event(kind, text)
+    def statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_WARNING, kind: str | None = "statustext"):
+        """A STATUSTEXT (cut to 50 characters); the telemetry hook sees it as an event of `kind`
+        (None: no event)."""
+        log.info("%s: %s", kind or "statustext", text)
+        if kind is not None:
+            self.telemetry.event(kind, text)
         return mavlink2.MAVLink_statustext_message(severity, text[:_STATUSTEXT_LEN].encode("ascii", "replace"))
 
     def message(self, msgid: int):
@@ -167,7 +170,7 @@ class VehicleCore:
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
             return self._param_read(msg)
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_SET:
-            return self._param_set(msg)
+            return self.set_param(msg)[1]
         if mid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG:
             return self._command(msg, stream, now_s)
         if mid == mavlink2.MAVLINK_MSG_ID_COMMAND_INT:
@@ -195,22 +198,25 @@ class VehicleCore:
             return [self._param_value(msg.param_id)]
         return [self.statustext(f"PARAM_REQUEST_READ: unknown {msg.param_id}", kind="rejected")]
 
-    def _param_set(self, msg) -> list:
+    def set_param(self, msg) -> tuple[bool, list]:
+        """PARAM_SET: (True, [PARAM_VALUE]) when accepted, the answer every ground station should
+        see; (False, replies for the setter only) when refused (PARAM_VALUE unchanged + STATUSTEXT)
+        or unknown (STATUSTEXT)."""
         name = msg.param_id
         if name not in wire_params.BY_NAME:
-            return [self.statustext(f"PARAM_SET: unknown {name}", kind="rejected")]
+            return False, [self.statustext(f"PARAM_SET: unknown {name}", kind="rejected")]
         value = wire_params.from_float32(msg.param_value)
         try:
             requested = wire_params.with_value(self.requested, name, value)
             active = wire_params.split_active(requested, self.sim.params)
         except ParamError as e:
             self.drops["param_refused"] += 1
-            return [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]
+            return False, [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]
         self.requested = requested
         if active != self.sim.params:
             self.sim.set_params(active)
         self.telemetry.params(wire_params.values(self.requested))
-        return [self._param_value(name)]
+        return True, [self._param_value(name)]
 
     def _ftp(self, msg) -> list:
         """MAVLink FTP without a file system: TerminateSession and ResetSessions are ACKed, opening,

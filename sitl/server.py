@@ -2,7 +2,9 @@
 
 A peer is a (host, port) that sent a valid message. Every HEARTBEAT and HIL_ACTUATOR_CONTROLS is
 answered with the state bundle (one datagram); the driver gets the bundle of every step, every
-other peer (an observer) gets its ground-station stream instead. Everything else goes to the core.
+other peer (an observer) gets its ground-station stream instead. Everything else goes to the core;
+the PARAM_VALUE of an accepted PARAM_SET goes to every peer, and a reset is announced to the others
+with a STATUSTEXT (NOTICE) `reset to t=0 by HOST:PORT`.
 The loop sleeps in select() until a datagram or the next wall-clock deadline (heartbeat, stream,
 free-run step): with no peers and no free-run it waits without any timeout.
 """
@@ -17,7 +19,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .core import VehicleCore
+from .core import MAV_CMD_USER_1, VehicleCore
 from .gcs_stream import GcsStream
 from .lockstep import LockStep, Verdict
 from .mavio import Decoder, Encoder
@@ -169,6 +171,17 @@ class UdpLink:
                 self.send(peer.addr, [core.statustext(d.reason, kind="rejected"), *core.bundle()])
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             self.send(peer.addr, core.bundle())
+        elif mid == mavlink2.MAVLINK_MSG_ID_PARAM_SET:
+            accepted, replies = core.set_param(msg)
+            for addr in list(self.peers) if accepted else [peer.addr]:
+                self.send(addr, replies)
+        elif mid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_USER_1:
+            self.send(peer.addr, core.handle(msg, peer.stream, now_s))
+            notice = [core.statustext(f"reset to t=0 by {peer.addr[0]}:{peer.addr[1]}", mavlink2.MAV_SEVERITY_NOTICE,
+                                      kind=None)]
+            for addr in self.peers:
+                if addr != peer.addr:
+                    self.send(addr, notice)
         else:
             replies = core.handle(msg, peer.stream, now_s)
             self._duties_now()
