@@ -2,8 +2,13 @@
 is signed; unsigned and forged messages are refused and counted."""
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 
+from support.processes import ROOT
 from support.sitl import Client, running_sitl
 
 KEY = bytes(range(1, 33))
@@ -68,5 +73,52 @@ def test_replayed_signed_frame_refused(sitl):
         c.send_raw(frame)                     # the same bytes again: an old timestamp
         c.heartbeat()
         assert c.bundle()[3].time_usec == DT_US
+    finally:
+        c.close()
+
+
+PLAIN_PYMAVLINK = """
+import sys
+from pymavlink import mavutil
+port, key = int(sys.argv[1]), bytes.fromhex(sys.argv[2])
+conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
+conn.setup_signing(key, sign_outgoing=True)
+conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+got = []
+while len(got) < 4 and (m := conn.recv_match(blocking=True, timeout=2.0)) is not None:
+    if m.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION"):
+        got.append(f"{m.get_type()}:{'signed' if m.get_signed() else 'unsigned'}")
+print(conn.WIRE_PROTOCOL_VERSION, *got)
+"""
+
+
+def _plain_pymavlink(port: int, mavlink20: bool) -> list[str]:
+    """mavutil's own connection and setup_signing, in a child process: mavutil picks MAVLink 1 or
+    2 from the environment variable MAVLINK20 when it is imported."""
+    env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}
+    if mavlink20:
+        env["MAVLINK20"] = "1"
+    out = subprocess.run([sys.executable, "-c", PLAIN_PYMAVLINK, str(port), KEY.hex()], env=env, cwd=ROOT,
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def test_plain_pymavlink_client_signs_with_mavlink20_set(sitl):
+    words = _plain_pymavlink(sitl.port, mavlink20=True)
+    assert words == ["2.0", "LOCAL_POSITION_NED:signed", "ATTITUDE_QUATERNION:signed",
+                     "ACTUATOR_OUTPUT_STATUS:signed", "HIL_STATE_QUATERNION:signed"]
+
+
+def test_plain_pymavlink_client_without_mavlink20_is_refused(sitl):
+    before = _drops(sitl).get("unsigned", 0)
+    assert _plain_pymavlink(sitl.port, mavlink20=False) == ["1.0"]   # MAVLink 1 cannot sign: no answer
+    assert _drops(sitl).get("unsigned", 0) > before
+
+
+def _drops(sitl) -> dict[str, int]:
+    c = Client(sitl.addr, key=KEY)
+    try:
+        return c.drops()
     finally:
         c.close()
