@@ -2,6 +2,13 @@
 
 The loop calls a `Telemetry` after every frame and reset, on every event and on parameter changes;
 `from_args` builds the one the command line asks for. Publishing must never block the loop.
+Declaring the options imports no zenoh: with --no-zenoh the SITL runs without eclipse-zenoh
+(sitl.zenoh_telemetry and zenoh are imported only when Zenoh is on).
+
+`--instance N` (sitl.options) moves the Zenoh defaults: in peer mode, without --zenoh-listen or
+--zenoh-config, instance N listens on tcp/127.0.0.1:7447+N; with no Zenoh session option at all,
+an instance N > 0 also connects to tcp/127.0.0.1:7447 (instance 0's), so that one subscriber
+there sees every instance (Zenoh peers tell each other whom they know).
 """
 from __future__ import annotations
 
@@ -10,10 +17,12 @@ import logging
 import os
 from typing import Protocol
 
-from .zenoh_session import add_session_arguments, session_config
-from .zenoh_publisher import DEFAULT_PREFIX, PRIORITIES
-from .zenoh_telemetry import ZenohTelemetry
+from .options import OptionError
+from .zenoh_session import LOCAL_ENDPOINT, add_session_arguments, local_endpoint, session_config
 
+DEFAULT_PREFIX = "quadsitl"
+PRIORITIES = ("idle", "normal")
+"""The publisher's CPU priorities (sitl.zenoh_publisher.PRIORITIES, which it must equal)."""
 log = logging.getLogger(__name__)
 
 
@@ -62,16 +71,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             "simulation leaves over; samples are dropped on a saturated machine) or normal")
 
 
-def from_args(args: argparse.Namespace, vehicle_id: int) -> Telemetry:
-    """The telemetry the parsed options ask for, its Zenoh session open; raises ValueError with a
+def from_args(args: argparse.Namespace, vehicle_id: int, instance: int = 0) -> Telemetry:
+    """The telemetry the parsed options ask for, its Zenoh session open; raises OptionError with a
     one-line message (bad option, endpoint or config file, port in use, no router in client mode)."""
     if args.no_zenoh:
         return NullTelemetry()
+    from .zenoh_telemetry import ZenohTelemetry
+
     vid = args.vehicle_id if args.vehicle_id is not None else str(vehicle_id)
-    session_config(args, serves=True)  # the options' mistakes found here, before a process starts
-    telemetry = ZenohTelemetry(session_argv(args), args.zenoh_prefix, vid, args.zenoh_every, args.zenoh_priority)
+    session = instance_session(args, instance)
+    try:
+        session_config(session, serves=True)  # the options' mistakes found here, before a process starts
+        telemetry = ZenohTelemetry(session_argv(session), args.zenoh_prefix, vid, args.zenoh_every,
+                                   args.zenoh_priority)
+    except ValueError as e:
+        raise OptionError(str(e)) from None
     log.info("Zenoh telemetry on %s/%s/*: %s", args.zenoh_prefix, vid, telemetry.description)
     return telemetry
+
+
+def instance_session(args: argparse.Namespace, instance: int) -> argparse.Namespace:
+    """The session options of instance N (module docstring): `args` for instance 0, else with the
+    endpoints it defaults to written out."""
+    if instance == 0:
+        return args
+    defaults = not (args.zenoh_listen or args.zenoh_connect or args.zenoh_config or args.zenoh_mode)
+    peer_default_listen = not (args.zenoh_listen or args.zenoh_config) and args.zenoh_mode != "client"
+    return argparse.Namespace(**{
+        **vars(args),
+        "zenoh_listen": [local_endpoint(instance)] if peer_default_listen else args.zenoh_listen,
+        "zenoh_connect": [LOCAL_ENDPOINT] if defaults else args.zenoh_connect})
 
 
 def session_argv(args: argparse.Namespace) -> list[str]:

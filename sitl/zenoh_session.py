@@ -4,17 +4,28 @@ Precedence: built-in defaults < the `--zenoh-config` file < the other command-li
 Built-in defaults keep everything on this machine: peer mode, multicast scouting off, and
 LOCAL_ENDPOINT as the meeting point (the SITL listens there, a subscriber connects there; in
 client mode both connect there, where a zenohd router is expected). Every failure is a ValueError
-with a one-line message.
+with a one-line message. zenoh is imported by the functions that build or open a configuration
+only: declaring the options needs no eclipse-zenoh.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import re
+from typing import TYPE_CHECKING
 
-import zenoh
+if TYPE_CHECKING:
+    import zenoh
 
-LOCAL_ENDPOINT = "tcp/127.0.0.1:7447"
+LOCAL_PORT = 7447
+
+
+def local_endpoint(instance: int = 0) -> str:
+    """The loopback endpoint of SITL instance N: tcp/127.0.0.1:7447+N."""
+    return f"tcp/127.0.0.1:{LOCAL_PORT + instance}"
+
+
+LOCAL_ENDPOINT = local_endpoint()
 MODES = ("peer", "client")
 TX_QUEUE_BATCHES = 16
 """deepen_tx_queue's depth, the most Zenoh allows."""
@@ -39,6 +50,8 @@ def session_config(args: argparse.Namespace, *, serves: bool) -> zenoh.Config:
     serves: True for the SITL (in peer mode it listens on LOCAL_ENDPOINT unless told otherwise),
     False for a subscriber (it connects to LOCAL_ENDPOINT unless told otherwise, listens nowhere).
     """
+    import zenoh
+
     config = _load_file(args.zenoh_config) if args.zenoh_config else zenoh.Config()
     from_file = args.zenoh_config is not None
     mode = args.zenoh_mode or _configured(config, "mode") or "peer"
@@ -60,6 +73,8 @@ def deepen_tx_queue(config: zenoh.Config) -> None:
     """Zenoh's queue of outgoing data at its deepest, 16 batches of up to 64 KiB instead of 2,
     unless the configuration file sets it: a publisher's bursts then wait there rather than being
     dropped while a subscriber catches up."""
+    import zenoh
+
     key = "transport/link/tx/queue/size/data"
     if _configured(config, key) == _configured(zenoh.Config(), key):
         _insert(config, key, TX_QUEUE_BATCHES)
@@ -67,12 +82,14 @@ def deepen_tx_queue(config: zenoh.Config) -> None:
 
 def open_session(config: zenoh.Config) -> zenoh.Session:
     """zenoh.open, its errors (port in use, no router in client mode, ...) as ValueError."""
+    import zenoh
+
     try:
         return zenoh.open(config)
     except zenoh.ZError as e:
         message = zenoh_message(e)
         if "in use" in message:
-            message += " (another SITL or a zenohd? give this one its own --zenoh-listen)"
+            message += " (another SITL or a zenohd? give this one its own --instance N or --zenoh-listen)"
         raise ValueError(f"cannot open the Zenoh session ({describe(config)}): {message}") from None
 
 
@@ -102,6 +119,8 @@ def _check_endpoint(endpoint: str) -> None:
 
 
 def _load_file(path: str) -> zenoh.Config:
+    import zenoh
+
     try:
         return zenoh.Config.from_file(path)
     except zenoh.ZError as e:
@@ -115,10 +134,14 @@ def _configured(config: zenoh.Config, key: str):
 
 def _file_sets_listen(config: zenoh.Config) -> bool:
     """Zenoh's default listen endpoints are a per-mode map; a file that sets them gives a list."""
+    import zenoh
+
     return _configured(config, "listen/endpoints") != _configured(zenoh.Config(), "listen/endpoints")
 
 
 def _insert(config: zenoh.Config, key: str, value) -> None:
+    import zenoh
+
     try:
         config.insert_json5(key, json.dumps(value))
     except zenoh.ZError as e:
