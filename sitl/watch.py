@@ -3,16 +3,23 @@
     python -m sitl.watch                       a live table, one row per vehicle, refreshed in place
     python -m sitl.watch --json                every state sample as one JSON line, for piping
     python -m sitl.watch --json --topic '*'    every sample of every topic
+    python -m sitl.watch --json --count 5      five samples, then exit (give up after --timeout)
     python -m sitl.watch --get --topic params  one query: every vehicle's parameters, then exit
 
 By default it joins the Zenoh network the way a default SITL offers it (it connects to
 sitl.zenoh_session.LOCAL_ENDPOINT, no multicast); the connect options are the SITL's.
+
+In the table, a vehicle with no sample for STALE_S seconds of wall time is marked `stale` (a
+lock-step SITL publishes only when it steps). Exit status: 0 done or interrupted; 1 when --get had
+no answer or --count did not get its samples within --timeout (a line on stderr says which);
+2 for a usage error.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import queue
 import sys
 import threading
 import time
@@ -23,6 +30,13 @@ from .zenoh_session import add_session_arguments, open_session, session_config
 from .zenoh_publisher import DEFAULT_PREFIX, TOPICS
 
 QUERY_TIMEOUT_S = 5.0
+"""The table's first query for the vehicles standing still."""
+GET_TIMEOUT_S = 2.0
+"""--get's default --timeout: the query is repeated until a vehicle answers or this time is up."""
+COUNT_TIMEOUT_S = 10.0
+"""--count's default --timeout: the time allowed for N samples."""
+STALE_S = 2.0
+PROG = "quadsitl.watch"
 QUERYABLE_TOPICS = ("state", "params", "*")
 _CLEAR = "\x1b[H\x1b[2J"
 _HEADER = (f"{'vehicle':<10} {'t [s]':>9}  {'x':>8} {'y':>8} {'z [m ENU]':>10}  "
@@ -30,7 +44,8 @@ _HEADER = (f"{'vehicle':<10} {'t [s]':>9}  {'x':>8} {'y':>8} {'z [m ENU]':>10}  
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.watch", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m sitl.watch", description=__doc__.split("\n")[0],
+                                     epilog="exit status: 0 done, 1 no answer or --timeout reached, 2 usage error")
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
                         help=f"the SITLs' key prefix (default {DEFAULT_PREFIX})")
@@ -38,22 +53,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print raw samples, one JSON object a line")
     parser.add_argument("--topic", default="state", choices=(*TOPICS, "*"),
                         help="with --json: the topic to print (default state; '*' for all)")
-    parser.add_argument("--count", type=int, metavar="N", help="with --json: exit after N samples")
+    parser.add_argument("--count", type=_positive(int), metavar="N", help="with --json: exit after N samples")
     parser.add_argument("--get", action="store_true",
                         help="query the latest sample of --topic (state or params) once, print the replies, exit")
-    parser.add_argument("--refresh-hz", type=float, default=10.0, help="table refresh rate (default 10)")
+    parser.add_argument("--timeout", type=_positive(float), metavar="S",
+                        help=f"with --count: give up after S seconds (default {COUNT_TIMEOUT_S:g}); with --get: "
+                             f"wait S seconds for an answer (default {GET_TIMEOUT_S:g}); exit status 1 then")
+    parser.add_argument("--refresh-hz", type=_positive(float), default=10.0, metavar="HZ",
+                        help="table refresh rate (default 10)")
     args = parser.parse_args(argv)
     if args.get and args.topic not in QUERYABLE_TOPICS:
         parser.error(f"--get answers --topic {' or '.join(QUERYABLE_TOPICS)} only")
+    if args.count is not None and not args.json:
+        parser.error("--count goes with --json")
+    if args.timeout is not None and not (args.get or args.count):
+        parser.error("--timeout goes with --count or --get")
     try:
-        session = open_session(session_config(args, serves=False))
+        config = session_config(args, serves=False)
+        session = open_session(config)
     except ValueError as e:
         parser.exit(2, f"{parser.prog}: error: {e}\n")
+    key = f"{args.zenoh_prefix}/{args.vehicle}/{args.topic}"
     try:
         if args.get:
-            print_replies(session, f"{args.zenoh_prefix}/{args.vehicle}/{args.topic}")
+            timeout_s = args.timeout or GET_TIMEOUT_S
+            if not print_replies(session, key, timeout_s):
+                return _give_up(f"no vehicle answered on {_where(config)} within {timeout_s:g} s")
         elif args.json:
-            print_samples(session, f"{args.zenoh_prefix}/{args.vehicle}/{args.topic}", args.count)
+            timeout_s = args.timeout or COUNT_TIMEOUT_S
+            printed = print_samples(session, key, args.count, timeout_s if args.count else None)
+            if args.count and printed < args.count:
+                return _give_up(f"{printed} of {args.count} samples of {key} on {_where(config)} "
+                                f"within {timeout_s:g} s")
         else:
             show_table(session, f"{args.zenoh_prefix}/{args.vehicle}", 1.0 / args.refresh_hz)
     except (KeyboardInterrupt, BrokenPipeError):
@@ -63,27 +94,68 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def print_samples(session: zenoh.Session, key: str, count: int | None) -> None:
-    """Each sample's payload on its own line, in arrival order; after `count` of them, return."""
-    subscriber = session.declare_subscriber(key)
+def _positive(kind):
+    """An argparse type: a finite number > 0 of `kind` (argparse names the option in its error)."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def _where(config: zenoh.Config) -> str:
+    """The endpoints the session connects to, for messages."""
+    endpoints = json.loads(config.get_json("connect/endpoints"))
+    return ", ".join(endpoints) if endpoints else "the Zenoh network"
+
+
+def _give_up(message: str) -> int:
+    sys.stderr.write(f"{PROG}: {message}\n")
+    return 1
+
+
+def print_samples(session: zenoh.Session, key: str, count: int | None, timeout_s: float | None = None) -> int:
+    """Each sample's payload on its own line, in arrival order, until `count` of them or timeout_s
+    seconds; returns how many were printed."""
+    arrived: queue.SimpleQueue = queue.SimpleQueue()
+    session.declare_subscriber(key, arrived.put)
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
     printed = 0
     while count is None or printed < count:
-        sample = subscriber.recv()
+        try:
+            sample = arrived.get(timeout=None if deadline is None else max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            break
         sys.stdout.write(sample.payload.to_string() + "\n")
         sys.stdout.flush()
         printed += 1
+    return printed
 
 
-def print_replies(session: zenoh.Session, key: str) -> None:
-    """The answers of the queryables matching key (the SITLs': state and params), one a line."""
-    for reply in session.get(key, timeout=QUERY_TIMEOUT_S):
-        if reply.ok is not None:
-            sys.stdout.write(reply.ok.payload.to_string() + "\n")
+def print_replies(session: zenoh.Session, key: str, timeout_s: float) -> int:
+    """The answers of the queryables matching key (the SITLs': state and params), one a line; the
+    query is repeated until one answers or timeout_s is up (a SITL just starting may not be known
+    yet). Returns the number of answers."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        replies = [r.ok for r in session.get(key, timeout=max(left, 0.01)) if r.ok is not None]
+        for sample in replies:
+            sys.stdout.write(sample.payload.to_string() + "\n")
+        if replies or left <= 0:
+            return len(replies)
+        time.sleep(min(0.1, left))
 
 
 def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> None:
     """The latest state and motors of every vehicle, redrawn every period_s until interrupted."""
     latest: dict[str, dict[str, dict]] = {}
+    seen_s: dict[str, float] = {}
     lock = threading.Lock()
 
     def keep(sample: zenoh.Sample) -> None:
@@ -91,6 +163,7 @@ def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> No
         topic = str(sample.key_expr).rsplit("/", 1)[1]
         with lock:
             latest.setdefault(data["vehicle_id"], {})[topic] = data
+            seen_s[data["vehicle_id"]] = time.monotonic()
 
     for reply in session.get(f"{vehicles_key}/state", timeout=QUERY_TIMEOUT_S):  # vehicles standing still
         if reply.ok is not None:
@@ -99,23 +172,26 @@ def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> No
         session.declare_subscriber(f"{vehicles_key}/{topic}", keep)  # runs until the session closes
     clear = _CLEAR if sys.stdout.isatty() else ""
     while True:
+        now = time.monotonic()
         with lock:
-            rows = [table_row(vid, topics) for vid, topics in sorted(latest.items())]
+            rows = [table_row(vid, topics, now - seen_s[vid]) for vid, topics in sorted(latest.items())]
         sys.stdout.write(clear + "\n".join([_HEADER, *rows]) + "\n")
         sys.stdout.flush()
         time.sleep(period_s)
 
 
-def table_row(vehicle_id: str, topics: dict[str, dict]) -> str:
-    """One vehicle's line: sim time, ENU position, Euler angles in degrees, rotor speeds."""
+def table_row(vehicle_id: str, topics: dict[str, dict], age_s: float = 0.0) -> str:
+    """One vehicle's line: sim time, ENU position, Euler angles in degrees, rotor speeds, and
+    `stale Ns` when its last sample is more than STALE_S old (age_s, wall time)."""
     state, motors = topics.get("state"), topics.get("motors")
+    stale = f"  stale {age_s:.0f}s" if age_s > STALE_S else ""
     if state is None:
-        return f"{vehicle_id:<10} (waiting for state)"
+        return f"{vehicle_id:<10} (waiting for state){stale}"
     x, y, z = state["pos_enu_m"]
     roll, pitch, yaw = (math.degrees(a) for a in state["euler_rad_enu"])
     rotors = " ".join(f"{w:5.0f}" for w in motors["rotor_radps"]) if motors else "-"
     return (f"{vehicle_id:<10} {state['t_s']:9.3f}  {x:8.2f} {y:8.2f} {z:10.2f}  "
-            f"{roll:6.1f} {pitch:6.1f} {yaw:13.1f}  {rotors:>23}")
+            f"{roll:6.1f} {pitch:6.1f} {yaw:13.1f}  {rotors:>23}{stale}")
 
 
 if __name__ == "__main__":

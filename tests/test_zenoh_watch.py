@@ -1,9 +1,18 @@
-"""The watch tool's table rows and option checks (its --json and --get run in test_zenoh_sitl)."""
+"""The watch tool: table rows, option checks, giving up without a SITL, and against a real SITL
+with Zenoh on a free port (its --json and --get output in detail: test_zenoh_sitl)."""
+import json
 import math
+import select
+import subprocess
+import sys
+import time
 
 import pytest
 
 from sitl import watch
+from support.processes import ROOT, free_tcp_port, stop_process
+
+DEADLINE_S = 30.0
 
 
 def test_table_row_shows_time_position_attitude_and_rotors():
@@ -12,6 +21,13 @@ def test_table_row_shows_time_position_attitude_and_rotors():
     assert row.split() == ["7", "1.250", "1.00", "-2.00", "3.50", "5.7", "-11.5", "90.0", "621", "621", "620", "620"]
     assert watch.table_row("7", {"state": state}).split()[-1] == "-"
     assert "waiting" in watch.table_row("8", {"motors": {"rotor_radps": [0.0] * 4}})
+
+
+def test_table_row_marks_a_stale_vehicle():
+    state = {"t_s": 1.25, "pos_enu_m": [1.0, -2.0, 3.5], "euler_rad_enu": [0.1, -0.2, 0.0]}
+    assert "stale" not in watch.table_row("7", {"state": state}, age_s=watch.STALE_S)
+    assert watch.table_row("7", {"state": state}, age_s=12.4).split()[-2:] == ["stale", "12s"]
+    assert watch.table_row("8", {}, age_s=3.0).endswith("(waiting for state)  stale 3s")
 
 
 def test_get_only_for_queryable_topics(capsys):
@@ -24,3 +40,85 @@ def test_bad_endpoint_is_exit_2(capsys):
     with pytest.raises(SystemExit) as done:
         watch.main(["--zenoh-connect", "garbage"])
     assert done.value.code == 2 and "garbage" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--json", "--count", "0"], "--count"), (["--json", "--count", "-3"], "--count"),
+    (["--refresh-hz", "0"], "--refresh-hz"), (["--refresh-hz", "-1"], "--refresh-hz"),
+    (["--refresh-hz", "inf"], "--refresh-hz"), (["--get", "--timeout", "0"], "--timeout"),
+    (["--get", "--timeout", "nan"], "--timeout"), (["--json", "--count", "1", "--timeout", "-1"], "--timeout"),
+    (["--timeout", "5"], "--timeout"), (["--count", "5"], "--count"),
+])
+def test_counts_rates_and_timeouts_are_checked(argv, option, capsys):
+    with pytest.raises(SystemExit) as done:
+        watch.main(argv)
+    err = capsys.readouterr().err
+    assert done.value.code == 2 and option in err.splitlines()[-1], err
+
+
+def test_get_without_a_sitl_says_so_and_exits_1(capsys):
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    start = time.monotonic()
+    assert watch.main(["--zenoh-connect", endpoint, "--get", "--timeout", "0.5"]) == 1
+    assert time.monotonic() - start < 5
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == f"quadsitl.watch: no vehicle answered on {endpoint} within 0.5 s\n"
+
+
+def test_count_gives_up_after_the_timeout(capsys):
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    start = time.monotonic()
+    assert watch.main(["--zenoh-connect", endpoint, "--json", "--count", "2", "--timeout", "0.5"]) == 1
+    assert 0.5 <= time.monotonic() - start < 5
+    assert capsys.readouterr().err == (f"quadsitl.watch: 0 of 2 samples of quadsitl/*/state on {endpoint} "
+                                       "within 0.5 s\n")
+
+
+@pytest.fixture
+def zenoh_sitl():
+    """start(*options) -> the Zenoh endpoint of a SITL started with those options; all stopped after."""
+    procs = []
+
+    def start(*options: str) -> str:
+        endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+        proc = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen",
+                                 endpoint, *options], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                text=True)
+        procs.append(proc)
+        assert select.select([proc.stdout], [], [], DEADLINE_S)[0] and "listening" in proc.stdout.readline()
+        return endpoint
+    yield start
+    for proc in procs:
+        stop_process(proc)
+        proc.stdout.close()
+
+
+def _watch(endpoint: str, *options: str, timeout_s: float = DEADLINE_S) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, *options], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout_s)
+
+
+def test_get_and_count_against_a_sitl(zenoh_sitl):
+    endpoint = zenoh_sitl("--realtime", "1")   # free-running: state samples flow by themselves
+    got = _watch(endpoint, "--get", "--timeout", "10")
+    assert got.returncode == 0 and json.loads(got.stdout)["vehicle_id"] == "1", got.stderr
+    got = _watch(endpoint, "--json", "--count", "3", "--timeout", "20")
+    times = [json.loads(line)["t_us"] for line in got.stdout.splitlines()]
+    assert got.returncode == 0 and len(times) == 3 and times == sorted(times), got.stderr
+
+
+def test_table_marks_an_idle_lockstep_vehicle_stale(zenoh_sitl):
+    endpoint = zenoh_sitl()   # lock-step, nobody drives: no samples after the first
+    proc = subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--refresh-hz", "5"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    rows = []
+    try:
+        end = time.monotonic() + DEADLINE_S
+        while time.monotonic() < end and not any("stale" in r for r in rows):
+            if select.select([proc.stdout], [], [], 1.0)[0]:
+                rows.append(proc.stdout.readline())
+    finally:
+        stop_process(proc)
+        proc.stdout.close()
+    vehicle_rows = [r for r in rows if r.startswith("1 ")]
+    assert vehicle_rows and "stale" not in vehicle_rows[0] and "stale" in vehicle_rows[-1], rows[-5:]
