@@ -1,5 +1,11 @@
-"""Command line of `python -m sitl`: parsing and validation, before any socket or file is opened
-(except that --tlog is created here, so that an unwritable path fails early too).
+"""Command line of `python -m sitl`: parsing and validation, the chosen profile's options
+included (sitl.profiles), before any socket or process is opened (except that --tlog is created
+here, last, so that an unwritable path fails early too).
+
+`--instance N` (0..99) lets N SITLs share a machine: it shifts every port the process opens by N
+(MAVLink UDP 14560+N unless --listen gives one, which is taken as given; Zenoh
+tcp/127.0.0.1:7447+N, sitl.telemetry; the PX4 profile's TCP 4560+N), and the default --sysid is
+N + 1, as PX4's MAV_SYS_ID, so that each vehicle has its own Zenoh id too.
 
 Every problem is an OptionError with a one-line message; `__main__` prints it and exits 2.
 """
@@ -9,14 +15,19 @@ import argparse
 import ipaddress
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 from vehicle import ParamError, Params, load_params
 from wire import params as wire_params
 
+from . import profiles
 from .geo import Home
 from .tlog import Tlog
 
-DEFAULT_LISTEN = "udp:127.0.0.1:14560"
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 14560
+"""MAVLink UDP port of instance 0; instance N listens on DEFAULT_PORT + N."""
+MAX_INSTANCE = 99
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
@@ -38,25 +49,36 @@ class Options:
     sysid: int
     realtime: float | None
     tlog: Tlog | None
+    """Open once parse() returns (after the profile's prepare)."""
     signing_key: bytes | None
     log_level: str
     spin_s: float
-    px4: bool
     instance: int
     args: argparse.Namespace
-    """The raw namespace (telemetry and PX4 options live there)."""
+    """The raw namespace (telemetry and profile options live there)."""
+    profile: ModuleType
+    """The chosen profile (sitl.profiles)."""
+    plan: object = None
+    """What its prepare(options) returned, for its run(core, plan)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2 / UDP.")
-    p.add_argument("--listen", default=DEFAULT_LISTEN, metavar="udp:HOST:PORT",
-                   help=f"where to bind (default {DEFAULT_LISTEN}; port 0 picks a free one)")
+    p = _Parser(prog="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2, in one of the profiles below.")
+    p.add_argument("--instance", default="0", metavar="N",
+                   help=f"instance N of several on this machine, 0..{MAX_INSTANCE} (default 0): every port "
+                        f"+ N (MAVLink UDP {DEFAULT_PORT}+N unless --listen is given; Zenoh "
+                        f"tcp/127.0.0.1:7447+N, connecting to 7447 too unless a Zenoh option is given; "
+                        f"PX4 TCP 4560+N), and --sysid N+1 unless given")
+    p.add_argument("--listen", default=None, metavar="udp:HOST:PORT",
+                   help=f"where to bind, as given (default udp:{DEFAULT_HOST}:{DEFAULT_PORT}+N for "
+                        f"--instance N; port 0 picks a free one)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (see vehicle/params/paper.toml)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a MAVLink parameter (repeatable, applied after --params)")
     p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
                    help="home position: degrees, degrees, metres above mean sea level")
-    p.add_argument("--sysid", default="1", metavar="N", help="MAVLink system id, 1..255 (default 1)")
+    p.add_argument("--sysid", default=None, metavar="N",
+                   help="MAVLink system id, 1..255 (default: the --instance + 1)")
     p.add_argument("--realtime", metavar="FACTOR",
                    help="free-run: with no driver, advance at FACTOR times wall-clock speed")
     p.add_argument("--tlog", metavar="FILE", help="record every MAVLink frame in and out")
@@ -65,9 +87,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spin-us", default="300", metavar="US",
                    help="after each datagram, poll this long before sleeping (default 300; 0: never poll)")
     p.add_argument("--log-level", default="warning", choices=LOG_LEVELS)
-    p.add_argument("--px4", action="store_true", help="PX4 profile: TCP link on 4560+N (sitl.px4)")
-    p.add_argument("--instance", default=None, metavar="N", help="PX4 instance N (with --px4)")
+    profiles.add_arguments(p)
     return p
+
+
+def check_host(host: str, what: str) -> str:
+    """An IP address or localhost (what: the option and its text, for the message)."""
+    if not host:
+        raise OptionError(f"{what}: an explicit HOST is required")
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        if host != "localhost":
+            raise OptionError(f"{what}: HOST must be an IP address or localhost") from None
+    return host
 
 
 def _listen(text: str) -> tuple[str, int]:
@@ -75,13 +108,7 @@ def _listen(text: str) -> tuple[str, int]:
     host, sep, port = rest.rpartition(":")
     if scheme != "udp" or not sep:
         raise OptionError(f"--listen {text!r}: expected udp:HOST:PORT")
-    if not host:
-        raise OptionError(f"--listen {text!r}: an explicit HOST is required")
-    try:
-        ipaddress.ip_address(host)
-    except ValueError:
-        if host != "localhost":
-            raise OptionError(f"--listen {text!r}: HOST must be an IP address or localhost") from None
+    check_host(host, f"--listen {text!r}")
     if not port.isdigit() or not 0 <= int(port) <= 65535:
         raise OptionError(f"--listen {text!r}: PORT must be 0..65535")
     return host, int(port)
@@ -141,27 +168,27 @@ def _params(args) -> Params:
 
 
 def parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> Options:
-    """Parse and validate; opens the --tlog file last (nothing else is opened)."""
+    """Parse and validate, the chosen profile's options last (its prepare); then opens the --tlog
+    file (nothing else is opened)."""
     args = parser.parse_args(argv)
-    host, port = _listen(args.listen)
+    instance = _int(args.instance, "--instance", 0, MAX_INSTANCE)
+    host, port = (DEFAULT_HOST, DEFAULT_PORT + instance) if args.listen is None else _listen(args.listen)
     params = _params(args)
     home = _home(args.home)
-    sysid = _int(args.sysid, "--sysid", 1, 255)
+    sysid = instance + 1 if args.sysid is None else _int(args.sysid, "--sysid", 1, 255)
     realtime = None
     if args.realtime is not None:
         realtime = _number(args.realtime, "--realtime")
         if not 0 < realtime <= 1000:
             raise OptionError(f"--realtime {args.realtime!r}: must lie in (0, 1000]")
-    if args.instance is not None and not args.px4:
-        raise OptionError("--instance needs --px4")
-    instance = 0 if args.instance is None else _int(args.instance, "--instance", 0, 999)
     spin_s = _int(args.spin_us, "--spin-us", 0, 100_000) * 1e-6
     key = _signing_key(args.signing_key) if args.signing_key else None
-    tlog = None
+    opts = Options(host, port, params, home, sysid, realtime, None, key, args.log_level, spin_s, instance, args,
+                   profiles.chosen(args))
+    opts.plan = opts.profile.prepare(opts)
     if args.tlog:
         try:
-            tlog = Tlog(args.tlog)
+            opts.tlog = Tlog(args.tlog)
         except OSError as e:
             raise OptionError(f"--tlog {args.tlog}: cannot write: {e.strerror}") from None
-    return Options(host, port, params, home, sysid, realtime, tlog, key, args.log_level, spin_s, args.px4, instance,
-                   args)
+    return opts

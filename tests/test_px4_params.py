@@ -5,10 +5,10 @@ import struct
 
 import pytest
 
-from sitl.px4 import tuning
-from sitl.px4.load_params import env_lines, wire_value
-from sitl.px4.params_file import PARAMS_FILE, params_text
-from sitl.px4.qgc_params import parse_params
+from sitl.profiles.px4 import tuning
+from sitl.profiles.px4.load_params import env_lines, wire_value
+from sitl.profiles.px4.params_file import PARAMS_FILE, params_text
+from sitl.profiles.px4.qgc_params import parse_params
 from vehicle import Params, Simulation, hover_rotor_speed_radps
 
 A = Params().airframe
@@ -81,7 +81,7 @@ def test_qgc_round_trip_env_lines_and_int32_bytewise():
 def test_flight_check_judges_a_recorded_flight():
     from types import SimpleNamespace
 
-    from sitl.px4.flight_check import Track, judge, passed
+    from sitl.profiles.px4.flight_check import Track, judge, passed
 
     track = Track()
     for i in range(600):  # 30 s at 20 Hz: on the ground, climb to 2.6 m, hold at 2.45 m 0.2 m east

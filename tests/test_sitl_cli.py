@@ -38,7 +38,8 @@ def _run(*args: str, timeout: float = 30.0):
     (["--realtime", "-1"], "--realtime"),
     (["--realtime", "inf"], "--realtime"),
     (["--tlog", "/nonexistent/dir/x.tlog"], "--tlog"),
-    (["--instance", "1"], "--px4"),
+    (["--instance", "100"], "--instance"),
+    (["--instance", "-1"], "--instance"),
     (["--log-level", "loud"], "log-level"),
     (["--bogus"], "unrecognized"),
 ])

@@ -1,6 +1,6 @@
 """The acceptance flight against a PX4 SITL build of your own (nothing of PX4 is in this repo).
 
-    python -m sitl.px4.flight_check --px4-build ~/PX4-Autopilot/build/px4_sitl_default
+    python -m sitl.profiles.px4.flight_check --px4-build ~/PX4-Autopilot/build/px4_sitl_default
 
 starts our SITL (`--px4 --instance N`) and PX4 (`bin/px4 -i N`, airframe 10016, this vehicle's
 parameter file as PX4_PARAM_* variables) in a fresh working folder, waits for PX4's preflight
@@ -29,7 +29,7 @@ from .load_params import env_lines
 from .params_file import PARAMS_FILE
 from .qgc_params import parse_params
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 TAKEOFF_ALT_M = 2.5
 OVERSHOOT_M = 0.3
 ALT_TOL_M = 0.3
@@ -96,8 +96,8 @@ class Flight:
         self.build, self.instance = build, instance
         workdir.mkdir(parents=True, exist_ok=True)
         self.sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "--px4", "--instance", str(instance), "--listen", "udp:127.0.0.1:14560",
-             "--no-zenoh", "--log-level", "info", "--sensor-seed", str(sensor_seed)],
+            [sys.executable, "-m", "sitl", "--px4", "--instance", str(instance), "--no-zenoh", "--log-level", "info",
+             "--sensor-seed", str(sensor_seed)],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=open(workdir / "sitl.log", "w"))
         env = dict(os.environ, PX4_SYS_AUTOSTART="10016", PX4_SIM_MODEL="none_iris")
         if use_params:
@@ -202,7 +202,8 @@ def fly(f: Flight) -> tuple[bool, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.px4.flight_check", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.px4.flight_check",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--px4-build", required=True, type=Path, help="PX4's build/px4_sitl_default folder")
     parser.add_argument("--instance", type=int, default=7, help="PX4 instance N (TCP 4560+N; default 7)")
     parser.add_argument("--workdir", type=Path, default=None, help="logs and PX4's files (default /tmp/quadsitl-px4-N)")

@@ -1,6 +1,6 @@
 """The PX4 parameter file shipped for this vehicle, `quadsitl_x.params` beside this module.
 
-`python -m sitl.px4.params_file` rewrites it from `tuning.px4_params` (the paper's vehicle);
+`python -m sitl.profiles.px4.params_file` rewrites it from `tuning.px4_params` (the paper's vehicle);
 `--params FILE.toml --out FILE.params` writes one for another vehicle. A test checks that the
 shipped file is what the derivation gives.
 """
@@ -17,9 +17,9 @@ from .tuning import px4_params
 
 PARAMS_FILE = Path(__file__).with_name("quadsitl_x.params")
 
-HEADER = """PX4 parameters for the quadsitl vehicle (X frame), derived by sitl/px4/tuning.py.
-Load over PX4's ground-station link: python -m sitl.px4.load_params
-or as environment variables at PX4's boot: eval "$(python -m sitl.px4.load_params --env)"
+HEADER = """PX4 parameters for the quadsitl vehicle (X frame), derived by sitl/profiles/px4/tuning.py.
+Load over PX4's ground-station link: python -m sitl.profiles.px4.load_params
+or as environment variables at PX4's boot: eval "$(python -m sitl.profiles.px4.load_params --env)"
 """
 
 
@@ -28,7 +28,8 @@ def params_text(p: Params) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.px4.params_file", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.px4.params_file",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--params", help="vehicle TOML file (default: the paper's vehicle)")
     parser.add_argument("--out", default=str(PARAMS_FILE), help="output file (default: %(default)s)")
     args = parser.parse_args(argv)

@@ -1,9 +1,9 @@
 """Load a QGroundControl parameter file into a running PX4, or print it as PX4_PARAM_* variables.
 
-    python -m sitl.px4.load_params [--file F] [--url udpout:127.0.0.1:18570]
+    python -m sitl.profiles.px4.load_params [--file F] [--url udpout:127.0.0.1:18570]
         PARAM_SET each parameter over PX4's ground-station link (instance N listens on UDP
         18570+N) and wait for PX4's PARAM_VALUE echo; exit 1 if any is not confirmed.
-    python -m sitl.px4.load_params --env [--file F]
+    python -m sitl.profiles.px4.load_params --env [--file F]
         print `export PX4_PARAM_NAME=value` lines: PX4's startup script sets every such variable
         as a parameter after the airframe's defaults (eval "$(...)" before starting PX4).
 
@@ -62,7 +62,8 @@ def upload(url: str, values: dict[str, float | int], timeout_s: float = 2.0, tri
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.px4.load_params", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.px4.load_params",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--file", default=str(PARAMS_FILE), help="QGC .params file (default: %(default)s)")
     parser.add_argument("--url", default="udpout:127.0.0.1:18570", help="pymavlink URL of PX4's GCS link")
     parser.add_argument("--env", action="store_true", help="print export lines instead of uploading")

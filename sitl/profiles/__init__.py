@@ -1,0 +1,56 @@
+"""The SITL's profiles: how the vehicle core meets the outside world, one module or package each,
+siblings like ArduPilot's SITL backends. Every profile offers:
+
+    NAME                  "udp", "px4", ...
+    HELP                  one line, for --help
+    SELECTOR              the flag that picks it ("--px4"); None for the one default profile
+    add_arguments(group)  its own options, in an argparse group of their own
+    prepare(opts)         validates all its options (sitl.options.Options, the --tlog not yet
+                          open) and returns its plan; raises OptionError with a one-line message;
+                          opens no socket and starts no process
+    run(core, plan)       serves the sitl.core.VehicleCore until sitl.server.Stop; the exit
+                          status. Setting up, it may raise OptionError (a port it cannot bind:
+                          _sockets.bind)
+
+The profiles are the modules of this package (found with pkgutil; `_`-prefixed ones are their helpers):
+adding one touches no other. At most one selector may be given.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import pkgutil
+from types import ModuleType
+
+
+@functools.cache
+def found() -> tuple[ModuleType, ...]:
+    """Every profile, the default one first, then by name."""
+    modules = [importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
+               if not m.name.startswith("_")]
+    defaults = [m for m in modules if m.SELECTOR is None]
+    assert len(defaults) == 1, f"exactly one profile without a SELECTOR, not {[m.NAME for m in defaults]}"
+    return tuple(sorted(modules, key=lambda m: (m.SELECTOR is not None, m.NAME)))
+
+
+def add_arguments(parser: argparse.ArgumentParser, profiles=None) -> None:
+    """The selectors (mutually exclusive; `args.profile` is the chosen NAME) and each profile's
+    own group of options."""
+    profiles = found() if profiles is None else profiles
+    default = profiles[0]
+    parser.set_defaults(profile=default.NAME)
+    group = parser.add_argument_group("profiles", f"default: {default.NAME}, {default.HELP}")
+    selectors = group.add_mutually_exclusive_group()
+    for profile in profiles:
+        title = f"{profile.NAME} profile"
+        if profile.SELECTOR is not None:
+            selectors.add_argument(profile.SELECTOR, dest="profile", action="store_const", const=profile.NAME,
+                                   help=profile.HELP)
+            title += f" (with {profile.SELECTOR})"
+        profile.add_arguments(parser.add_argument_group(title))
+
+def chosen(args: argparse.Namespace, profiles=None) -> ModuleType:
+    """The profile the parsed options select."""
+    return next(p for p in (found() if profiles is None else profiles) if p.NAME == args.profile)
+

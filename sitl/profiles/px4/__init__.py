@@ -1,0 +1,96 @@
+"""The PX4 profile of the SITL: `python -m sitl --px4 [--instance N]` (README.md).
+
+Our vehicle as the simulator of a PX4 SITL: TCP server on 4560+N, X frame with PX4's rotor
+numbering, ground contact on, the vehicle on the ground at home, frame dt 4 ms, sensors from the
+true state (sitl.sensors), PX4's lock-step rule (lockstep.py, link.py). The SITL's ground-station
+UDP link (--listen, 14560+N) and telemetry keep serving the true state.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import socket
+from dataclasses import dataclass
+
+from sitl.core import VehicleCore
+from sitl.options import OptionError, Options, check_host
+from sitl.sensors import SensorParams
+from vehicle import ParamError, Params
+from wire import params as wire_params
+
+from .._sockets import bind
+from .gcs import ObserverLink
+from .link import DEFAULT_WAIT_S, Px4Link
+from .profile import px4_vehicle
+
+NAME = "px4"
+HELP = "PX4 drives the vehicle: its simulator link on TCP 4560+N, sensors from the true state"
+SELECTOR = "--px4"
+BASE_PORT = 4560
+MAX_WAIT_MS = 900.0
+log = logging.getLogger("sitl.profiles.px4")
+
+
+def add_arguments(group) -> None:
+    group.add_argument("--px4-host", default="127.0.0.1", metavar="HOST",
+                       help="address the PX4 TCP server binds (default 127.0.0.1)")
+    group.add_argument("--px4-port", type=int, default=None, metavar="PORT",
+                       help=f"TCP port (default {BASE_PORT} + instance; 0 picks a free one)")
+    group.add_argument("--px4-wait-ms", type=float, default=DEFAULT_WAIT_S * 1e3, metavar="MS",
+                       help="longest wait for PX4's controls of a frame in lock-step (default %(default).0f)")
+    group.add_argument("--sensor-seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
+
+
+@dataclass(frozen=True)
+class Plan:
+    options: Options
+    params: Params
+    """The profile's vehicle (profile.px4_vehicle of the options' parameters)."""
+    host: str
+    port: int
+    """The TCP server's address."""
+    wait_s: float
+    sensors: SensorParams
+
+
+def prepare(opts: Options) -> Plan:
+    args: argparse.Namespace = opts.args
+    if not 0 < args.px4_wait_ms <= MAX_WAIT_MS:
+        raise OptionError(f"--px4-wait-ms {args.px4_wait_ms}: must lie in (0, {MAX_WAIT_MS:.0f}]")
+    if not 0 <= args.sensor_seed < 2 ** 63:
+        raise OptionError(f"--sensor-seed {args.sensor_seed}: must be >= 0")
+    port = BASE_PORT + opts.instance if args.px4_port is None else args.px4_port
+    if not 0 <= port <= 65535:
+        raise OptionError(f"--px4-port {port}: must be 0..65535")
+    try:
+        params = px4_vehicle(opts.params)
+    except ParamError as e:
+        raise OptionError(f"--px4: {e}") from None
+    return Plan(opts, params, check_host(args.px4_host, f"--px4-host {args.px4_host!r}"), port,
+                args.px4_wait_ms / 1e3, SensorParams(seed=args.sensor_seed))
+
+
+def run(core: VehicleCore, plan: Plan) -> int:
+    opts = plan.options
+    server = bind(plan.host, plan.port, socket.SOCK_STREAM, "--px4")
+    try:
+        udp = bind(opts.host, opts.port, socket.SOCK_DGRAM, "--listen")
+    except OptionError:
+        server.close()
+        raise
+    core.requested = plan.params
+    server.listen(4)
+    core.telemetry.params(wire_params.values(core.requested))
+    gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog)
+    link = Px4Link(core, server, plan.sensors, wait_s=plan.wait_s, speed=opts.realtime or 1.0, gcs=gcs,
+                   tlog=opts.tlog)
+    print(f"quadsitl: PX4 link on tcp:{plan.host}:{server.getsockname()[1]}, ground stations on "
+          f"udp:{opts.host}:{udp.getsockname()[1]}, sysid {opts.sysid}", flush=True)
+    try:
+        link.serve_forever()
+    finally:
+        link.close()
+        server.close()
+        udp.close()
+        log.info("PX4 link: %s", ", ".join(f"{k} {v}" for k, v in link.stats.items()))
+    return 0
