@@ -9,7 +9,7 @@
 By default it joins the Zenoh network the way a default SITL offers it (it connects to
 sitl.zenoh_session.LOCAL_ENDPOINT, no multicast); the connect options are the SITL's.
 
-In the table, a vehicle with no sample for STALE_S seconds of wall time is marked `stale` (a
+In the table, a vehicle with no sample for 2 s of wall time (STALE_S) is marked `stale` (a
 lock-step SITL publishes only when it steps). Exit status: 0 done or interrupted; 1 when --get had
 no answer or --count did not get its samples within --timeout (a line on stderr says which);
 2 for a usage error.

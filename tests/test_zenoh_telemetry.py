@@ -262,7 +262,11 @@ def test_a_stalled_publisher_bounds_the_backlog(telemetry_and_collector, monkeyp
             tel.frame(sim)
         for n in range(1000):
             tel.event("flood", f"event {n}")
-        assert tel.dropped_other > 0 and len(tel._backlog) <= 20_000 + 200
+        # each kept event is a record of at least `smallest` bytes; the pipe, full at the first
+        # dropped frame, had room for less than a frame: what is kept is bounded by the backlog's limit
+        smallest = len(zenoh_publisher.record("event", (sim.t_us, "flood", "event 0")))
+        kept_bytes = (1000 - tel.dropped_other) * smallest
+        assert tel.dropped_other > 0 and kept_bytes <= 20_000 + 2 * len(zenoh_publisher.record("frame", sim.frame()))
     finally:
         os.kill(tel.publisher_pid, signal.SIGCONT)
 
