@@ -6,7 +6,8 @@ the vehicle core is built and handed to the profile's run(core, plan), which ope
 and serves. A bad option or a port in use is one line `quadsitl: error: ...` and exit status 2,
 with nothing left running.
 
-SIGINT or SIGTERM ends the serving with exit status 0.
+The first SIGINT or SIGTERM ends the serving; from then on both are ignored, so that the
+shutdown (telemetry, tlog, sockets) always finishes and the exit status is 0.
 """
 from __future__ import annotations
 
@@ -28,7 +29,13 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _ignore_signals() -> None:
+    for signum in SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+
+
 def _on_signal(signum, frame):
+    _ignore_signals()
     raise Stop()
 
 
@@ -52,8 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     except OptionError as e:
         return _fail(str(e))
     finally:
-        for signum in SIGNALS:
-            signal.signal(signum, signal.SIG_DFL)
+        _ignore_signals()
         if core is not None and core.drops:
             log.warning("dropped: %s", ", ".join(f"{k} {v}" for k, v in sorted(core.drops.items())))
         if telemetry is not None:

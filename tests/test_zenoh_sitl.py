@@ -263,3 +263,16 @@ def test_bad_zenoh_options_exit_2_with_one_line(options, named):
                           capture_output=True, text=True, timeout=DEADLINE_S)
     assert done.returncode == 2 and done.stdout == ""
     assert len(done.stderr.splitlines()) == 1 and named in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGINT])
+def test_signals_during_the_shutdown_are_ignored(spawn, stop):
+    """One signal stops the SITL; the ones that follow while it closes its publisher change nothing."""
+    proc, driver = sitl(spawn, "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}")
+    driver.run(10)
+    deadline = time.monotonic() + DEADLINE_S
+    while proc.proc.poll() is None and time.monotonic() < deadline:
+        proc.proc.send_signal(stop)
+        time.sleep(0.005)
+    assert proc.proc.wait(timeout=DEADLINE_S) == 0
+    assert "Traceback" not in proc.proc.stderr.read()
