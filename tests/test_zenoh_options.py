@@ -5,7 +5,7 @@ import json
 import pytest
 
 from support.processes import free_tcp_port
-from sitl import telemetry
+from sitl import telemetry, zenoh_publisher
 from sitl.zenoh_session import LOCAL_ENDPOINT, TX_QUEUE_BATCHES, deepen_tx_queue, open_session, session_config
 
 
@@ -31,6 +31,25 @@ def test_defaults_keep_everything_on_loopback():
     client = session_config(parse("--zenoh-mode", "client"), serves=True)
     assert setting(client, "mode") == "client"
     assert setting(client, "connect/endpoints") == [LOCAL_ENDPOINT]
+
+
+@pytest.mark.parametrize("argv, listen, connect", [
+    ([], ["tcp/127.0.0.1:7449"], [LOCAL_ENDPOINT]),
+    (["--zenoh-connect", "tcp/10.0.0.1:7447"], ["tcp/127.0.0.1:7449"], ["tcp/10.0.0.1:7447"]),
+    (["--zenoh-mode", "peer"], ["tcp/127.0.0.1:7449"], []),
+    (["--zenoh-listen", "tcp/127.0.0.1:7600"], ["tcp/127.0.0.1:7600"], []),
+    (["--zenoh-mode", "client"], [], [LOCAL_ENDPOINT]),
+])
+def test_an_instance_moves_the_default_endpoints(argv, listen, connect):
+    args = parse(*argv)
+    assert telemetry.instance_session(args, 0) is args
+    config = session_config(telemetry.instance_session(args, 2), serves=True)
+    assert (setting(config, "listen/endpoints"), setting(config, "connect/endpoints")) == (listen, connect)
+
+
+def test_the_command_line_defaults_are_the_publishers():
+    assert (telemetry.DEFAULT_PREFIX, telemetry.PRIORITIES) == (zenoh_publisher.DEFAULT_PREFIX,
+                                                                zenoh_publisher.PRIORITIES)
 
 
 def test_repeated_endpoints_and_config_file_precedence(tmp_path):

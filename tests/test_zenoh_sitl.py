@@ -276,3 +276,28 @@ def test_signals_during_the_shutdown_are_ignored(spawn, stop):
         time.sleep(0.005)
     assert proc.proc.wait(timeout=DEADLINE_S) == 0
     assert "Traceback" not in proc.proc.stderr.read()
+
+
+WITHOUT_ZENOH = """
+import sys
+
+class RefuseZenoh:
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] == "zenoh":
+            raise ImportError("zenoh imported")
+
+sys.meta_path.insert(0, RefuseZenoh())
+from sitl.__main__ import main
+sys.exit(main(sys.argv[1:]))
+"""
+"""`python -c WITHOUT_ZENOH ARGS...`: `python -m sitl ARGS...` where importing zenoh fails."""
+
+
+def test_no_zenoh_runs_without_zenoh(spawn):
+    proc = spawn("-c", WITHOUT_ZENOH, "--no-zenoh", "--listen", "udp:127.0.0.1:0")
+    bundles = Driver(proc).run(3)
+    assert sorted(bundles) == [0, DT_US, 2 * DT_US, 3 * DT_US]
+    refused = subprocess.run([sys.executable, "-c", WITHOUT_ZENOH, "--listen", "udp:127.0.0.1:0",
+                              "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"],
+                             capture_output=True, text=True, timeout=DEADLINE_S)
+    assert refused.returncode != 0 and "zenoh imported" in refused.stderr  # the wrapper does refuse it
