@@ -31,3 +31,13 @@ def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(5)
+
+
+def port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
+    """Whether a loopback port (TCP, or UDP with kind=socket.SOCK_DGRAM) can be bound right now."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
