@@ -16,11 +16,27 @@ a step. Everything arrives in NED/FRD and float32; `State` gives it back in ENU/
             s = c.step_volts((2.14, 2.14, 2.14, 2.14))
         print(s.t_s, s.pos_enu_m)
 
-Errors: `NoAnswer` when nothing answers within the timeout and retries, `Rejected` when the SITL
-refuses a command (a STATUSTEXT, a COMMAND_ACK other than ACCEPTED, a PARAM_SET left unchanged).
+Addresses follow pymavlink's and MAVProxy's spelling, seen from the client:
+
+- `udpout:HOST:PORT`: the SITL's address; the client sends to it first (as MAVProxy's
+  `--master=udpout:HOST:PORT`) and hears the answers on the same socket;
+- `udp:HOST:PORT`: here the same as `udpout:`, as the client has always read it. On the SITL's
+  side (`python -m sitl --listen udp:HOST:PORT`, and its line "listening on udp:HOST:PORT") it is
+  where the SITL binds and waits, i.e. the address a client sends to. pymavlink's own `udp:` would
+  instead listen on HOST:PORT, which cannot work here: the SITL never speaks first. For the same
+  reason `udpin:` is refused.
+
+The client targets (PARAM_SET, PARAM_REQUEST_READ, COMMAND_LONG) the system id it is given, or by
+default the one of the first HEARTBEAT the SITL sends after `connect()`.
+
+Errors (all `SitlError`): `NoAnswer` when nothing answers within the timeout and retries,
+`TargetMismatch` when the SITL answers but ignores what we address to another system id,
+`Rejected` when the SITL refuses a command (a STATUSTEXT, a COMMAND_ACK other than ACCEPTED, a
+PARAM_SET left unchanged), with the SITL's STATUSTEXT when it sends one.
 """
 from __future__ import annotations
 
+import re
 import select
 import socket
 import subprocess
@@ -46,7 +62,11 @@ class SitlError(RuntimeError):
 
 
 class NoAnswer(SitlError):
-    """No SITL answered (nothing listening, or every retry lost)."""
+    """Nothing answered a request (nothing listening, or every retry lost)."""
+
+
+class TargetMismatch(SitlError):
+    """The SITL answered, but ignored what we addressed to another system id."""
 
 
 class Rejected(SitlError):
@@ -76,19 +96,35 @@ class State:
 
 
 def parse_address(address: str) -> tuple[str, int]:
-    """'udp:HOST:PORT' -> (HOST, PORT); ValueError with a one-line reason otherwise."""
+    """The SITL's (IPv4 address, port) from 'udpout:HOST:PORT' or 'udp:HOST:PORT' (the same on the
+    client side, see the module's docstring); ValueError with a one-line reason otherwise."""
     kind, _, rest = address.partition(":")
     host, _, port = rest.rpartition(":")
-    if kind != "udp" or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"bad address {address!r}: expected udp:HOST:PORT")
-    return host, int(port)
+    expected = "expected udpout:HOST:PORT or udp:HOST:PORT, the SITL's address"
+    if kind == "udpin":
+        raise ValueError(f"bad address {address!r}: udpin: would wait for the SITL to speak first, "
+                         f"and it only answers; {expected}")
+    if kind not in ("udpout", "udp") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"bad address {address!r}: {expected}")
+    try:
+        ip = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
+    except socket.gaierror as e:
+        raise ValueError(f"bad address {address!r}: host {host!r} does not resolve ({e.strerror})") from None
+    return ip, int(port)
 
 
 class LockstepClient:
-    """Drives one SITL vehicle frame by frame. Not thread-safe; one driver per vehicle."""
+    """Drives one SITL vehicle frame by frame. Not thread-safe; one driver per vehicle.
+
+    target_system: the SITL's MAVLink system id (1..255); None takes the one of the first
+    HEARTBEAT the SITL sends. Each request is sent up to `retries` times, `timeout_s` apart."""
 
     def __init__(self, address: str = DEFAULT_ADDRESS, timeout_s: float = 0.5, retries: int = 10,
-                 target_system: int = 1, source_system: int = 255):
+                 target_system: int | None = None, source_system: int = 255):
+        if target_system is not None and not 1 <= target_system <= 255:
+            raise ValueError(f"target_system {target_system}: a MAVLink system id is 1..255")
+        if not timeout_s > 0 or retries < 1:
+            raise ValueError(f"timeout_s {timeout_s:g} and retries {retries}: both must be positive")
         self.address = address
         self.timeout_s, self.retries = timeout_s, retries
         self.target_system = target_system
@@ -97,20 +133,27 @@ class LockstepClient:
         self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=mavlink.MAV_COMP_ID_MISSIONPLANNER)
         self._mav.robust_parsing = True
         self._pending: list = []
+        self._heard_from: int | None = None       # the source system of the last message received
+        self._heartbeat_from: int | None = None   # the source system of the first vehicle HEARTBEAT
         self._last_text = ""  # the last STATUSTEXT received: the SITL's reason for a refusal
+        self._before: dict[str, float] = {}  # name -> value before this client's first change of it
+        self._held: dict[str, float] = {}    # name -> value the SITL confirmed last
         self.state: State | None = None
 
     # --- the public operations ---------------------------------------------------------------
 
     def connect(self) -> State:
-        """Make ourselves known (HEARTBEAT) and get the state bundle of the current t_k."""
+        """Make ourselves known (HEARTBEAT) and get the state bundle of the current t_k; without a
+        target_system, take the system id of the SITL's first HEARTBEAT."""
         hb = self._mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         self.state = self._exchange(hb, lambda t: True, "HEARTBEAT", rejectable=False)
+        if self.target_system is None:
+            self.target_system = self._sitl_system_id()
         return self.state
 
     def reset(self) -> State:
         """MAV_CMD_USER_1: back to the INIT_* state at t = 0, wind reseeded; returns the state of t_0."""
-        cmd = self._mav.command_long_encode(self.target_system, 0, MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
+        cmd = self._mav.command_long_encode(self._target(), 0, MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
         for _ in range(self.retries):
             self._send(cmd)
             ack = self._await(lambda m: m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_USER_1)
@@ -122,7 +165,7 @@ class LockstepClient:
             if bundle is not None:
                 self.state = bundle
                 return bundle
-        raise self._no_answer("reset (MAV_CMD_USER_1)")
+        raise self._no_answer("reset (MAV_CMD_USER_1)", targeted=True)
 
     def step_controls(self, controls) -> State:
         """One frame with four normalised controls in [0, 1] (float32 on the wire); the state of t_(k+1)."""
@@ -140,21 +183,36 @@ class LockstepClient:
         return self.step_controls(controls_from_volts(volts_v, airframe or Airframe()))
 
     def set_param(self, name: str, value: float) -> float:
-        """PARAM_SET, confirmed by PARAM_VALUE; returns the value the SITL holds (float32)."""
+        """PARAM_SET, confirmed by PARAM_VALUE; returns the value the SITL holds (float32). Before
+        the first change of `name` it reads the value held then, for `changed_params`."""
+        before = self._before.get(name)
+        if before is None:
+            before = self.get_param(name)
         wanted = float(np.float32(value))
-        msg = self._mav.param_set_encode(self.target_system, 0, name.encode(), wanted, mavlink.MAV_PARAM_TYPE_REAL32)
-        self._last_text = ""
-        got = self._param_exchange(msg, name, f"PARAM_SET {name}")
-        if got != wanted:  # refused: the SITL's STATUSTEXT with the reason follows the PARAM_VALUE
-            self._await(lambda m: m.get_type() == "STATUSTEXT")
-            raise Rejected(f"the SITL refused {name} = {value:g} and keeps {got:g}"
-                           + (f": {self._last_text}" if self._last_text else ""))
+        msg = self._mav.param_set_encode(self._target(), 0, name.encode(), wanted, mavlink.MAV_PARAM_TYPE_REAL32)
+        got = self._param_exchange(msg, name, f"PARAM_SET {name} = {value:g}", f"{name} = {value:g}", wanted)
+        self._before.setdefault(name, before)
+        self._held[name] = got
         return got
 
     def get_param(self, name: str) -> float:
         """PARAM_REQUEST_READ by name; the value the SITL holds."""
-        msg = self._mav.param_request_read_encode(self.target_system, 0, name.encode(), -1)
-        return self._param_exchange(msg, name, f"PARAM_REQUEST_READ {name}")
+        msg = self._mav.param_request_read_encode(self._target(), 0, name.encode(), -1)
+        return self._param_exchange(msg, name, f"PARAM_REQUEST_READ {name}", f"reading {name}")
+
+    @property
+    def changed_params(self) -> dict[str, tuple[float, float]]:
+        """{name: (value before, value now)} of the parameters this client's set_param changed,
+        in the order of their first change (float32 values, as the wire carries them)."""
+        return {n: (b, self._held[n]) for n, b in self._before.items() if self._held[n] != b}
+
+    def restore_params(self) -> dict[str, float]:
+        """Set every changed parameter back to its value before this client changed it, the last
+        changed first; returns {name: value restored}."""
+        restored = {}
+        for name, (before, _) in reversed(self.changed_params.items()):
+            restored[name] = self.set_param(name, before)
+        return restored
 
     def close(self) -> None:
         self._sock.close()
@@ -167,6 +225,11 @@ class LockstepClient:
 
     # --- the wire --------------------------------------------------------------------------
 
+    def _target(self) -> int:
+        if self.target_system is None:
+            self.connect()
+        return self.target_system
+
     def _send(self, msg) -> None:
         try:
             self._sock.send(msg.pack(self._mav))
@@ -174,10 +237,12 @@ class LockstepClient:
             pass  # an ICMP error from an earlier datagram: nothing listens (yet); the retries decide
 
     def _messages(self, deadline: float):
-        """Messages received until the deadline (each as soon as it arrives)."""
+        """Messages received until the deadline (each as soon as it arrives), noted on the way."""
         while True:
             while self._pending:
-                yield self._pending.pop(0)
+                m = self._pending.pop(0)
+                self._note(m)
+                yield m
             left = deadline - time.monotonic()
             if left <= 0 or not select.select([self._sock], [], [], left)[0]:
                 return
@@ -187,17 +252,33 @@ class LockstepClient:
                 continue
             self._pending.extend(m for m in (self._mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA")
 
+    def _note(self, m) -> None:
+        self._heard_from = m.get_srcSystem()
+        kind = m.get_type()
+        if kind == "STATUSTEXT":
+            self._last_text = m.text.rstrip("\x00") if isinstance(m.text, str) else m.text.decode(errors="replace")
+        elif kind == "HEARTBEAT" and m.type != mavlink.MAV_TYPE_GCS and self._heartbeat_from is None:
+            self._heartbeat_from = m.get_srcSystem()
+
     def _await(self, match):
         """The first message that matches, within one timeout; None if none came."""
         for m in self._messages(time.monotonic() + self.timeout_s):
-            self._note(m)
             if match(m):
                 return m
         return None
 
-    def _note(self, m) -> None:
-        if m.get_type() == "STATUSTEXT":
-            self._last_text = m.text.rstrip("\x00") if isinstance(m.text, str) else m.text.decode(errors="replace")
+    def _sitl_system_id(self) -> int:
+        """The system id of the SITL's first HEARTBEAT (it sends one a second to each peer)."""
+        deadline = time.monotonic() + self.retries * self.timeout_s
+        if self._heartbeat_from is None:
+            for _ in self._messages(deadline):
+                if self._heartbeat_from is not None:
+                    break
+        if self._heartbeat_from is None:
+            raise SitlError(f"the SITL at {self.address} answered but sent no HEARTBEAT within "
+                            f"{self.retries * self.timeout_s:g} s, so its system id is unknown: give it "
+                            "as the target system (--sysid)")
+        return self._heartbeat_from
 
     def _await_bundle(self, accept, rejectable: bool):
         """The next complete bundle whose time accept()s, within one timeout; None if none came.
@@ -206,7 +287,6 @@ class LockstepClient:
         parts: dict = {}
         rejection = ""
         for m in self._messages(time.monotonic() + self.timeout_s):
-            self._note(m)
             kind = m.get_type()
             if kind == "STATUSTEXT" and self._last_text.lower().startswith("rejected"):
                 rejection = self._last_text
@@ -227,19 +307,42 @@ class LockstepClient:
             bundle = self._await_bundle(accept, rejectable)
             if bundle is not None:
                 return bundle
-        raise self._no_answer(what)
+        raise self._no_answer(what, targeted=False)
 
-    def _param_exchange(self, msg, name: str, what: str) -> float:
+    def _param_exchange(self, msg, name: str, what: str, refused: str, wanted: float | None = None) -> float:
+        """Send msg until the PARAM_VALUE of `name` (holding `wanted`, if given) comes; return its
+        value. A warning STATUSTEXT naming `name` meanwhile is the SITL's refusal: Rejected. Other
+        PARAM_VALUEs (other names, or a copy of an earlier one) and STATUSTEXTs pass by."""
+        held = None
+        names_it = re.compile(rf"(?<![A-Z0-9_]){re.escape(name)}(?![A-Z0-9_])")
         for _ in range(self.retries):
             self._send(msg)
-            pv = self._await(lambda m: m.get_type() == "PARAM_VALUE" and _param_name(m) == name)
-            if pv is not None:
-                return float(pv.param_value)
-        raise self._no_answer(what)
+            for m in self._messages(time.monotonic() + self.timeout_s):
+                kind = m.get_type()
+                if kind == "PARAM_VALUE" and _param_name(m) == name:
+                    held = float(m.param_value)
+                    if wanted is None or held == wanted:
+                        return held
+                elif kind == "STATUSTEXT" and m.severity <= mavlink.MAV_SEVERITY_WARNING \
+                        and names_it.search(self._last_text):
+                    keeps = "" if held is None else f" and keeps {held:g}"
+                    raise Rejected(f"the SITL at {self.address} refused {refused}{keeps}: {self._last_text}")
+        if held is not None:
+            raise Rejected(f"the SITL at {self.address} refused {refused} and keeps {held:g} (no reason given)")
+        raise self._no_answer(what, targeted=True)
 
-    def _no_answer(self, what: str) -> NoAnswer:
-        return NoAnswer(f"no SITL answered {what} at {self.address} "
-                        f"({self.retries} tries, {self.timeout_s:g} s each)")
+    def _no_answer(self, what: str, targeted: bool) -> SitlError:
+        """The error for a request nothing answered: nothing heard at all, a request addressed to
+        another system id than the SITL's, or a SITL that answered before and fell silent."""
+        waited = f"within {self.retries * self.timeout_s:g} s ({self.retries} tries of {self.timeout_s:g} s)"
+        if self._heard_from is None:
+            return NoAnswer(f"no answer at all from {self.address} to {what} {waited}: is a SITL listening there?")
+        sitl = self._heartbeat_from or self._heard_from
+        if targeted and sitl != self.target_system:
+            return TargetMismatch(f"the SITL at {self.address} answered but ignored {what}: target system "
+                                  f"mismatch, we addressed system {self.target_system}, the SITL is system {sitl} "
+                                  f"(target {sitl}, or give no system id to take the SITL's HEARTBEAT's)")
+        return NoAnswer(f"the SITL at {self.address} (system {sitl}) answered before but not {what} {waited}")
 
 
 def _param_name(m) -> str:

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from gcs_scripts import montecarlo, scenarios
-from gcs_scripts.client import LockstepClient, NoAnswer, Rejected, SitlError, SitlProcess, parse_address
+from gcs_scripts.client import (LockstepClient, NoAnswer, Rejected, SitlError, SitlProcess, TargetMismatch,
+                                parse_address)
+from pymavlink.dialects.v20 import common as mavlink
 from gcs_scripts.flight import fly_mavlink, fly_offline
 from gcs_scripts.metrics import tracking_metrics
 
@@ -67,52 +69,102 @@ def test_nothing_listening_raises_no_answer_quickly():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))  # bound, never answering
         address = f"udp:127.0.0.1:{s.getsockname()[1]}"
-        with LockstepClient(address, timeout_s=0.05, retries=3) as c, pytest.raises(NoAnswer, match="no SITL"):
+        with LockstepClient(address, timeout_s=0.05, retries=3) as c, \
+                pytest.raises(NoAnswer, match=rf"no answer at all from {address} to HEARTBEAT within 0.15 s"):
             c.connect()
 
 
-def test_a_bad_address_is_a_value_error():
-    with pytest.raises(ValueError, match="udp:HOST:PORT"):
-        parse_address("tcp:localhost")
+@pytest.mark.parametrize("address", ["udpout:localhost:14560", "udp:localhost:14560"])
+def test_udpout_and_udp_both_name_the_sitls_address(address):
+    assert parse_address(address) == ("127.0.0.1", 14560)
 
 
-class LossyRelay:
-    """A UDP relay between one client and the SITL that drops every fifth datagram, either way."""
+@pytest.mark.parametrize("address, reason", [
+    ("tcp:localhost", "expected udpout:HOST:PORT or udp:HOST:PORT"),
+    ("udp:127.0.0.1:0", "expected udpout:HOST:PORT"),
+    ("udpin:127.0.0.1:14560", "udpin: would wait for the SITL to speak first"),
+    ("udpout:no-such-host.invalid:14560", "does not resolve")])
+def test_a_bad_address_is_a_value_error(address, reason):
+    with pytest.raises(ValueError, match=reason):
+        parse_address(address)
 
-    def __init__(self, sitl_address: str):
+
+@pytest.fixture(scope="module")
+def sitl7():
+    with SitlProcess(extra_args=("--sysid", "7")) as s:
+        yield s
+
+
+def test_the_target_system_is_the_one_of_the_sitls_heartbeat(sitl7):
+    with LockstepClient(sitl7.address, timeout_s=1.0, retries=5) as c:
+        c.connect()
+        assert c.target_system == 7
+        assert c.set_param("INIT_Z", 1.5) == 1.5
+        assert c.reset().pos_enu_m == (0.0, 0.0, 1.5)
+        assert c.restore_params() == {"INIT_Z": 0.0}
+
+
+def test_a_sitl_of_another_system_id_is_a_target_mismatch_not_no_answer(sitl7):
+    with LockstepClient(sitl7.address, timeout_s=0.1, retries=3, target_system=3) as c:
+        c.connect()
+        with pytest.raises(TargetMismatch, match="answered but ignored PARAM_REQUEST_READ INIT_Z: target system "
+                                                 "mismatch, we addressed system 3, the SITL is system 7"):
+            c.set_param("INIT_Z", 1.5)
+
+
+def test_an_unknown_parameter_is_rejected_with_the_sitls_statustext(client):
+    with pytest.raises(Rejected, match="refused reading NO_SUCH: PARAM_REQUEST_READ: unknown NO_SUCH"):
+        client.set_param("NO_SUCH", 1.0)
+
+
+def test_changed_parameters_are_restored_last_first_and_unchanged_ones_left_alone(client):
+    start = {name: client.get_param(name) for name in ("INIT_Z", "INIT_VX", "WIND_SEED")}
+    client.set_param("INIT_Z", start["INIT_Z"] + 1.0)
+    client.set_param("INIT_VX", start["INIT_VX"] + 0.5)
+    client.set_param("WIND_SEED", start["WIND_SEED"])  # set, but to what it held: not a change
+    assert list(client.changed_params) == ["INIT_Z", "INIT_VX"]
+    assert list(client.restore_params()) == ["INIT_VX", "INIT_Z"]
+    assert {name: client.get_param(name) for name in start} == start
+    assert client.changed_params == {}
+
+
+class Relay:
+    """A UDP relay between one client and the SITL; `up` and `down` map each datagram (to the
+    SITL, to the client) to the datagrams to pass on."""
+
+    def __init__(self, sitl_address: str, up=lambda d: [d], down=lambda d: [d]):
         self.sitl = parse_address(sitl_address)
+        self.up, self.down = up, down
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
-        self.address = f"udp:127.0.0.1:{self.sock.getsockname()[1]}"
+        self.address = f"udpout:127.0.0.1:{self.sock.getsockname()[1]}"
         self.upstream = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.upstream.settimeout(0.05)
-        self.client, self.count, self.running = None, 0, True
-        self.threads = [threading.Thread(target=self._up, daemon=True), threading.Thread(target=self._down, daemon=True)]
+        self.client, self.running = None, True
+        self.threads = [threading.Thread(target=self._to_sitl, daemon=True),
+                        threading.Thread(target=self._to_client, daemon=True)]
         for t in self.threads:
             t.start()
 
-    def _drop(self) -> bool:
-        self.count += 1
-        return self.count % 5 == 0
-
-    def _up(self):
+    def _to_sitl(self):
         while self.running:
             try:
                 data, self.client = self.sock.recvfrom(65535)
             except socket.timeout:
                 continue
-            if not self._drop():
-                self.upstream.sendto(data, self.sitl)
+            for d in self.up(data):
+                self.upstream.sendto(d, self.sitl)
 
-    def _down(self):
+    def _to_client(self):
         while self.running:
             try:
                 data = self.upstream.recv(65535)
             except socket.timeout:
                 continue
-            if self.client and not self._drop():
-                self.sock.sendto(data, self.client)
+            if self.client:
+                for d in self.down(data):
+                    self.sock.sendto(d, self.client)
 
     def close(self):
         self.running = False
@@ -122,17 +174,56 @@ class LossyRelay:
         self.upstream.close()
 
 
+class EveryFifthLost:
+    """Drops every fifth datagram, either way."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, data: bytes) -> list[bytes]:
+        self.count += 1
+        return [] if self.count % 5 == 0 else [data]
+
+
 def test_lost_datagrams_neither_stall_nor_double_a_step(sitl):
     plan = scenarios.build("roll").shortened(120)
-    relay = LossyRelay(sitl.address)
+    lose = EveryFifthLost()
+    relay = Relay(sitl.address, up=lose, down=lose)
     try:
         with LockstepClient(relay.address, timeout_s=0.03, retries=40) as c:
             c.connect()
             flown = fly_mavlink(plan, c)
     finally:
         relay.close()
-    assert relay.count > 400  # 20 % of them dropped: resends happened
+    assert lose.count > 400  # 20 % of them dropped: resends happened
     assert np.allclose(flown.t_s, np.arange(121) * 0.01, rtol=0, atol=1e-9)  # 120 steps, none doubled
+    _same_on_the_wire(fly_offline(plan), flown)
+
+
+def test_extra_param_values_and_statustexts_pass_by(sitl):
+    """Each datagram to the client comes after a warning STATUSTEXT of another peer's doing, and
+    each PARAM_VALUE twice (as when the SITL tells every peer): flight and parameters unchanged."""
+    other = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    noise = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, b"reset to t=0 by 127.0.0.1:9").pack(other)
+    decoder = mavlink.MAVLink(None)
+    decoder.robust_parsing = True
+
+    def chatty(data: bytes) -> list[bytes]:
+        param_value = any(m.get_type() == "PARAM_VALUE" for m in decoder.parse_buffer(data) or [])
+        return [noise, data, data] if param_value else [noise, data]
+
+    plan = scenarios.build("pitch").shortened(80)
+    relay = Relay(sitl.address, down=chatty)
+    try:
+        with LockstepClient(relay.address, timeout_s=1.0, retries=5) as c:
+            c.connect()
+            flown = fly_mavlink(plan, c)
+            seed = c.get_param("WIND_SEED")
+            assert c.set_param("WIND_SEED", seed + 1) == seed + 1
+            c.restore_params()
+            assert c.get_param("WIND_SEED") == seed
+    finally:
+        relay.close()
     _same_on_the_wire(fly_offline(plan), flown)
 
 
