@@ -1,12 +1,25 @@
 """Command line: the paper's experiments through a SITL, the Monte Carlo, the report and the demo.
 
-    python -m gcs_scripts SCENARIO [--wind] [--seed N] [--out DIR] [--connect udp:HOST:PORT]
-    python -m gcs_scripts paper [--out DIR] [--seed N] [--seeds N] [--connect udp:HOST:PORT] [--frames N]
+    python -m gcs_scripts SCENARIO [--wind] [--seed N] [--out DIR] [--connect ADDRESS] [--sysid N]
+                                   [--keep-params] [--frames N]
+    python -m gcs_scripts paper [--out DIR] [--seed N] [--seeds N] [--connect ADDRESS] [--sysid N]
+                                [--keep-params] [--frames N]
     python -m gcs_scripts montecarlo SCENARIO [--seeds N] [--out DIR]
-    python -m gcs_scripts demo [--out DIR]
+    python -m gcs_scripts demo [--out DIR] [--frames N]
 
 SCENARIO is thrust, roll, pitch, yaw, line or circle. Without --connect a SITL is started on a
-free loopback port and stopped at the end. Errors are one line on stderr and a non-zero exit.
+free loopback port and stopped at the end. Errors are one line on stderr and a non-zero exit:
+2 for a bad command line, 1 for a failed run or a natural response that is not as the model
+predicts, 130 for Ctrl-C.
+
+--connect ADDRESS is the address of a running SITL, spelled as pymavlink and MAVProxy do:
+udpout:HOST:PORT sends to HOST:PORT first (MAVProxy's --master=udpout:...). udp:HOST:PORT means
+the same here, for compatibility: it is the address the SITL's `--listen udp:HOST:PORT` binds
+and waits on, and its listening line prints. (pymavlink's own udp: would listen on HOST:PORT
+instead, which cannot work: the SITL never speaks first.) The client targets the system id
+--sysid N, by default the one of the SITL's first HEARTBEAT. Such a shared SITL gets back every
+parameter the run changed when it ends (on success, on an error, on Ctrl-C), unless
+--keep-params; stderr says which.
 """
 from __future__ import annotations
 
@@ -17,11 +30,14 @@ import signal
 import sys
 from pathlib import Path
 
+from wire import params as wire_params
+
 from . import report, runs, scenarios
-from .client import LockstepClient, SitlError, SitlProcess
+from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .flatness import LimitError
 
 DEFAULT_OUT = Path("out")
+SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME["WIND_SEED"].hi))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,42 +45,128 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"gcs_scripts: error: {message} (see python -m gcs_scripts --help)\n")
 
 
+def _integer(lo: int, hi: int | None = None):
+    """An argparse type: an integer in [lo, hi] (hi None: no upper bound)."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if hi is None and n < lo:
+            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {n}")
+        if hi is not None and not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"must be in {lo}..{hi}, got {n}")
+        return n
+    return parse
+
+
+def _address(text: str) -> str:
+    """An argparse type: a SITL address parse_address accepts."""
+    try:
+        parse_address(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0])
+    parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0],
+                     epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 help=f"one of {', '.join(scenarios.SCENARIOS)}, paper, montecarlo, demo")
+    frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
+                                         "a scenario shorter than N flies whole)")
+    seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
 
-    def common(p, wind: bool):
-        p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default out/)")
-        p.add_argument("--seed", type=int, default=0, help="wind seed (default 0)")
-        p.add_argument("--connect", metavar="udp:HOST:PORT", help="use a running SITL instead of starting one")
-        p.add_argument("--frames", type=int, help="fly only the first N frames of each scenario (quick checks)")
-        if wind:
-            p.add_argument("--wind", action="store_true", help="fly with the paper's wind (Table 6)")
+    def common(p, wind_help: str | None):
+        p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default out/)")
+        p.add_argument("--seed", type=_integer(*SEED_RANGE), default=0, metavar="N",
+                       help=f"wind seed, {SEED_RANGE[0]}..{SEED_RANGE[1]} (default 0)")
+        p.add_argument("--connect", metavar="ADDRESS", type=_address,
+                       help="a running SITL instead of starting one: udpout:HOST:PORT, or udp:HOST:PORT (the same "
+                            "here: the SITL's --listen address; pymavlink's udp: would listen instead)")
+        p.add_argument("--sysid", metavar="N", type=_integer(1, 255),
+                       help="the SITL's MAVLink system id, 1..255 (default: its first HEARTBEAT's; without "
+                            "--connect the SITL started here gets it)")
+        p.add_argument("--keep-params", action="store_true",
+                       help="with --connect: leave the parameters the run set (default: restore them at the end; "
+                            "restored INIT_* act at the SITL's next reset)")
+        p.add_argument("--frames", **frames)
+        if wind_help:
+            p.add_argument("--wind", action="store_true", help=wind_help)
 
     for name in scenarios.SCENARIOS:
-        common(sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]), wind=True)
+        common(sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]),
+               "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
+               else "refused: the verdict compares the flight with the model's wind-free prediction")
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
-    common(paper, wind=False)
-    paper.add_argument("--seeds", type=int, default=1000, help="Monte Carlo seeds for the report (default 1000)")
+    common(paper, None)
+    paper.add_argument("--seeds", **seeds)
     mc = sub.add_parser("montecarlo", help="the wind case over many seeds, on the vectorised core (no MAVLink)")
     mc.add_argument("scenario", choices=tuple(scenarios.REFERENCES))
-    mc.add_argument("--seeds", type=int, default=1000)
-    mc.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    mc.add_argument("--seeds", **seeds)
+    mc.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default out/)")
     demo = sub.add_parser("demo", help="the line with and without wind through a SITL started here")
-    demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo")
-    demo.add_argument("--frames", type=int, help="fly only the first N frames (quick checks)")
+    demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", metavar="DIR", help="output folder (default out/demo)")
+    demo.add_argument("--frames", **frames)
     return parser
 
 
+def _check(parser: argparse.ArgumentParser, args) -> None:
+    """What the option types alone cannot refuse: combinations."""
+    if getattr(args, "wind", False) and args.command in scenarios.NATURAL:
+        parser.error(f"--wind: the {args.command} verdict compares the flight with the model's prediction "
+                     "without wind, so it cannot judge a windy one (fly line or circle with --wind)")
+    if getattr(args, "keep_params", False) and not args.connect:
+        parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
+
+
+def _value(v: float) -> str:
+    """A float32 parameter value as its shortest decimal."""
+    return repr(wire_params.from_float32(v))
+
+
+def _settle_params(client: LockstepClient, keep: bool) -> None:
+    """Restore (or, keep: report) what the run changed on a shared SITL, in one line on stderr;
+    nothing to say if it changed nothing."""
+    where = f"the SITL at {client.address}"
+    changed = client.changed_params
+    if not changed:
+        return
+    if keep:
+        kept = ", ".join(f"{n} {_value(before)} -> {_value(after)}" for n, (before, after) in changed.items())
+        print(f"gcs_scripts: kept the parameters this run changed on {where} (--keep-params): {kept}", file=sys.stderr)
+    else:
+        try:
+            restored = client.restore_params()
+        except SitlError as e:
+            raise SitlError(f"could not restore the parameters this run changed on {where} "
+                            f"({', '.join(client.changed_params)} still changed): {e}") from None
+        back = ", ".join(f"{n}={_value(v)}" for n, v in restored.items())
+        print(f"gcs_scripts: restored the parameters this run changed on {where}: {back}", file=sys.stderr)
+
+
 @contextlib.contextmanager
-def _client(connect: str | None):
-    """A connected LockstepClient: to --connect's SITL, or to one started here and stopped after."""
+def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False):
+    """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
+    unless keep_params), or to one started here (with --sysid if given) and stopped after."""
     with contextlib.ExitStack() as stack:
-        address = connect or stack.enter_context(SitlProcess()).address
-        client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6))
+        sitl_args = () if sysid is None else ("--sysid", str(sysid))
+        address = connect or stack.enter_context(SitlProcess(sitl_args)).address
+        client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
-        yield client
+        if not connect:
+            yield client
+            return
+        try:
+            yield client
+        except BaseException:
+            try:
+                _settle_params(client, keep_params)
+            except SitlError as e:  # the run's own error stays the one main reports
+                print(f"gcs_scripts: error: {e}", file=sys.stderr)
+            raise
+        _settle_params(client, keep_params)
 
 
 def _print_scenario(result: dict) -> None:
@@ -88,9 +190,26 @@ def _print_montecarlo(name: str, mc: dict) -> None:
         print(f"  paper's {key} {report.PAPER[name]['wind'][key]:.4f} lies above {s['paper_rank_pct']:.0f} % of the seeds")
 
 
-def cmd_paper(args) -> None:
+def _not_predicted(names) -> int:
+    """Exit status 1 and its line on stderr if any natural response is not as the model predicts."""
+    if not names:
+        return 0
+    print(f"gcs_scripts: error: NOT as the model predicts: {', '.join(names)} (see the verdict above)",
+          file=sys.stderr)
+    return 1
+
+
+def cmd_scenario(args) -> int:
+    with _client(args.connect, args.sysid, args.keep_params) as client:
+        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
+    _print_scenario(result)
+    print(f"files: {args.out}/{args.command}_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")
+    return _not_predicted([] if result.get("as_predicted", True) else [args.command])
+
+
+def cmd_paper(args) -> int:
     out, results, figures = args.out, {}, {}
-    with _client(args.connect) as client:
+    with _client(args.connect, args.sysid, args.keep_params) as client:
         for name in scenarios.REFERENCES:
             results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client, args.frames)
         results["natural"], figures["natural"] = {}, []
@@ -108,36 +227,41 @@ def cmd_paper(args) -> None:
     for name in scenarios.REFERENCES:
         print(report.error_table(name, results[name]))
     print(f"report: {out / 'report.md'}; metrics: {out / 'metrics.json'}")
+    return _not_predicted([n for n, v in results["natural"].items() if not v["as_predicted"]])
 
 
-def cmd_demo(args) -> None:
+def cmd_montecarlo(args) -> int:
+    mc, figs = runs.run_montecarlo(args.scenario, args.seeds, args.out)
+    _print_montecarlo(args.scenario, mc)
+    print(f"histogram: {figs[0]}")
+    return 0
+
+
+def cmd_demo(args) -> int:
     with _client(None) as client:
         results, figs = runs.run_tracking_pair("line", 0, args.out, client, args.frames)
     print(report.error_table("line", results))
     print(f"plot: {figs[0]}")
+    return 0
+
+
+COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo,
+            **{name: cmd_scenario for name in scenarios.SCENARIOS}}
 
 
 def main(argv=None) -> int:
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwind, so that a SITL we started is stopped
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    _check(parser, args)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwind: stop a SITL we started, restore parameters
     try:
-        if args.command == "paper":
-            cmd_paper(args)
-        elif args.command == "demo":
-            cmd_demo(args)
-        elif args.command == "montecarlo":
-            mc, figs = runs.run_montecarlo(args.scenario, args.seeds, args.out)
-            _print_montecarlo(args.scenario, mc)
-            print(f"histogram: {figs[0]}")
-        else:
-            with _client(args.connect) as client:
-                result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
-            _print_scenario(result)
-            print(f"files: {args.out}/{args.command}_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")
+        return COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        print("gcs_scripts: interrupted", file=sys.stderr)
+        return 130
     except (SitlError, LimitError, ValueError, OSError) as e:
         print(f"gcs_scripts: error: {e}", file=sys.stderr)
         return 1
-    return 0
 
 
 if __name__ == "__main__":

@@ -22,9 +22,9 @@ def case_name(wind: bool) -> str:
 
 
 def fly(plan: Plan, client) -> History:
-    """Fly a plan through the SITL behind `client`, with a progress bar on stderr."""
+    """Fly a plan through the SITL behind `client`, with a progress bar on stderr if it is a terminal."""
     label = f"{plan.name}{' wind' if plan.params.wind.enabled else ''}"
-    with tqdm(total=plan.n_frames, desc=label, unit="frame", leave=False, file=sys.stderr) as bar:
+    with tqdm(total=plan.n_frames, desc=label, unit="frame", leave=False, file=sys.stderr, disable=None) as bar:
         return fly_mavlink(plan, client, progress=bar.update)
 
 
