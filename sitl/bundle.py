@@ -1,4 +1,4 @@
-"""MAVLink messages of the vehicle's state (NED/FRD, MODEL.md section 1, via vehicle.frames only).
+"""MAVLink messages of the vehicle's state (NED/FRD, docs/model.md section 1, via vehicle.frames only).
 
 `state_bundle` is the lock-step bundle of t_k, in the contract's order: LOCAL_POSITION_NED,
 ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION. time_boot_ms fields carry sim

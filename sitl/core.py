@@ -1,7 +1,7 @@
 """The vehicle core: one Simulation and its MAVLink services, independent of any transport.
 
-A link (the UDP lock-step link of sitl.server, the PX4 TCP link of sitl.profiles.px4) owns the sockets and
-its own lock-step rule, and uses the core for everything else:
+A link (the UDP lock-step link of sitl.server, the PX4 TCP link of sitl.profiles.px4) owns the
+sockets and its own lock-step rule, and uses the core for everything else:
 
     core = VehicleCore(params, home, sysid, telemetry)
     core.accepts(msg)              # False (and counted) for messages addressed to another system

@@ -26,8 +26,9 @@ kind's letter) and the body, a pickle of
 The publisher waits for a record, lets more gather for BURST_WINDOW_S (QUIET_WINDOW_S while
 nobody subscribes to frames), then handles them all in order. It runs at the lowest CPU priority
 unless told `--priority normal` (PRIORITIES). On stdout it writes one line: "ready <how it
-joined Zenoh>" once the session is open, or "error <message>" (then exits 2). At the end of its input it publishes what it has, closes the
-session and exits 0. It ignores SIGINT: a Ctrl-C reaches the SITL, which then closes its input.
+joined Zenoh>" once the session is open, or "error <message>" (then exits 2). At the end of its
+input it publishes what it has, closes the session and exits 0. It ignores SIGINT: a Ctrl-C
+reaches the SITL, which then closes its input.
 """
 from __future__ import annotations
 

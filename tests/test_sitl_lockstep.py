@@ -14,7 +14,7 @@ import pytest
 from support.sitl import Client, running_sitl
 from vehicle import Params, Simulation, frames
 
-M, G, B = 0.468, 9.81, 2.98e-6          # MODEL.md section 6
+M, G, B = 0.468, 9.81, 2.98e-6          # docs/model.md section 6
 AM2, BM, VMAX = 0.005, 900.0, 16.8
 W_H = math.sqrt(M * G / (4 * B))        # hover rotor speed, 620.61 rad/s
 V_H = AM2 * W_H ** 2 / BM               # hover voltage, 2.1398 V
