@@ -4,7 +4,8 @@ In this order: every option is checked, the chosen profile's too (sitl.options, 
 the telemetry starts (sitl.telemetry: the Zenoh publisher process, or nothing with --no-zenoh);
 the vehicle core is built and handed to the profile's run(core, plan), which opens its sockets
 and serves. A bad option or a port in use is one line `quadsitl: error: ...` and exit status 2,
-with nothing left running.
+with nothing left running. `--instance N` moves every port the process opens by N (sitl.options),
+so that several SITLs share a machine.
 
 The first SIGINT or SIGTERM ends the serving; from then on both are ignored, so that the
 shutdown (telemetry, tlog, sockets) always finishes and the exit status is 0.

@@ -4,7 +4,7 @@ here, last, so that an unwritable path fails early too).
 
 `--instance N` (0..99) lets N SITLs share a machine: it shifts every port the process opens by N
 (MAVLink UDP 14560+N unless --listen gives one, which is taken as given; Zenoh
-tcp/127.0.0.1:7447+N, sitl.telemetry; the PX4 profile's TCP 4560+N), and the default --sysid is
+tcp/127.0.0.1:7447+N, see sitl.telemetry; the PX4 profile's TCP 4560+N), and the default --sysid is
 N + 1, as PX4's MAV_SYS_ID, so that each vehicle has its own Zenoh id too.
 
 Every problem is an OptionError with a one-line message; `__main__` prints it and exits 2.
@@ -66,9 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2, in one of the profiles below.")
     p.add_argument("--instance", default="0", metavar="N",
                    help=f"instance N of several on this machine, 0..{MAX_INSTANCE} (default 0): every port "
-                        f"+ N (MAVLink UDP {DEFAULT_PORT}+N unless --listen is given; Zenoh "
-                        f"tcp/127.0.0.1:7447+N, connecting to 7447 too unless a Zenoh option is given; "
-                        f"PX4 TCP 4560+N), and --sysid N+1 unless given")
+                        f"+ N (MAVLink UDP {DEFAULT_PORT}+N unless --listen is given; Zenoh listens on "
+                        f"tcp/127.0.0.1:7447+N and, without --zenoh-listen/-connect/-config/-mode, N > 0 "
+                        f"connects to 7447; PX4 TCP 4560+N), and --sysid N+1 unless given")
     p.add_argument("--listen", default=None, metavar="udp:HOST:PORT",
                    help=f"where to bind, as given (default udp:{DEFAULT_HOST}:{DEFAULT_PORT}+N for "
                         f"--instance N; port 0 picks a free one)")
