@@ -4,8 +4,8 @@ Atmosphere at the vehicle's altitude above mean sea level (troposphere, below 11
 p = p0 (T / T0)^(g0 / (R L)), T = T0 - L h, with p0 = 1013.25 hPa, T0 = 288.15 K,
 L = 0.0065 K/m, g0 = 9.80665 m/s^2, R = 287.05287 J/(kg K) (ISO 2533). PX4 turns pressure back
 into altitude with the same formula. The default noise, 0.01 hPa per 250 Hz sample (about 0.08 m
-of altitude at 500 m), is what PX4's preflight checks were seen to accept (docs/px4.md, section 6); the
-temperature carries no noise.
+of altitude at 500 m), is what PX4's preflight checks were seen to accept (docs/px4.md, section
+6); the temperature carries no noise.
 """
 from __future__ import annotations
 
