@@ -45,14 +45,14 @@ def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: in
     else:
         ok, text = scenarios.verdict(plan, h)
         result.update(as_predicted=bool(ok), verdict=text)
-    title = f"{name}, {case_name(wind).replace('_', ' ')}"
-    figs = [plots.path_3d(Path(f"{stem}_path3d.png"), title, plan.reference_enu_m, {title: h}),
-            plots.positions(Path(f"{stem}_xyz.png"), title, plan.reference_enu_m, {title: h}),
-            plots.attitude(Path(f"{stem}_attitude.png"), title, h),
-            plots.rotor_speeds(Path(f"{stem}_rotors.png"), title, h),
-            plots.voltages(Path(f"{stem}_volts.png"), title, h)]
+    case = f"{name}, {case_name(wind).replace('_', ' ')}"
+    figs = [plots.path_3d(Path(f"{stem}_path3d.png"), case, plan.reference_enu_m, {"flown": h}),
+            plots.positions(Path(f"{stem}_xyz.png"), case, plan.reference_enu_m, {"flown": h}),
+            plots.attitude(Path(f"{stem}_attitude.png"), case, h),
+            plots.rotor_speeds(Path(f"{stem}_rotors.png"), case, h),
+            plots.voltages(Path(f"{stem}_volts.png"), case, h)]
     if wind:
-        figs.append(plots.wind_force(Path(f"{stem}_wind.png"), f"wind force, seed {seed}", h.t_s,
+        figs.append(plots.wind_force(Path(f"{stem}_wind.png"), f"{case} (seed {seed})", h.t_s,
                                      wind_force_enu(plan.params, plan.n_frames)))
     result["figures"] = [str(f) for f in figs]
     Path(f"{stem}_metrics.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -71,13 +71,14 @@ def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | Non
     for wind in (False, True):
         result, h, plan = run_scenario(name, wind, seed, out, client, frames)
         results[case_name(wind)] = _errors_only(result)
-        runs[case_name(wind).replace("_", " ")] = h
+        runs[f"flown, {case_name(wind).replace('_', ' ')}"] = h
         if not wind:  # the same trajectory in float64: what the float32 telemetry cannot resolve
             exact = tracking_metrics(fly_offline(plan).pos_enu_m, plan.reference_enu_m)
             results["no_wind"].update({f"float64_{k}": v for k, v in exact.items()})
-    figs = [plots.path_3d(out / f"{name}_path3d.png", f"{name}: reference and flown paths", plan.reference_enu_m, runs),
-            plots.positions(out / f"{name}_xyz.png", f"{name}: position against time", plan.reference_enu_m, runs),
-            plots.wind_force(out / f"{name}_wind.png", f"{name}: wind force, seed {seed}", runs["wind"].t_s,
+    both = f"{name}, no wind and wind (seed {seed})"
+    figs = [plots.path_3d(out / f"{name}_path3d.png", both, plan.reference_enu_m, runs),
+            plots.positions(out / f"{name}_xyz.png", both, plan.reference_enu_m, runs),
+            plots.wind_force(out / f"{name}_wind.png", f"{name}, wind (seed {seed})", runs["flown, wind"].t_s,
                              wind_force_enu(plan.params, plan.n_frames))]
     return results, figs
 
@@ -92,6 +93,7 @@ def run_montecarlo(name: str, n_seeds: int, out: Path, frames: int | None = None
     summary = montecarlo.summary(mc)
     for key in ("rms_m", "max_m", "final_m"):
         summary[key]["paper_rank_pct"] = montecarlo.rank_percent(mc.metrics[key], report.PAPER[name]["wind"][key])
-    figs = [plots.histogram(out / f"{name}_montecarlo_rms.png", f"{name}, wind: RMS error over {n_seeds} seeds",
-                            mc.metrics["rms_m"], report.PAPER[name]["wind"]["rms_m"], "RMS error [m]")]
+    figs = [plots.histogram(out / f"{name}_montecarlo_rms.png",
+                            f"{name}, wind: RMS position error over {n_seeds} seeds (0..{n_seeds - 1})",
+                            mc.metrics["rms_m"], report.PAPER[name]["wind"]["rms_m"], "RMS position error [m]")]
     return {"n_seeds": n_seeds, "summary": summary}, figs
