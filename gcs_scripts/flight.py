@@ -35,7 +35,9 @@ class Plan:
         return len(self.controls)
 
     def shortened(self, n_frames: int) -> "Plan":
-        """The same plan flown for its first n_frames frames only (tests)."""
+        """The same plan flown for its first n_frames >= 1 frames only (all of it if it is shorter)."""
+        if n_frames < 1:
+            raise ValueError(f"a plan needs at least one frame, not {n_frames}")
         ref = None if self.reference_enu_m is None else self.reference_enu_m[:n_frames + 1]
         return Plan(self.name, self.params, self.controls[:n_frames], ref, self.clamped_frames, self.notes)
 

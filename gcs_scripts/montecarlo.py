@@ -3,7 +3,7 @@
 This path bypasses MAVLink and the SITL: it flies the same plan (the same float32 controls turned
 into the same float64 voltages by wire.controls, the same float32-rounded initial state) on a
 batch whose member i has wind seed seeds[i], so each member's trajectory is, bit for bit, the one
-the SITL flies with WIND_SEED = seeds[i] (tests/test_gcs_montecarlo.py checks it). The paper
+the SITL flies with WIND_SEED = seeds[i] (tests/test_gcs_sitl.py checks it). The paper
 reports one wind realisation; this gives the distribution its figures come from.
 """
 from __future__ import annotations
@@ -30,6 +30,8 @@ class MonteCarlo:
 def run(plan: Plan, seeds) -> MonteCarlo:
     """Fly `plan` (wind enabled in plan.params) once per seed in one batch."""
     seeds = np.asarray(seeds, dtype=np.int64)
+    if seeds.size == 0:
+        raise ValueError("a Monte Carlo needs at least one seed")
     sim = Simulation(plan.params, n=len(seeds), seeds=[int(s) for s in seeds])
     ref = plan.reference_enu_m
     error = np.empty((plan.n_frames + 1, len(seeds)))

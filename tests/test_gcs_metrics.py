@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs_scripts import montecarlo
+from gcs_scripts import montecarlo, scenarios
 from gcs_scripts.metrics import attitude_maxima_deg, batch_metrics, position_error_m, tracking_metrics
 from wire.controls import controls_from_volts, volts_from_controls, wire_volts
 from wire.params import as_param_set
@@ -58,3 +58,11 @@ def test_volts_survive_the_float32_controls_to_half_an_ulp():
 
 def test_as_param_set_is_the_shortest_decimal_of_the_float32():
     assert as_param_set([0.468, 620.6108412]) == (0.468, 620.61084)
+
+
+def test_an_empty_flight_or_monte_carlo_is_refused():
+    plan = scenarios.build("line", wind=True)
+    with pytest.raises(ValueError, match="at least one frame, not 0"):
+        plan.shortened(0)
+    with pytest.raises(ValueError, match="at least one seed"):
+        montecarlo.run(plan.shortened(5), [])
