@@ -34,8 +34,11 @@ def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
 
 
 def port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
-    """Whether a loopback port (TCP, or UDP with kind=socket.SOCK_DGRAM) can be bound right now."""
+    """Whether a loopback port (TCP, or UDP with kind=socket.SOCK_DGRAM) can be bound right now, as
+    a server binds it (a TCP port whose closed connections linger in TIME_WAIT is free)."""
     with socket.socket(socket.AF_INET, kind) as s:
+        if kind == socket.SOCK_STREAM:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
