@@ -1,13 +1,14 @@
 """Classic fixed-step fourth-order Runge-Kutta over state tuples (MODEL.md section 5).
 
-Each of the four stages is a full model evaluation. After each step the rotor speeds are kept in
-[0, Wmax] and the quaternion is renormalised.
+Each of the four stages is a full model evaluation. After each step the model's constraint keeps
+the state admissible (rotor speeds in [0, Wmax], the quaternion renormalised). Nothing here depends
+on the state's layout beyond its length.
 """
 from __future__ import annotations
 
 import functools
 
-from .model import Backend, attitude_size, make_derivative, motor_drive
+from .model import Backend, make_constraint, make_derivative, motor_drive
 from .params import Params
 
 
@@ -40,16 +41,13 @@ def rk4_step(f, s, h, drive, force):
 def make_frame_stepper(params: Params, be: Backend):
     """step(s, volts, t_s, wind) -> state after one frame of dt_s in equal substeps <= h_s.
 
-    `volts` are the four clamped motor voltages, held over the frame; `wind` is a WindField (or
-    None), whose force is held over each substep and advanced after it.
+    `volts` are the clamped motor voltages (one per rotor), held over the frame; `wind` is a
+    WindField (or None), whose force is held over each substep and advanced after it.
     """
     f = make_derivative(params, be)
+    constrain = make_constraint(params, be)
     n = params.integration.substeps
     h = params.integration.dt_s / n
-    quaternion = params.integration.attitude == "quaternion"
-    na = attitude_size(params.integration.attitude)
-    wmax = params.airframe.wmax_radps
-    lo, hi = be.maximum, be.minimum
     still = (0.0, 0.0, 0.0)
 
     def step(s, volts, t_s, wind=None):
@@ -58,16 +56,7 @@ def make_frame_stepper(params: Params, be: Backend):
             s = rk4_step(f, s, h, drive, wind.force_enu(t_s + i * h) if wind else still)
             if wind:
                 wind.advance()
-            head = s[:6]
-            att = s[6:6 + na]
-            if quaternion:
-                qw, qx, qy, qz = att
-                norm = be.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-                att = (qw / norm, qx / norm, qy / norm, qz / norm)
-            rates = s[6 + na:9 + na]
-            w1, w2, w3, w4 = s[9 + na:]
-            s = (*head, *att, *rates,
-                 hi(lo(w1, 0.0), wmax), hi(lo(w2, 0.0), wmax), hi(lo(w3, 0.0), wmax), hi(lo(w4, 0.0), wmax))
+            s = constrain(s)
         return s
 
     return step

@@ -1,11 +1,10 @@
 """The quadrotor's equations of motion (MODEL.md sections 2-4), written once over state components.
 
-State tuple, world frame ENU, body frame FLU:
-    (x, y, z [m], vx, vy, vz [m/s], *attitude, p, q, r [rad/s], W1..W4 [rad/s])
-with attitude the unit quaternion (qw, qx, qy, qz) (17 components) or the paper's Z-Y-X Euler
-angles (phi, theta, psi) [rad] (16 components). Each component is a float (one vehicle) or an
-(N,) numpy array (N vehicles); the same code serves both through a small `Backend` of the
-elementwise functions the equations need.
+The state is a tuple laid out by `vehicle.state.state_layout` (world frame ENU, body frame FLU):
+position [m], velocity [m/s], attitude (unit quaternion or the paper's Z-Y-X Euler angles [rad]),
+body rates [rad/s] and one speed per rotor [rad/s]; the model reads and writes it by component
+name. Each entry is a float (one vehicle) or an (N,) numpy array (N vehicles); the same code
+serves both through a small `Backend` of the elementwise functions the equations need.
 
 Inputs: the motor drive Bm V_i [rad/s^2] of each rotor (V_i the voltage, already clamped to
 [Vmin, Vmax]; `motor_drive` computes it once per frame) and the wind force F_w [N], ENU, which the
@@ -21,6 +20,7 @@ import numpy as np
 
 from .mixer import mixer_matrix, rotor_layout
 from .params import Params
+from .state import state_layout
 
 
 @dataclass(frozen=True)
@@ -37,10 +37,6 @@ class Backend:
 
 FLOAT = Backend(math.sqrt, max, min, math.sin, math.cos, math.tan)
 NUMPY = Backend(np.sqrt, np.maximum, np.minimum, np.sin, np.cos, np.tan)
-
-
-def attitude_size(form: str) -> int:
-    return 4 if form == "quaternion" else 3
 
 
 def _quat_kinematics(att, p, q, r, be):
@@ -67,49 +63,68 @@ def _euler_kinematics(att, p, q, r, be):
 
 
 def motor_drive(params: Params, volts_v):
-    """Bm V_i [rad/s^2] for the four clamped voltages: the input term of dW_i/dt = -Am2 W_i^2 + Bm V_i."""
+    """Bm V_i [rad/s^2] for the clamped voltages: the input term of dW_i/dt = -Am2 W_i^2 + Bm V_i."""
     bm = params.airframe.motor_bm_radps2_per_v
     return tuple(bm * v for v in volts_v)
 
 
-def _torque_mixer(mix) -> Callable:
-    """torques(sq1, sq2, sq3, sq4) -> (U2, U3, U4), rows 2-4 of the mixer matrix, generated without
-    its zero terms (the plus frame has two per row: a third of the batch cost of the mixer)."""
-    rows = [" + ".join(f"{c!r} * sq{i + 1}" for i, c in enumerate(row) if c != 0.0) or "0.0 * sq1" for row in mix[1:]]
-    ns: dict = {}
-    exec(f"def torques(sq1, sq2, sq3, sq4):\n    return ({rows[0]}, {rows[1]}, {rows[2]})\n", ns)
-    return ns["torques"]
+def _rotor_functions(params: Params, be: Backend):
+    """terms(w, drive) -> (U1 [N], U2, U3, U4 [N m], Wr [rad/s], (dW_i/dt [rad/s^2], ...)) and
+    clamp(w) -> each W_i kept in [0, Wmax], for the rotor speeds w and the drives Bm V_i. Generated
+    unrolled for the airframe's rotors, the torques (rows 2-4 of the mixer matrix) without their
+    zero terms (the plus frame has two per row: a third of the batch cost of the mixer)."""
+    a = params.airframe
+    rotors = rotor_layout(a.frame, a.arm_length_m)
+    mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d).tolist()
+    n = range(len(rotors))
+
+    def each(template):
+        return ", ".join(template.format(i=i) for i in n) + ","
+
+    u1 = f"{a.thrust_coeff_b!r} * ({' + '.join(f'sq{i}' for i in n)})"
+    u234 = [" + ".join(f"{c!r} * sq{i}" for i, c in enumerate(row) if c != 0.0) or "0.0 * sq0" for row in mix[1:]]
+    wr = " ".join(f"{'+' if r.spin > 0 else '-'} w{i}" for i, r in zip(n, rotors)).removeprefix("+ ")
+    rates = each(f"d{{i}} - {a.motor_am2_per_rad!r} * sq{{i}}")
+    src = "\n".join([
+        "def terms(w, drive):",
+        f"    {each('w{i}')} = w",
+        f"    {each('d{i}')} = drive",
+        f"    {each('sq{i}')} = {each('w{i} * w{i}')}",
+        f"    return ({u1}, {', '.join(u234)}, {wr}, ({rates}))",
+        "def clamp(w):",
+        f"    {each('w{i}')} = w",
+        f"    return ({each(f'hi(lo(w{{i}}, 0.0), {a.wmax_radps!r})')})\n"])
+    ns: dict = {"lo": be.maximum, "hi": be.minimum}
+    exec(src, ns)  # generated from the templates above only
+    return ns["terms"], ns["clamp"]
 
 
 def make_derivative(params: Params, be: Backend = FLOAT):
     """f(state, drive, force_enu) -> d(state)/dt for the airframe, ground and attitude form of params."""
     a, g = params.airframe, params.ground
-    rotors = rotor_layout(a.frame, a.arm_length_m)
-    torques = _torque_mixer(mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d).tolist())
-    s1, s2, s3, s4 = (float(r.spin) for r in rotors)
-    b = a.thrust_coeff_b
+    layout = state_layout(params)
+    rotor_terms, _ = _rotor_functions(params, be)
     inv_m, grav = 1.0 / a.mass_kg, a.gravity_mps2
     ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
     i_yz, i_zx, i_xy = (iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz
-    am2 = a.motor_am2_per_rad
-    kinematics = _quat_kinematics if params.integration.attitude == "quaternion" else _euler_kinematics
-    na = attitude_size(params.integration.attitude)
+    kinematics = _quat_kinematics if layout.attitude == "quaternion" else _euler_kinematics
     ground = g.enabled
     k_g, c_g, mu, c_slide, c_rot = (g.stiffness_npm, g.damping_nspm, g.friction_mu,
                                     g.friction_viscous_nspm, g.rot_damping_nms)
     maximum, minimum, sqrt = be.maximum, be.minimum, be.sqrt
+    sl = layout.slices
+    i_z = sl["pos_enu_m"].start + 2  # of the position, only the height enters (ground contact)
+    vel, att, rates, rotors = sl["vel_enu_mps"], sl["attitude"], sl["rates_radps_flu"], sl["rotor_radps"]
+    pack = layout.pack
 
     def derivative(s, drive, force_enu):
-        x, y, z, vx, vy, vz = s[:6]
-        att = s[6:6 + na]
-        p, q, r, w1, w2, w3, w4 = s[6 + na:]
-        d1, d2, d3, d4 = drive
+        z = s[i_z]
+        v = s[vel]
+        vx, vy, vz = v
+        p, q, r = s[rates]
         fx, fy, fz = force_enu
-        sq1, sq2, sq3, sq4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        u1 = b * (sq1 + sq2 + sq3 + sq4)
-        u2, u3, u4 = torques(sq1, sq2, sq3, sq4)
-        wr = s1 * w1 + s2 * w2 + s3 * w3 + s4 * w4
-        (c13, c23, c33), att_rate = kinematics(att, p, q, r, be)
+        u1, u2, u3, u4, wr, rotor_rate = rotor_terms(s[rotors], drive)
+        (c13, c23, c33), att_rate = kinematics(s[att], p, q, r, be)
         if ground:
             pen = maximum(-z, 0.0)
             touching = pen > 0.0
@@ -124,17 +139,32 @@ def make_derivative(params: Params, be: Backend = FLOAT):
             u2 = u2 - damp * p
             u3 = u3 - damp * q
             u4 = u4 - damp * r
-        return (vx, vy, vz,
-                (c13 * u1 + fx) * inv_m,
-                (c23 * u1 + fy) * inv_m,
-                (c33 * u1 + fz) * inv_m - grav,
-                *att_rate,
-                i_yz * q * r + (u2 - jr * q * wr) / ixx,
-                i_zx * p * r + (u3 + jr * p * wr) / iyy,
-                i_xy * p * q + u4 / izz,
-                d1 - am2 * sq1,
-                d2 - am2 * sq2,
-                d3 - am2 * sq3,
-                d4 - am2 * sq4)
+        return pack(pos_enu_m=v,
+                    vel_enu_mps=((c13 * u1 + fx) * inv_m, (c23 * u1 + fy) * inv_m, (c33 * u1 + fz) * inv_m - grav),
+                    attitude=att_rate,
+                    rates_radps_flu=(i_yz * q * r + (u2 - jr * q * wr) / ixx,
+                                     i_zx * p * r + (u3 + jr * p * wr) / iyy,
+                                     i_xy * p * q + u4 / izz),
+                    rotor_radps=rotor_rate)
 
     return derivative
+
+
+def make_constraint(params: Params, be: Backend = FLOAT):
+    """constrain(state) -> the state kept admissible after a step: each rotor speed in [0, Wmax] and,
+    in the quaternion form, the attitude renormalised to a unit quaternion."""
+    layout = state_layout(params)
+    _, clamp = _rotor_functions(params, be)
+    att, rotors = layout.slices["attitude"], layout.slices["rotor_radps"]
+    sqrt = be.sqrt
+    if layout.attitude == "euler":
+        replace = layout.replacer("rotor_radps")
+        return lambda s: replace(s, clamp(s[rotors]))
+    replace = layout.replacer("attitude", "rotor_radps")
+
+    def constrain(s):
+        qw, qx, qy, qz = s[att]
+        norm = sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        return replace(s, (qw / norm, qx / norm, qy / norm, qz / norm), clamp(s[rotors]))
+
+    return constrain

@@ -1,7 +1,8 @@
 """A running simulation of one vehicle or of a batch of N, one frame per `step`.
 
-Time is t_k = k dt_s, k counted as an integer so that it never drifts. Views return tuples of
-components (floats for one vehicle, (N,) arrays for a batch), in ENU/FLU unless named otherwise.
+Time is t_k = k dt_s, k counted as an integer so that it never drifts. The state is a tuple laid
+out by `layout` (vehicle/state.py); views read it by component name and return tuples of entries
+(floats for one vehicle, (N,) arrays for a batch), in ENU/FLU unless named otherwise.
 """
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ import numpy as np
 from . import frames
 from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
-from .model import FLOAT, NUMPY, attitude_size
+from .model import FLOAT, NUMPY
 from .params import Params, validate
+from .state import initial_state, state_layout
 from .wind import WindField
 
 _RESET_ONLY = ("integration",)
@@ -43,15 +45,16 @@ class Simulation:
             self.params = params
         p = self.params
         self._build(p)
-        self._na = attitude_size(p.integration.attitude)
+        self.layout = state_layout(p)
+        self._slices = self.layout.slices
         seeds = self._seeds
         if seeds is None:
             seeds = p.wind.seed if self.n is None else [p.wind.seed + i for i in range(self.n)]
         rngs = np.random.default_rng(seeds) if self.n is None else [np.random.default_rng(s) for s in seeds]
         self.wind = WindField(p.wind, p.integration.dt_s / p.integration.substeps, rngs)
         self.k = 0
-        self.state = self._initial_state()
-        self.volts_v = self._broadcast((p.airframe.vmin_v,) * 4)
+        self.state = self._broadcast(initial_state(p))
+        self.volts_v = self._broadcast((p.airframe.vmin_v,) * p.airframe.rotor_count)
         self._before = None
 
     def set_params(self, params: Params) -> None:
@@ -69,7 +72,7 @@ class Simulation:
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
     def step(self, volts_v) -> None:
-        """Advance one frame with the four motor voltages (each clamped to [Vmin, Vmax]), held over it.
+        """Advance one frame with one motor voltage per rotor (each clamped to [Vmin, Vmax]), held over it.
         A non-finite voltage is a ValueError and changes nothing."""
         if not (all(map(math.isfinite, volts_v)) if self.n is None else np.all(np.isfinite(volts_v))):
             raise ValueError(f"motor voltages must be finite, got {volts_v}")
@@ -109,11 +112,11 @@ class Simulation:
 
     @property
     def pos_enu_m(self):
-        return self.state[0:3]
+        return self.state[self._slices["pos_enu_m"]]
 
     @property
     def vel_enu_mps(self):
-        return self.state[3:6]
+        return self.state[self._slices["vel_enu_mps"]]
 
     @property
     def quat_wxyz_enu_flu(self):
@@ -122,16 +125,16 @@ class Simulation:
     @property
     def euler_rad(self):
         """(roll, pitch, yaw) Z-Y-X, ENU/FLU."""
-        att = self.state[6:6 + self._na]
-        return att if self._na == 3 else frames.quat_to_euler(att)
+        att = self.state[self._slices["attitude"]]
+        return att if self.layout.attitude == "euler" else frames.quat_to_euler(att)
 
     @property
     def rates_radps_flu(self):
-        return self.state[6 + self._na:9 + self._na]
+        return self.state[self._slices["rates_radps_flu"]]
 
     @property
     def rotor_radps(self):
-        return self.state[9 + self._na:]
+        return self.state[self._slices["rotor_radps"]]
 
     @property
     def specific_force_flu(self):
@@ -143,7 +146,8 @@ class Simulation:
         if self._before is None:
             return self._broadcast(frames.quat_rotate_inverse(q_after, (0.0, 0.0, g)))
         dt = self.params.integration.dt_s
-        v0, v1 = self._before[3:6], self.state[3:6]
+        vel = self._slices["vel_enu_mps"]
+        v0, v1 = self._before[vel], self.state[vel]
         f_world = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + g)
         q_before = self.state_quat(self._before)
         q_mid = frames.quat_normalise(tuple(map(operator.add, q_before, q_after)))
@@ -156,8 +160,8 @@ class Simulation:
 
     def state_quat(self, state):
         """The attitude quaternion (w, x, y, z), ENU/FLU, of a state tuple."""
-        att = state[6:6 + self._na]
-        return att if self._na == 4 else frames.euler_to_quat(*att)
+        att = state[self._slices["attitude"]]
+        return att if self.layout.attitude == "quaternion" else frames.euler_to_quat(*att)
 
     # --- helpers -------------------------------------------------------------------------------
 
@@ -167,15 +171,10 @@ class Simulation:
         return tuple(np.full(self.n, c, dtype=float) if np.ndim(c) == 0 else np.array(c, dtype=float)
                      for c in comps)
 
-    def _initial_state(self):
-        ini = self.params.initial
-        att = (frames.euler_to_quat(*ini.euler_rad) if self._na == 4 else ini.euler_rad)
-        return self._broadcast((*ini.pos_enu_m, *ini.vel_enu_mps, *att, *ini.rates_radps_flu, *ini.rotor_radps))
-
     def set_state(self, state) -> None:
-        """Replace the state tuple (same layout and component kind as `state`)."""
-        if len(state) != len(self.state):
-            raise ValueError(f"state has {len(state)} components, expected {len(self.state)}")
+        """Replace the state tuple (laid out by `layout`, e.g. built with `layout.pack`; floats or arrays)."""
+        if len(state) != self.layout.size:
+            raise ValueError(f"state has {len(state)} entries, expected {self.layout.size} ({self.layout})")
         self.state = self._broadcast(state)
 
 
