@@ -43,7 +43,7 @@ def test_free_fall_is_exact():
     assert sim.specific_force_flu == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
 
 
-def _manoeuvre_state(h_s: float, attitude: str = "quaternion", t_end_s: float = 2.0):
+def _manoeuvre(h_s: float, attitude: str = "quaternion", t_end_s: float = 2.0) -> Simulation:
     """A non-trivial open-loop manoeuvre: uneven voltages, initial rates and speed, ground off."""
     p = Params().replace("ground", enabled=False).replace(
         "initial", pos_enu_m=(0.0, 0.0, 5.0), vel_enu_mps=(0.3, -0.2, 0.1), euler_rad=(0.1, -0.05, 0.3),
@@ -53,7 +53,11 @@ def _manoeuvre_state(h_s: float, attitude: str = "quaternion", t_end_s: float = 
     vh = hover_voltage_v(p.airframe)
     for k in range(round(t_end_s / 0.04)):
         sim.step((vh * (1.0 + 0.04 * math.sin(0.3 * k)), vh * 1.01, vh * 0.99, vh * (1.0 + 0.03 * math.cos(0.2 * k))))
-    return np.array(sim.state)
+    return sim
+
+
+def _manoeuvre_state(h_s: float) -> np.ndarray:
+    return np.array(_manoeuvre(h_s).state)
 
 
 def test_rk4_is_fourth_order():
@@ -67,12 +71,12 @@ def test_rk4_is_fourth_order():
 
 def test_quaternion_and_euler_forms_agree():
     """Both kinematic forms describe the same motion far from the Euler singularity."""
-    q_form = _manoeuvre_state(0.001, "quaternion", 10.0)
-    e_form = _manoeuvre_state(0.001, "euler", 10.0)
-    pos_rates = np.r_[0:6, 10:17]
-    assert np.max(np.abs(q_form[pos_rates] - e_form[np.r_[0:6, 9:16]])) < 1e-9
-    euler_from_q = np.array(frames.quat_to_euler(tuple(q_form[6:10])))
-    assert np.max(np.abs(frames.wrap_pi(euler_from_q - e_form[6:9]))) < 1e-9
+    q_form = _manoeuvre(0.001, "quaternion", 10.0)
+    e_form = _manoeuvre(0.001, "euler", 10.0)
+    for view in ("pos_enu_m", "vel_enu_mps", "rates_radps_flu", "rotor_radps"):
+        assert np.max(np.abs(np.subtract(getattr(q_form, view), getattr(e_form, view)))) < 1e-9, view
+    # the Euler angles: from the quaternion in one form, integrated in the other
+    assert np.max(np.abs(frames.wrap_pi(np.subtract(q_form.euler_rad, e_form.euler_rad)))) < 1e-9
 
 
 def _final(frame: str, volts_scale) -> Simulation:
