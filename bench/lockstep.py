@@ -41,7 +41,8 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl.zenoh_publisher import PRIORITIES, lower_priority
+from sitl.zenoh_publisher import lower_priority
+from sitl.zenoh_session import PRIORITIES
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DT_US = 10_000

@@ -18,11 +18,9 @@ import os
 from typing import Protocol
 
 from .options import OptionError
-from .zenoh_session import LOCAL_ENDPOINT, add_session_arguments, local_endpoint, session_config
+from .zenoh_session import (DEFAULT_PREFIX, LOCAL_ENDPOINT, PRIORITIES, add_session_arguments, local_endpoint,
+                            session_config)
 
-DEFAULT_PREFIX = "quadsitl"
-PRIORITIES = ("idle", "normal")
-"""The publisher's CPU priorities (sitl.zenoh_publisher.PRIORITIES, which it must equal)."""
 log = logging.getLogger(__name__)
 
 

@@ -48,9 +48,9 @@ import zenoh
 from vehicle import Simulation
 
 from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
-from .zenoh_session import add_session_arguments, deepen_tx_queue, describe, open_session, session_config
+from .zenoh_session import (DEFAULT_PREFIX, PRIORITIES, add_session_arguments, deepen_tx_queue, describe, open_session,
+                            session_config)
 
-DEFAULT_PREFIX = "quadsitl"
 TOPICS = ("state", "motors", "wind", "events", "params")
 FRAME_TOPICS = ("state", "motors", "wind")
 _BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
@@ -68,10 +68,6 @@ _CONGESTION = {True: zenoh.CongestionControl.DROP, False: zenoh.CongestionContro
 """Frame samples are dropped where a link is congested; events and parameters wait (at most
 Zenoh's wait_before_close, 5 s, for a stalled subscriber): only this process waits, never the loop."""
 _READ_SIZE = 1 << 20
-PRIORITIES = ("idle", "normal")
-"""--priority: idle (default) publishes on CPU time the lock-step loop and everything else on the
-machine leave over, so publishing never takes CPU from a step; normal competes like any process
-(every sample even on a saturated machine, at the cost of step rate)."""
 log = logging.getLogger("sitl.zenoh")
 
 

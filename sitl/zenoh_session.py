@@ -27,6 +27,13 @@ def local_endpoint(instance: int = 0) -> str:
 
 LOCAL_ENDPOINT = local_endpoint()
 MODES = ("peer", "client")
+DEFAULT_PREFIX = "quadsitl"
+"""The keys' prefix unless --zenoh-prefix says otherwise."""
+PRIORITIES = ("idle", "normal")
+"""The publisher process's CPU priorities (--zenoh-priority): idle (default) publishes on CPU time
+the lock-step loop and everything else on the machine leave over, so publishing never takes CPU
+from a step; normal competes like any process (every sample even on a saturated machine, at the
+cost of step rate)."""
 TX_QUEUE_BATCHES = 16
 """deepen_tx_queue's depth, the most Zenoh allows."""
 _IP_PROTOCOLS = ("tcp", "udp", "tls", "quic")

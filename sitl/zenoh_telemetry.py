@@ -16,7 +16,8 @@ import select
 import subprocess
 import sys
 
-from .zenoh_publisher import DEFAULT_PREFIX, TOPICS, record
+from .zenoh_publisher import TOPICS, record
+from .zenoh_session import DEFAULT_PREFIX
 
 PIPE_BYTES = 1 << 20
 """The pipe's capacity asked for (Linux): about 2,500 frames, half a second of a fast lock-step run."""

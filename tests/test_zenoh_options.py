@@ -5,7 +5,7 @@ import json
 import pytest
 
 from support.processes import free_tcp_port
-from sitl import telemetry, zenoh_publisher
+from sitl import telemetry
 from sitl.zenoh_session import LOCAL_ENDPOINT, TX_QUEUE_BATCHES, deepen_tx_queue, open_session, session_config
 
 
@@ -45,11 +45,6 @@ def test_an_instance_moves_the_default_endpoints(argv, listen, connect):
     assert telemetry.instance_session(args, 0) is args
     config = session_config(telemetry.instance_session(args, 2), serves=True)
     assert (setting(config, "listen/endpoints"), setting(config, "connect/endpoints")) == (listen, connect)
-
-
-def test_the_command_line_defaults_are_the_publishers():
-    assert (telemetry.DEFAULT_PREFIX, telemetry.PRIORITIES) == (zenoh_publisher.DEFAULT_PREFIX,
-                                                                zenoh_publisher.PRIORITIES)
 
 
 def test_repeated_endpoints_and_config_file_precedence(tmp_path):
