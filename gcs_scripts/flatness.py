@@ -1,6 +1,6 @@
 """Differential-flatness feedforward: the motor voltages that make the model fly a reference.
 
-The quadrotor is differentially flat in (position, yaw) (MODEL.md section 8). With yaw held at 0
+The quadrotor is differentially flat in (position, yaw) (docs/model.md section 8). With yaw held at 0
 and p_ref and its derivatives up to the snap from a reference (gcs_scripts.references):
 
 1. thrust vector f = m (p'' + g e3) (N, ENU), U1 = |f|, body axis z_B = f / |f|;
@@ -17,7 +17,7 @@ and p_ref and its derivatives up to the snap from a reference (gcs_scripts.refer
 5. rotor speeds W_i = sqrt(W_i^2) from the inverse mixer of the airframe's frame;
 6. voltages from the inverse motor model, per frame of the zero-order hold (see `frame_voltages`).
 
-Limits (MODEL.md section 6) are checked, not bent: a reference that needs more than 12 deg of tilt,
+Limits (docs/model.md section 6) are checked, not bent: a reference that needs more than 12 deg of tilt,
 a thrust outside [0.05, 2.5] m g or a rotor speed outside [0, Wmax] raises `LimitError` naming the
 limit and the time. Voltages beyond [Vmin, Vmax] are clamped by the feedforward and counted.
 """
@@ -33,12 +33,12 @@ from vehicle.mixer import rotor_layout, rotor_speeds_sq_from_inputs
 
 MAX_TILT_RAD = math.radians(12.0)
 U1_LIMITS_MG = (0.05, 2.5)
-"""Thrust limits of the commands as multiples of the weight m g (MODEL.md section 6)."""
+"""Thrust limits of the commands as multiples of the weight m g (docs/model.md section 6)."""
 GYRO_ITERATIONS = 4
 
 
 class LimitError(ValueError):
-    """The reference asks for more than a limit of MODEL.md section 6 allows."""
+    """The reference asks for more than a limit of docs/model.md section 6 allows."""
 
 
 @dataclass(frozen=True)

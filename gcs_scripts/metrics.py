@@ -1,4 +1,4 @@
-"""Tracking metrics of the paper (MODEL.md section 8, paper Tables 7 and 8).
+"""Tracking metrics of the paper (docs/model.md section 8, paper Tables 7 and 8).
 
 e(t_k) = |p_ref(t_k) - p(t_k)| (m) over the frames t_0..t_K; RMS = sqrt(mean e^2), max and final e.
 Attitude maxima are of |roll|, |pitch|, |yaw| (Z-Y-X, ENU/FLU), in degrees as the paper gives them.

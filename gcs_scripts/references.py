@@ -1,4 +1,4 @@
-"""Reference trajectories of the paper (MODEL.md section 8), with analytic derivatives.
+"""Reference trajectories of the paper (docs/model.md section 8), with analytic derivatives.
 
 A reference gives the position p_ref(t) (m, world frame ENU) and its first four time derivatives
 (velocity, acceleration, jerk, snap) in closed form: the flatness feedforward needs the snap, and

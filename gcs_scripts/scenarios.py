@@ -3,13 +3,13 @@
 - thrust: from hover at 1 m, all four voltages step up 10 % at 0.5 s (3 s);
 - roll, pitch, yaw: from hover, a torque pulse of 0.2 s about x_B, y_B or z_B at 0.5 s, made from
   the inverse mixer and the steady motor map V = Am2 W^2 / Bm (2 s);
-- line, circle: MODEL.md section 8's references, flown with the flatness feedforward, in free air
+- line, circle: docs/model.md section 8's references, flown with the flatness feedforward, in free air
   as the paper's model has it: the ground contact is switched off (SIM_GROUND 0), because with the
   wind about a quarter of the open-loop flights sink below z = 0 before the end, where the ground
   would end the comparison in a landing.
 
 Each natural-response scenario has a verdict: a sentence that checks the flown history against
-what the model predicts (signs from MODEL.md section 1, magnitudes from its equations).
+what the model predicts (signs from docs/model.md section 1, magnitudes from its equations).
 """
 from __future__ import annotations
 
