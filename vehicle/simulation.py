@@ -19,8 +19,6 @@ from .params import Params, validate
 from .state import initial_state, state_layout
 from .wind import WindField
 
-_RESET_ONLY = ("integration",)
-
 
 class Simulation:
     def __init__(self, params: Params, n: int | None = None, seeds=None):
