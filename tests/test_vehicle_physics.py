@@ -15,7 +15,7 @@ def run(sim: Simulation, volts, frames_n: int) -> Simulation:
 
 
 def test_paper_hover_numbers():
-    """MODEL.md section 4: W_h = 620.61 rad/s, V_h = 2.1398 V, m g = 4.5911 N, tau = 0.161 s."""
+    """docs/model.md section 4: W_h = 620.61 rad/s, V_h = 2.1398 V, m g = 4.5911 N, tau = 0.161 s."""
     a = Params().airframe
     assert hover_rotor_speed_radps(a) == pytest.approx(620.61, abs=0.005)
     assert hover_voltage_v(a) == pytest.approx(2.1398, abs=0.00005)

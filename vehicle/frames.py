@@ -1,4 +1,4 @@
-"""Every frame conversion of the project (MODEL.md section 1) and the quaternion helpers.
+"""Every frame conversion of the project (docs/model.md section 1) and the quaternion helpers.
 
 World frames: ENU (the model's, z up) and NED (MAVLink's). Body frames: FLU (the model's) and FRD
 (MAVLink's). Quaternions are (w, x, y, z) and rotate body vectors into the world frame. Euler

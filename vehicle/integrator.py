@@ -1,4 +1,4 @@
-"""Classic fixed-step fourth-order Runge-Kutta over state tuples (MODEL.md section 5).
+"""Classic fixed-step fourth-order Runge-Kutta over state tuples (docs/model.md section 5).
 
 Each of the four stages is a full model evaluation. After each step the model's constraint keeps
 the state admissible (rotor speeds in [0, Wmax], the quaternion renormalised). Nothing here depends

@@ -1,4 +1,4 @@
-"""Rotor layouts and the mixer derived from them (MODEL.md section 2).
+"""Rotor layouts and the mixer derived from them (docs/model.md section 2).
 
 A rotor at (x, y) in the body frame FLU, spinning with angular velocity spin * z_B (spin = +1 is
 counter-clockwise seen from above), gives thrust b W^2 along +z_B, hence the torque

@@ -1,4 +1,4 @@
-"""The quadrotor's equations of motion (MODEL.md sections 2-4), written once over state components.
+"""The quadrotor's equations of motion (docs/model.md sections 2-4), written once over state components.
 
 The state is a tuple laid out by `vehicle.state.state_layout` (world frame ENU, body frame FLU):
 position [m], velocity [m/s], attitude (unit quaternion or the paper's Z-Y-X Euler angles [rad]),

@@ -1,4 +1,4 @@
-"""Every parameter of the model (MODEL.md sections 6 and 7), typed, with units in the names.
+"""Every parameter of the model (docs/model.md sections 6 and 7), typed, with units in the names.
 
 The defaults are the paper's values (Tables 1-4 and 6); `vehicle/params/paper.toml` holds the same
 numbers for users to copy and edit. `load_params(path)` reads such a file and validates it: an
@@ -79,7 +79,7 @@ class Ground:
 
 @dataclass(frozen=True)
 class Wind:
-    """Wind as a force the air applies to the vehicle, in ENU (paper Table 6, MODEL.md section 7)."""
+    """Wind as a force the air applies to the vehicle, in ENU (paper Table 6, docs/model.md section 7)."""
 
     enabled: bool = False
     random_enabled: bool = True

@@ -152,7 +152,7 @@ class Simulation:
         return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
 
     def rotor_inputs(self):
-        """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (MODEL.md section 2)."""
+        """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (docs/model.md section 2)."""
         sq = [w * w for w in self.rotor_radps]
         return tuple(sum(map(operator.mul, row, sq)) for row in self._mixer)
 

@@ -1,4 +1,4 @@
-"""Wind: the force the air applies to the vehicle, N, world frame ENU (MODEL.md section 7).
+"""Wind: the force the air applies to the vehicle, N, world frame ENU (docs/model.md section 7).
 
 F_w(t) = F_random + F_gust(t).
 - F_random: per axis a first-order Gauss-Markov process, stationary std sigma and time constant
