@@ -15,6 +15,7 @@ def test_one_message_and_an_array_map_controls_to_the_same_volts():
         one = volts_from_controls([float(c) for c in row] + [float("nan")] * 12, a)  # controls[4..] ignored
         assert one == tuple(want)
     assert tuple(batch[-1]) == (0.7, 12.3, 0.7, 12.3)
+    assert volts_from_controls(controls[0, 1], a) == batch[0, 1]   # a numpy scalar is one control
 
 
 def test_parameter_names_fit_mavlink_param_id():

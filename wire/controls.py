@@ -23,12 +23,12 @@ def volts_from_controls(controls, airframe: Airframe):
     """Motor voltages [V] for normalised controls: Vmin + clamp(c, 0, 1) (Vmax - Vmin), float64.
 
     A sequence of floats (one message; only its first four are read) gives a tuple of four floats;
-    a numpy array (e.g. (K, 4) controls of a whole flight, cast to float32 first as the wire
-    would) gives an array of the same shape."""
+    a numpy array or scalar (e.g. (K, 4) controls of a whole flight, cast to float32 first as the
+    wire would) gives an array of the same shape."""
     vmin = airframe.vmin_v
     span = airframe.vmax_v - vmin
-    if isinstance(controls, np.ndarray):
-        c = np.clip(controls.astype(np.float32).astype(float), 0.0, 1.0)
+    if isinstance(controls, (np.ndarray, np.generic)):
+        c = np.clip(np.asarray(controls, dtype=np.float32).astype(float), 0.0, 1.0)
         return vmin + c * span
     return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:N_CONTROLS]])
 
