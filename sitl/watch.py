@@ -36,6 +36,8 @@ GET_TIMEOUT_S = 2.0
 COUNT_TIMEOUT_S = 10.0
 """--count's default --timeout: the time allowed for N samples."""
 STALE_S = 2.0
+SETTLE_S = 0.3
+"""query_all asks again this long after a round that brought new answers."""
 PROG = "quadsitl.watch"
 QUERYABLE_TOPICS = ("state", "params", "*")
 _CLEAR = "\x1b[H\x1b[2J"
@@ -137,19 +139,32 @@ def print_samples(session: zenoh.Session, key: str, count: int | None, timeout_s
     return printed
 
 
-def print_replies(session: zenoh.Session, key: str, timeout_s: float) -> int:
-    """The answers of the queryables matching key (the SITLs': state and params), one a line; the
-    query is repeated until one answers or timeout_s is up (a SITL just starting may not be known
-    yet). Returns the number of answers."""
+def query_all(session: zenoh.Session, key: str, timeout_s: float) -> list[zenoh.Sample]:
+    """The answers of every queryable matching key (the SITLs': state and params), one per key.
+
+    A session that has just opened knows only the peers it connected to; the others (instances
+    that joined the first SITL) come to it by gossip within a fraction of a second. So the query
+    is repeated until one answers or timeout_s is up, then again every SETTLE_S until a round
+    brings no new key."""
     deadline = time.monotonic() + timeout_s
+    found: dict[str, zenoh.Sample] = {}
     while True:
         left = deadline - time.monotonic()
-        replies = [r.ok for r in session.get(key, timeout=max(left, 0.01)) if r.ok is not None]
-        for sample in replies:
-            sys.stdout.write(sample.payload.to_string() + "\n")
-        if replies or left <= 0:
-            return len(replies)
-        time.sleep(min(0.1, left))
+        before = len(found)
+        for reply in session.get(key, timeout=max(left, 0.01)):
+            if reply.ok is not None:
+                found.setdefault(str(reply.ok.key_expr), reply.ok)
+        if (found and len(found) == before) or left <= 0:
+            return list(found.values())
+        time.sleep(SETTLE_S if found else min(0.1, left))
+
+
+def print_replies(session: zenoh.Session, key: str, timeout_s: float) -> int:
+    """query_all's answers, one a line; returns their number."""
+    replies = query_all(session, key, timeout_s)
+    for sample in replies:
+        sys.stdout.write(sample.payload.to_string() + "\n")
+    return len(replies)
 
 
 def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> None:
@@ -165,9 +180,8 @@ def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> No
             latest.setdefault(data["vehicle_id"], {})[topic] = data
             seen_s[data["vehicle_id"]] = time.monotonic()
 
-    for reply in session.get(f"{vehicles_key}/state", timeout=QUERY_TIMEOUT_S):  # vehicles standing still
-        if reply.ok is not None:
-            keep(reply.ok)
+    for sample in query_all(session, f"{vehicles_key}/state", QUERY_TIMEOUT_S):  # vehicles standing still
+        keep(sample)
     for topic in ("state", "motors"):
         session.declare_subscriber(f"{vehicles_key}/{topic}", keep)  # runs until the session closes
     clear = _CLEAR if sys.stdout.isatty() else ""
