@@ -71,6 +71,9 @@ def test_three_instances_with_default_ports_one_subscriber_sees_all():
             with contextlib.suppress(AssertionError):
                 while True:
                     seen.add(json.loads(watcher.line(timeout_s=0.05))["vehicle_id"])
+        query = subprocess.run([sys.executable, "-m", "sitl.watch", "--get"], capture_output=True, text=True,
+                               timeout=DEADLINE_S)  # a fresh subscriber that knows instance 0 only
+        assert sorted(json.loads(line)["vehicle_id"] for line in query.stdout.splitlines()) == ["1", "2", "3"]
         for client in clients:
             client.close()
         for sitl in sitls:
