@@ -48,8 +48,7 @@ import zenoh
 from vehicle import Simulation
 
 from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
-from .zenoh_session import (DEFAULT_PREFIX, PRIORITIES, add_session_arguments, deepen_tx_queue, describe, open_session,
-                            session_config)
+from .zenoh_session import PRIORITIES, add_session_arguments, deepen_tx_queue, describe, open_session, session_config
 
 TOPICS = ("state", "motors", "wind", "events", "params")
 FRAME_TOPICS = ("state", "motors", "wind")

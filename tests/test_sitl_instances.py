@@ -16,10 +16,12 @@ import time
 
 import pytest
 
-from support.processes import ROOT, port_free, stop_process
+from support.processes import ROOT, Process, port_free, stop_process
+from support.px4 import FakePx4
 from support.sitl import Client
-from test_px4_link import FakePx4
-from test_zenoh_sitl import DEADLINE_S, DT_US, Process
+
+DEADLINE_S = 30.0
+DT_US = 10_000
 
 MAVLINK_PORT, ZENOH_PORT, PX4_PORT = 14560, 7447, 4560
 

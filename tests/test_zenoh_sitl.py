@@ -6,20 +6,18 @@ endpoints, no multicast), bounded in time, and killed at the end.
 import json
 import math
 import os
-import queue
 import re
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from support.processes import child_pids, free_tcp_port
+from support.processes import Process, child_pids, free_tcp_port
 from vehicle import frames
 
 DEADLINE_S = 30.0
@@ -27,31 +25,6 @@ STEPS = 1000
 DT_US = 10000
 MAV_CMD_USER_1 = 31010
 BUNDLE = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION")
-
-
-class Process:
-    """A child process whose stdout lines are read into a queue by a thread."""
-
-    def __init__(self, *argv: str):
-        self.proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
-        self.lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.put(line)
-
-    def line(self, timeout_s: float = DEADLINE_S) -> str:
-        try:
-            return self.lines.get(timeout=timeout_s)
-        except queue.Empty:
-            raise AssertionError(f"no output from {self.proc.args[1:4]} within {timeout_s} s") from None
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-        self.proc.wait(timeout=DEADLINE_S)
 
 
 @pytest.fixture

@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import os
+import queue
 import socket
 import subprocess
+import sys
+import threading
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 """The repository root (the tests start the product's processes there)."""
@@ -44,3 +47,32 @@ def port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
         except OSError:
             return False
     return True
+
+
+LINE_TIMEOUT_S = 30.0
+"""How long Process.line waits for a line by default."""
+
+
+class Process:
+    """A child process whose stdout lines are read into a queue by a thread."""
+
+    def __init__(self, *argv: str):
+        self.proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.put(line)
+
+    def line(self, timeout_s: float = LINE_TIMEOUT_S) -> str:
+        try:
+            return self.lines.get(timeout=timeout_s)
+        except queue.Empty:
+            raise AssertionError(f"no output from {self.proc.args[1:4]} within {timeout_s} s") from None
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=LINE_TIMEOUT_S)
