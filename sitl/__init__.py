@@ -1,1 +1,1 @@
-"""The lock-step quadrotor SITL over MAVLink 2 / UDP (README.md); `python -m sitl`."""
+"""The lock-step quadrotor SITL over MAVLink 2 / UDP (docs/sitl.md); `python -m sitl`."""

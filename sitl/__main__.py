@@ -1,4 +1,4 @@
-"""`python -m sitl` / `quadsitl`: the quadrotor SITL (README.md).
+"""`python -m sitl` / `quadsitl`: the quadrotor SITL (docs/sitl.md).
 
 In this order: every option is checked, the chosen profile's too (sitl.options, sitl.profiles);
 the telemetry starts (sitl.telemetry: the Zenoh publisher process, or nothing with --no-zenoh);

@@ -55,8 +55,8 @@ class NullTelemetry:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Telemetry options of `python -m sitl` (README.md)."""
-    group = parser.add_argument_group("Zenoh telemetry (README.md)")
+    """Telemetry options of `python -m sitl` (docs/zenoh.md)."""
+    group = parser.add_argument_group("Zenoh telemetry (docs/zenoh.md)")
     group.add_argument("--no-zenoh", action="store_true", help="publish nothing on Zenoh")
     add_session_arguments(group)
     group.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",

@@ -1,4 +1,4 @@
-"""`python -m sitl.watch`: watch the vehicles publishing on Zenoh (README.md).
+"""`python -m sitl.watch`: watch the vehicles publishing on Zenoh (docs/zenoh.md).
 
     python -m sitl.watch                       a live table, one row per vehicle, refreshed in place
     python -m sitl.watch --json                every state sample as one JSON line, for piping

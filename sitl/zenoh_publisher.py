@@ -1,4 +1,4 @@
-"""`python -m sitl.zenoh_publisher`: the SITL's Zenoh publisher, a process of its own (README.md).
+"""`python -m sitl.zenoh_publisher`: the SITL's Zenoh publisher, a process of its own (docs/zenoh.md).
 
 The SITL starts it (sitl.zenoh_telemetry) and feeds it records on its standard input. It owns
 the Zenoh session and does all that publishing costs: building the samples, encoding them,

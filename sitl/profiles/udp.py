@@ -1,5 +1,5 @@
 """The default profile: the lock-step link over MAVLink 2 / UDP (sitl.server.UdpLink) on --listen,
-udp:127.0.0.1:14560+N (README.md)."""
+udp:127.0.0.1:14560+N (docs/sitl.md)."""
 from __future__ import annotations
 
 import gc

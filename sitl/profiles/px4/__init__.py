@@ -1,4 +1,4 @@
-"""The PX4 profile of the SITL: `python -m sitl --px4 [--instance N]` (README.md).
+"""The PX4 profile of the SITL: `python -m sitl --px4 [--instance N]` (docs/px4.md).
 
 Our vehicle as the simulator of a PX4 SITL: TCP server on 4560+N, X frame with PX4's rotor
 numbering, ground contact on, the vehicle on the ground at home, frame dt 4 ms, sensors from the
