@@ -32,7 +32,7 @@ from pathlib import Path
 
 from wire import params as wire_params
 
-from . import report, runs, scenarios
+from . import report, runs, scenarios, zenoh_reference
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .flatness import LimitError
 
@@ -96,9 +96,10 @@ def _parser() -> argparse.ArgumentParser:
             p.add_argument("--wind", action="store_true", help=wind_help)
 
     for name in scenarios.SCENARIOS:
-        common(sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]),
+        common(scenario := sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]),
                "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
                else "refused: the verdict compares the flight with the model's wind-free prediction")
+        zenoh_reference.add_arguments(scenario)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, None)
     paper.add_argument("--seeds", **seeds)
@@ -147,12 +148,12 @@ def _settle_params(client: LockstepClient, keep: bool) -> None:
 
 
 @contextlib.contextmanager
-def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False):
+def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess):
     """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
     unless keep_params), or to one started here (with --sysid if given) and stopped after."""
     with contextlib.ExitStack() as stack:
         sitl_args = () if sysid is None else ("--sysid", str(sysid))
-        address = connect or stack.enter_context(SitlProcess(sitl_args)).address
+        address = connect or stack.enter_context(start(sitl_args)).address
         client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
         if not connect:
@@ -200,7 +201,8 @@ def _not_predicted(names) -> int:
 
 
 def cmd_scenario(args) -> int:
-    with _client(args.connect, args.sysid, args.keep_params) as client:
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
+            zenoh_reference.published(args, str(client.target_system)):
         result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
     _print_scenario(result)
     print(f"files: {args.out}/{args.command}_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")

@@ -1,0 +1,97 @@
+"""`--zenoh` for the scenario commands: the started SITL publishes on Zenoh, and the scenario's
+reference path goes out on `<prefix>/<id>/reference` (docs/zenoh.md section 8), so that a
+viewer (`python -m sitl.view`) draws it beside the flight.
+
+The sample, JSON, schema version 1: scenario name, `t_s` (s of sim time) and `points_enu_m`
+(ENU, metres, relative to home), one point every REFERENCE_STEP_S of the plan's p_ref(t_k) and
+its last one. It is put once when the flight starts and answered to every query until the
+command ends. `<id>` is the SITL's MAVLink system id (its default `--vehicle-id`).
+
+Imports nothing of sitl/: the Zenoh session is opened here with eclipse-zenoh directly.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+
+from . import scenarios
+from .client import SitlProcess
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+"""The SITL's default Zenoh endpoint (a default `python -m sitl` listens there)."""
+DEFAULT_PREFIX = "quadsitl"
+SCHEMA_VERSION = 1
+REFERENCE_STEP_S = 0.05
+"""Spacing of the published points: 20 per second of the plan (a circle of 16 s: 321 points)."""
+
+
+def add_arguments(parser) -> None:
+    """--zenoh, --zenoh-endpoint and --zenoh-prefix on a scenario's parser."""
+    parser.add_argument("--zenoh", action="store_true",
+                        help="the SITL started here publishes on Zenoh (listening on --zenoh-endpoint), and the "
+                             "scenario's reference path is published on PREFIX/<sysid>/reference")
+    parser.add_argument("--zenoh-endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
+                        help=f"with --zenoh: where the started SITL listens, or with --connect where the running "
+                             f"SITL's Zenoh is (default {DEFAULT_ENDPOINT})")
+    parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
+                        help=f"with --zenoh: the key prefix (default {DEFAULT_PREFIX})")
+
+
+class ZenohSitlProcess(SitlProcess):
+    """SitlProcess with Zenoh on, listening on `endpoint` under `prefix`."""
+
+    def __init__(self, extra_args=(), endpoint: str = DEFAULT_ENDPOINT, prefix: str = DEFAULT_PREFIX):
+        super().__init__(("--zenoh-listen", endpoint, "--zenoh-prefix", prefix, *extra_args))
+        self._args.remove("--no-zenoh")
+
+
+def sitl_starter(args):
+    """What starts the SITL of a scenario command: SitlProcess, or ZenohSitlProcess with --zenoh."""
+    if not getattr(args, "zenoh", False):
+        return SitlProcess
+    return lambda extra_args=(): ZenohSitlProcess(extra_args, args.zenoh_endpoint, args.zenoh_prefix)
+
+
+def reference_sample(vehicle_id: str, scenario: str, dt_s: float, reference_enu_m) -> bytes:
+    """The reference sample of a plan's p_ref(t_k) (an (K + 1, 3) array in m, ENU, t_k = k dt_s)."""
+    stride = max(1, round(REFERENCE_STEP_S / dt_s))
+    indices = list(range(0, len(reference_enu_m), stride))
+    if indices[-1] != len(reference_enu_m) - 1:
+        indices.append(len(reference_enu_m) - 1)
+    return json.dumps({"schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "scenario": scenario,
+                       "t_s": [round(k * dt_s, 9) for k in indices],
+                       "points_enu_m": [[float(v) for v in reference_enu_m[k]] for k in indices]},
+                      separators=(",", ":")).encode()
+
+
+@contextlib.contextmanager
+def published(args, vehicle_id: str):
+    """With --zenoh and a scenario with a reference (line, circle): a Zenoh session (peer,
+    connected to --zenoh-endpoint, listening on a free loopback port so that the SITL's other
+    peers reach it) that puts the reference of the plan the command flies (--frames included)
+    once and answers queries of it until the block ends."""
+    if not getattr(args, "zenoh", False) or args.command not in scenarios.REFERENCES:
+        yield
+        return
+    import zenoh
+
+    plan = scenarios.build(args.command, wind=args.wind, seed=args.seed)
+    if args.frames is not None:
+        plan = plan.shortened(args.frames)
+
+    config = zenoh.Config()
+    for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False),
+                       ("connect/endpoints", [args.zenoh_endpoint]), ("listen/endpoints", ["tcp/127.0.0.1:0"])):
+        config.insert_json5(key, json.dumps(value))
+    key = f"{args.zenoh_prefix}/{vehicle_id}/reference"
+    payload = reference_sample(vehicle_id, plan.name, plan.params.integration.dt_s, plan.reference_enu_m)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as e:
+        raise ValueError(f"--zenoh-endpoint {args.zenoh_endpoint}: cannot open the Zenoh session: {e}") from None
+    try:
+        session.declare_queryable(key, lambda query: query.reply(key, payload, encoding="application/json"))
+        session.put(key, payload, encoding="application/json")
+        yield
+    finally:
+        session.close()
