@@ -114,20 +114,26 @@ def fly_mavlink(plan: Plan, client, progress=None) -> History:
     Sets INIT_* (the plan's initial state), WIND_ENABLE and WIND_SEED, checks that every other
     model and wind parameter the SITL holds equals the plan's (the commands invert that model;
     a different one raises client.SitlError), resets, then steps once per frame."""
-    wanted = wire_params.values(plan.params)
-    for name, value in wanted.items():
-        if name.startswith("INIT_") or name in SCENARIO_SET:
-            client.set_param(name, value)
-        elif client.get_param(name) != float(np.float32(value)):
-            raise SitlError(f"the SITL's {name} = {client.get_param(name):g} differs from the model the commands "
-                            f"were computed for ({value:g}); start it with the same parameters")
-    rows = [_state_row(client.reset())]
+    apply_plan_params(plan.params, client)
+    rows = [state_row(client.reset())]
     for controls in plan.controls:
-        rows.append(_state_row(client.step_controls(controls)))
+        rows.append(state_row(client.step_controls(controls)))
         if progress:
             progress()
     return History.from_rows(rows)
 
 
-def _state_row(s) -> tuple:
+def apply_plan_params(params: Params, client) -> None:
+    """Set INIT_* and SCENARIO_SET from params on the SITL behind client; check every other model
+    and wind parameter equals params' (a mismatch is a client.SitlError naming it)."""
+    for name, value in wire_params.values(params).items():
+        if name.startswith("INIT_") or name in SCENARIO_SET:
+            client.set_param(name, value)
+        elif client.get_param(name) != float(np.float32(value)):
+            raise SitlError(f"the SITL's {name} = {client.get_param(name):g} differs from the model the commands "
+                            f"were computed for ({value:g}); start it with the same parameters")
+
+
+def state_row(s) -> tuple:
+    """The history row of a client State."""
     return (s.t_s, *s.pos_enu_m, *s.vel_enu_mps, *s.euler_rad, *s.rates_radps_flu, *s.rotor_radps, *s.volts_v)

@@ -75,3 +75,24 @@ class Circle:
         out[0, :, 1] += self.centre_en_m[1]
         out[0, :, 2] = self.altitude_m
         return out
+
+
+@dataclass(frozen=True)
+class Takeoff:
+    """Vertical flight from the ground at (x, y, 0): up to `height_m` over `climb_s` (7th-order
+    smoothstep), hold, down to 0 over `land_s` from `land_start_s`, then at rest: duration_s."""
+
+    height_m: float = 1.0
+    climb_s: float = 3.0
+    land_start_s: float = 8.0
+    land_s: float = 3.0
+    duration_s: float = 12.0
+
+    def derivatives(self, t_s) -> np.ndarray:
+        """(5, len(t), 3): position [m] and its derivatives up to the snap; ENU."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        up = smoothstep7(t / self.climb_s) / (self.climb_s ** np.arange(ORDERS))[:, None]
+        down = smoothstep7((t - self.land_start_s) / self.land_s) / (self.land_s ** np.arange(ORDERS))[:, None]
+        out = np.zeros((ORDERS, t.size, 3))
+        out[:, :, 2] = self.height_m * (up - down)
+        return out

@@ -1,0 +1,62 @@
+"""The motor model over one frame, closed form, and its inversion (docs/control.md section 4).
+
+dW/dt = -Am2 W^2 + c with the drive c = Bm V held over a frame of T seconds has the solution
+
+    W(T) = (W0 + s g) / (1 + W0 g),    s = c / Am2,    g = T Am2 phi((Am2 T)^2 s),
+
+phi(X) = tanh(sqrt X) / sqrt X (tan(sqrt -X) / sqrt -X for X < 0; s is the square of the steady
+speed, negative for a negative drive; phi(0) = 1 gives the unpowered spin-down W0 / (1 + Am2 W0 T)).
+The impulse of the squared speed is exact too: integral of W^2 dt = (c T - (W(T) - W0)) / Am2.
+`drive_for_speed` inverts W(T) for c by Newton's method in s. Only arithmetic (phi by its
+continued fraction), on floats or numpy arrays alike, so one vehicle and a batch give the same
+bits. Speeds in rad/s, drives in rad/s^2, T in s.
+"""
+from __future__ import annotations
+
+NEWTON_ITERATIONS = 3
+"""From the midpoint guess, 3 Newton steps reach float64 precision for any |W1 - W0| <= 150 rad/s (tested)."""
+_DEPTH = 6
+"""Levels of the continued fraction: float64-exact for |X| <= 0.05 (X is 0.004 at Wmax, -0.02 for a
+wanted -50 V)."""
+
+
+def _phi(x):
+    """phi(X) = 1 / (1 + X / (3 + X / (5 + ...)))."""
+    tail = 2.0 * _DEPTH + 1.0
+    for n in range(_DEPTH, 0, -1):
+        tail = (2.0 * n - 1.0) + x / tail
+    return 1.0 / tail
+
+
+def _dphi(x):
+    """dphi/dX to O(X^3) (its series; Newton needs no more)."""
+    return -1.0 / 3.0 + x * (4.0 / 15.0 - x * (17.0 / 105.0))
+
+
+def speed_after(w0_radps, drive, am2, t_s):
+    """W(T) [rad/s] for W(0) = w0 and the drive c = Bm V [rad/s^2] held over t_s."""
+    at = am2 * t_s
+    phi = _phi(at * at * (drive / am2))
+    g = at * phi
+    return (w0_radps + (drive / am2) * g) / (1.0 + w0_radps * g)
+
+
+def drive_for_speed(w0_radps, w1_radps, am2, t_s):
+    """The drive c = Bm V [rad/s^2] that takes the rotor from w0 to w1 [rad/s] in t_s (negative
+    where the unpowered spin-down is too slow: a voltage below 0 the vehicle will clamp)."""
+    at = am2 * t_s
+    mid = 0.5 * (w0_radps + w1_radps)
+    s = mid * mid + (w1_radps - w0_radps) / at      # the inverse motor model at the midpoint
+    for _ in range(NEWTON_ITERATIONS):
+        x = at * at * s
+        g, dg = at * _phi(x), at * at * at * _dphi(x)
+        den = 1.0 + w0_radps * g
+        num = w0_radps + s * g
+        df = ((g + s * dg) * den - num * w0_radps * dg) / (den * den)
+        s = s - (num / den - w1_radps) / df
+    return am2 * s
+
+
+def squared_speed_impulse(w0_radps, w1_radps, drive, am2, t_s):
+    """Integral of W^2 dt [(rad/s)^2 s] over a frame that took a rotor from w0 to w1 under the drive c."""
+    return (drive * t_s - (w1_radps - w0_radps)) / am2

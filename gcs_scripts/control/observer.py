@@ -1,0 +1,59 @@
+"""External-force (disturbance) observer: the force the model does not explain, N, world ENU.
+
+From two consecutive states (t0, t0 + T) the force over the frame is measured as
+
+    F = m (v1 - v0) / T + m g e3 - z_B,mid b sum_i (integral of W_i^2 dt) / T
+
+with z_B,mid the body z axis at the frame's middle (from the normalised sum of the two
+quaternions) and each rotor's impulse from the closed-form motor solution through the measured
+speeds W0 -> W1 (gcs_scripts.control.motor: it needs Am2 but not Bm, so a wrong Bm costs nothing).
+The estimate follows it with a first-order filter, F_hat += (1 - exp(-w_o T)) (F - F_hat). It is
+held while the vehicle touches the ground (z <= 0 at either end), where the contact force is not
+a disturbance to cancel. Wind, a wrong mass or thrust coefficient all show up in it.
+"""
+from __future__ import annotations
+
+import math
+
+from vehicle import Params
+
+from .motor import drive_for_speed, squared_speed_impulse
+
+
+class ForceObserver:
+    def __init__(self, params: Params, bandwidth_radps: float):
+        a = params.airframe
+        self.mass_kg, self.g = a.mass_kg, a.gravity_mps2
+        self.b, self.am2 = a.thrust_coeff_b, a.motor_am2_per_rad
+        self.dt_s = params.integration.dt_s
+        self.ground = params.ground.enabled
+        self.gain = 1.0 - math.exp(-bandwidth_radps * self.dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self.force_enu_n = (0.0, 0.0, 0.0)
+
+    def measure(self, s0, s1):
+        """The force over the frame from state s0 to s1 (one frame apart), N, ENU."""
+        T, am2 = self.dt_s, self.am2
+        total = 0.0
+        for w0, w1 in zip(s0.rotor_radps, s1.rotor_radps):
+            total = total + squared_speed_impulse(w0, w1, drive_for_speed(w0, w1, am2, T), am2, T)
+        thrust = self.b * total / T
+        w, x, y, z = (a + b for a, b in zip(s0.quat_wxyz_enu_flu, s1.quat_wxyz_enu_flu))
+        n2 = w * w + x * x + y * y + z * z
+        zb = (2.0 * (x * z + w * y) / n2, 2.0 * (y * z - w * x) / n2, 1.0 - 2.0 * (x * x + y * y) / n2)
+        m = self.mass_kg
+        v0, v1 = s0.vel_enu_mps, s1.vel_enu_mps
+        return (m * (v1[0] - v0[0]) / T - zb[0] * thrust,
+                m * (v1[1] - v0[1]) / T - zb[1] * thrust,
+                m * (v1[2] - v0[2]) / T + m * self.g - zb[2] * thrust)
+
+    def update(self, s0, s1):
+        """Fold in the frame s0 -> s1; returns the estimate, N, ENU."""
+        measured = self.measure(s0, s1)
+        gain = self.gain
+        if self.ground:
+            gain = gain * ((s0.pos_enu_m[2] > 0.0) * (s1.pos_enu_m[2] > 0.0))
+        self.force_enu_n = tuple(f + gain * (m - f) for f, m in zip(self.force_enu_n, measured))
+        return self.force_enu_n
