@@ -32,8 +32,11 @@ from pathlib import Path
 
 from wire import params as wire_params
 
+from vehicle import ParamError, load_params
+
 from . import report, runs, scenarios, zenoh_reference
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
+from .control import ControllerError, loader
 from .flatness import LimitError
 
 DEFAULT_OUT = Path("out")
@@ -69,11 +72,37 @@ def _address(text: str) -> str:
     return text
 
 
+def _controller(text: str):
+    """An argparse type: the class `module:Class` or `file.py:Class` names."""
+    try:
+        return loader.controller_class(text)
+    except loader.LoadError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _params_file(text: str) -> str:
+    """An argparse type: a parameter file vehicle.load_params reads."""
+    try:
+        load_params(text)
+    except ParamError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def _closed_loop_options(p, always: bool) -> None:
+    if not always:
+        p.add_argument("--closed-loop", action="store_true", help="fly it with a controller (docs/control.md)")
+    p.add_argument("--controller", type=_controller, metavar="MODULE:CLASS",
+                   help=f"the controller, MODULE:CLASS or FILE.py:CLASS (default {loader.DEFAULT})")
+    p.add_argument("--controller-params", type=_params_file, metavar="FILE.toml",
+                   help="the model the controller believes (default: the vehicle's)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0],
                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                                help=f"one of {', '.join(scenarios.SCENARIOS)}, paper, montecarlo, demo")
+                                help=f"one of {', '.join(scenarios.SCENARIOS)}, takeoff, paper, montecarlo, demo")
     frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
                                          "a scenario shorter than N flies whole)")
     seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
@@ -100,6 +129,11 @@ def _parser() -> argparse.ArgumentParser:
                "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
                else "refused: the verdict compares the flight with the model's wind-free prediction")
         zenoh_reference.add_arguments(scenario)
+        if name in scenarios.REFERENCES:
+            _closed_loop_options(scenario, always=False)
+    takeoff = sub.add_parser("takeoff", help="closed loop from the ground: up to 1 m in 3 s, hold 5 s, land in 3 s")
+    common(takeoff, "fly with the paper's wind (Table 6)")
+    _closed_loop_options(takeoff, always=True)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, None)
     paper.add_argument("--seeds", **seeds)
@@ -118,6 +152,8 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
     if getattr(args, "wind", False) and args.command in scenarios.NATURAL:
         parser.error(f"--wind: the {args.command} verdict compares the flight with the model's prediction "
                      "without wind, so it cannot judge a windy one (fly line or circle with --wind)")
+    if args.command in scenarios.REFERENCES and not args.closed_loop and (args.controller or args.controller_params):
+        parser.error("--controller and --controller-params need --closed-loop")
     if getattr(args, "keep_params", False) and not args.connect:
         parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
 
@@ -200,7 +236,23 @@ def _not_predicted(names) -> int:
     return 1
 
 
+def cmd_closed_loop(args) -> int:
+    cls = args.controller or loader.controller_class(loader.DEFAULT)
+    with _client(args.connect, args.sysid, args.keep_params) as client:
+        result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
+                                         args.controller_params, args.frames)
+    print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
+        f"{k} {v:.3e}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items()
+        if k.endswith(("_m", "_mps", "_deg", "_frames")) and not k.startswith("max_r")))
+    print(f"files: {args.out}/{args.command}_closed_loop_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")
+    if result["error"]:
+        raise ControllerError(result["error"])
+    return 0
+
+
 def cmd_scenario(args) -> int:
+    if getattr(args, "closed_loop", False):
+        return cmd_closed_loop(args)
     with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
             zenoh_reference.published(args, str(client.target_system)):
         result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
@@ -247,7 +299,7 @@ def cmd_demo(args) -> int:
     return 0
 
 
-COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo,
+COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, "takeoff": cmd_closed_loop,
             **{name: cmd_scenario for name in scenarios.SCENARIOS}}
 
 

@@ -13,6 +13,10 @@ import numpy as np
 from tqdm import tqdm
 
 from . import montecarlo, plots, report, scenarios
+from .control import missions, results
+from .control.flying import Flown
+from .control.flying import fly_mavlink as fly_closed
+from .control.loader import believed_params
 from .flight import History, Plan, fly_mavlink, fly_offline, wind_force_enu
 from .metrics import attitude_maxima_deg, tracking_metrics
 
@@ -97,3 +101,34 @@ def run_montecarlo(name: str, n_seeds: int, out: Path, frames: int | None = None
                             f"{name}, wind: RMS position error over {n_seeds} seeds (0..{n_seeds - 1})",
                             mc.metrics["rms_m"], report.PAPER[name]["wind"]["rms_m"], "RMS position error [m]")]
     return {"n_seeds": n_seeds, "summary": summary}, figs
+
+
+def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, controller_cls, believed_path=None,
+                    frames: int | None = None) -> tuple[dict, Flown]:
+    """Fly mission `name` closed loop through the SITL behind client with controller_cls(believed
+    params); write NAME_closed_loop_CASE.csv, _metrics.json and the figures even when the
+    controller fails (the metrics then say so, over the frames flown); return (metrics, flown)."""
+    mission = missions.build(name, wind=wind, seed=seed)
+    if frames is not None:
+        mission = mission.shortened(frames)
+    believed = believed_params(believed_path, mission.params)
+    mission.check_limits(believed)
+    label = f"{name} closed loop{' wind' if wind else ''}"
+    with tqdm(total=mission.n_frames, desc=label, unit="frame", leave=False, file=sys.stderr, disable=None) as bar:
+        flown = fly_closed(mission, controller_cls(believed), client, progress=bar.update)
+    stem = out / f"{name}_closed_loop_{case_name(wind)}"
+    out.mkdir(parents=True, exist_ok=True)
+    h = flown.history
+    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    result = {"scenario": name, "closed_loop": True, "wind": wind, "seed": seed, "frames": len(h.t_s) - 1,
+              **results.flight_metrics(mission, flown), **attitude_maxima_deg(h.euler_rad), "error": flown.error}
+    case = f"{name} closed loop, {case_name(wind).replace('_', ' ')}"
+    ref = mission.reference_enu_m[:len(h.t_s)]
+    figs = [plots.path_3d(Path(f"{stem}_path3d.png"), case, ref, {"flown": h}),
+            plots.positions(Path(f"{stem}_xyz.png"), case, ref, {"flown": h}),
+            plots.attitude(Path(f"{stem}_attitude.png"), case, h),
+            plots.rotor_speeds(Path(f"{stem}_rotors.png"), case, h),
+            plots.voltages(Path(f"{stem}_volts.png"), case, h)]
+    result["figures"] = [str(f) for f in figs]
+    Path(f"{stem}_metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result, flown

@@ -67,7 +67,8 @@ class _Driver:
         if len(self.seen) > self.delay + 1:
             self.seen.pop(0)              # seen[0] is now the state of t_(k - delay), or t_0
         if self.off is not None and k >= self.off:
-            wanted = (self.airframe.vmin_v,) * 4
+            off = self.airframe.vmin_v if self.n is None else np.full(self.n, self.airframe.vmin_v)
+            wanted = (off,) * 4
         else:
             t_s = k * self.mission.params.integration.dt_s
             raw = self.controller.update(t_s, self.seen[0], self.flat[k])

@@ -9,7 +9,9 @@ quaternions) and each rotor's impulse from the closed-form motor solution throug
 speeds W0 -> W1 (gcs_scripts.control.motor: it needs Am2 but not Bm, so a wrong Bm costs nothing).
 The estimate follows it with a first-order filter, F_hat += (1 - exp(-w_o T)) (F - F_hat). It is
 held while the vehicle touches the ground (z <= 0 at either end), where the contact force is not
-a disturbance to cancel. Wind, a wrong mass or thrust coefficient all show up in it.
+a disturbance to cancel. Wind, a wrong mass or thrust coefficient all show up in it. Its gain
+rises linearly over the first SOFT_START_S of updates: a vehicle that starts in a wind it does not
+know yet would otherwise be asked for a step of tilt its rotors cannot follow within a frame.
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ import math
 from vehicle import Params
 
 from .motor import drive_for_speed, squared_speed_impulse
+
+SOFT_START_S = 0.2
 
 
 class ForceObserver:
@@ -32,6 +36,7 @@ class ForceObserver:
 
     def reset(self) -> None:
         self.force_enu_n = (0.0, 0.0, 0.0)
+        self._updates = 0
 
     def measure(self, s0, s1):
         """The force over the frame from state s0 to s1 (one frame apart), N, ENU."""
@@ -52,7 +57,8 @@ class ForceObserver:
     def update(self, s0, s1):
         """Fold in the frame s0 -> s1; returns the estimate, N, ENU."""
         measured = self.measure(s0, s1)
-        gain = self.gain
+        self._updates += 1
+        gain = self.gain * min(1.0, self._updates * self.dt_s / SOFT_START_S)
         if self.ground:
             gain = gain * ((s0.pos_enu_m[2] > 0.0) * (s1.pos_enu_m[2] > 0.0))
         self.force_enu_n = tuple(f + gain * (m - f) for f, m in zip(self.force_enu_n, measured))
