@@ -32,6 +32,11 @@ from .motor import drive_for_speed, speed_after
 from .observer import ForceObserver
 
 
+FEEDBACK_LIMIT_MPS2 = 0.5
+"""The position loop's feedback acceleration is scaled down to at most this (a 3 deg tilt): a larger
+step of tilt asks the rotors to slow faster than they can spin down unpowered."""
+
+
 @dataclass(frozen=True)
 class Gains:
     """Loop bandwidths [rad/s] and damping ratios (docs/control.md section 3)."""
@@ -120,9 +125,11 @@ class GeometricController:
         acc, _, _ = _taylor(r, self.dt_s)
         m, g = self.params.airframe.mass_kg, self.params.airframe.gravity_mps2
         kp, kd, fe = self._kp, self._kd, self.observer.force_enu_n
-        return tuple(m * (acc[i] - kp * (state.pos_enu_m[i] - r.pos_enu_m[i])
-                          - kd * (state.vel_enu_mps[i] - r.vel_enu_mps[i]) + (g if i == 2 else 0.0)) - fe[i]
-                     for i in range(3))
+        fb = tuple(-kp * (state.pos_enu_m[i] - r.pos_enu_m[i]) - kd * (state.vel_enu_mps[i] - r.vel_enu_mps[i])
+                   for i in range(3))
+        be = FLOAT if isinstance(fb[0], float) else NUMPY
+        scale = FEEDBACK_LIMIT_MPS2 / be.maximum(be.sqrt(_dot(fb, fb)), FEEDBACK_LIMIT_MPS2)
+        return tuple(m * (acc[i] + scale * fb[i] + (g if i == 2 else 0.0)) - fe[i] for i in range(3))
 
     @staticmethod
     def _desired_axes(force, yaw_rad, be):

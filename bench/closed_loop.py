@@ -1,0 +1,77 @@
+"""Bench: the closed loop's targets (docs/control.md section 7), printed next to each figure.
+
+- line and circle with the paper's wind, seeds 0..19, on the batch core with the state as float32
+  (what a MAVLink client sees): worst RMS / max / final error, tilt, clamped frames; no wind;
+  the mismatched models (both signs), a frame of extra delay;
+- take-off with wind, seeds 0..19: hold RMS, touchdown speed, bounce;
+- the Monte Carlo of 1,000 seeds of the 14 s line, closed loop: wall time;
+- the lock-step client through a SITL, open loop and with the reference controller: steps/s and ratio.
+Printed, not asserted: the machine is shared.  Run: .venv/bin/python bench/closed_loop.py [MC_SEEDS]
+"""
+import sys
+import time
+
+import numpy as np
+
+from gcs_scripts import scenarios
+from gcs_scripts.client import LockstepClient, SitlProcess
+from gcs_scripts.control import flying, missions, results, robustness
+from gcs_scripts.control.geometric import GeometricController
+from gcs_scripts.flight import fly_mavlink
+
+SEEDS = range(20)
+
+
+def worst(mission, case, **kw) -> dict:
+    o = robustness.CASES[case]
+    believed = robustness.mismatched(mission.params, o["sign"]) if o["sign"] else mission.params
+    flown = flying.fly_offline(mission, GeometricController(believed), seeds=SEEDS, delay_frames=o["delay_frames"],
+                               wire_state=True, **kw)
+    return {k: float(np.max(v)) for k, v in results.flight_metrics(mission, flown).items()}
+
+
+def main() -> None:
+    n_mc = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    for name in ("line", "circle"):
+        w = worst(missions.build(name, wind=True), "nominal")
+        print(f"{name}, wind, seeds 0..19: RMS {w['rms_m'] * 1e3:.2f} mm (target <= 10, stretch <= 2), max "
+              f"{w['max_m'] * 1e3:.2f} mm (<= 30), final {w['final_m'] * 1e3:.2f} mm (<= 20), tilt "
+              f"{w['max_tilt_deg']:.1f} deg (<= 12), clamped frames {w['clamped_frames']:.0f} (0)")
+        w = worst(missions.build(name, wind=False), "nominal")
+        print(f"{name}, no wind: RMS {w['rms_m'] * 1e3:.4f} mm (target <= 1)")
+        for case in ("model +", "model -", "one frame of extra delay"):
+            w = worst(missions.build(name, wind=True), case)
+            print(f"{name}, wind, {case}: RMS {w['rms_m'] * 1e3:.2f} mm (target <= 10, stretch <= 3 for the models), "
+                  f"max {w['max_m'] * 1e3:.2f} mm, clamped {w['clamped_frames']:.0f}")
+    w = worst(missions.build("takeoff", wind=True), "nominal")
+    print(f"takeoff, wind, seeds 0..19: hold RMS {w['hold_rms_m'] * 1e3:.2f} mm (target <= 10), touchdown "
+          f"{w['touchdown_mps']:.3f} m/s (<= 0.1), bounce {w['bounce_m'] * 1e3:.2f} mm (<= 20), clamped after "
+          f"spin-up {w['clamped_frames']:.0f}")
+
+    line = missions.build("line", wind=True)
+    c = GeometricController(line.params)
+    flying.fly_offline(line.shortened(10), c, seeds=range(n_mc))  # warm-up
+    t0 = time.perf_counter()
+    flying.fly_offline(line, c, seeds=range(n_mc))
+    print(f"montecarlo line closed loop, {n_mc} seeds x {line.n_frames} frames: {time.perf_counter() - t0:.2f} s "
+          f"(target <= 5 s)")
+
+    plan = scenarios.build("line", wind=True).shortened(600)
+    short = line.shortened(600)
+    with SitlProcess() as sitl, LockstepClient(sitl.address) as client:
+        client.connect()
+        rates = {"open loop": [], "closed loop": []}
+        for _ in range(3):
+            t0 = time.perf_counter()
+            fly_mavlink(plan, client)
+            rates["open loop"].append(plan.n_frames / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            flying.fly_mavlink(short, GeometricController(short.params), client)
+            rates["closed loop"].append(short.n_frames / (time.perf_counter() - t0))
+    open_rate, closed_rate = max(rates["open loop"]), max(rates["closed loop"])
+    print(f"lock-step through a SITL: open loop {open_rate:.0f} steps/s, closed loop {closed_rate:.0f} steps/s, "
+          f"ratio {closed_rate / open_rate:.2f} (target >= 0.7)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,58 @@
+"""The closed-loop command line through a SITL it starts: a user's controller from a file flies,
+a controller answering NaN stops the flight with one line naming the frame, usage errors exit 2."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gcs_scripts.__main__ import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "gcs_scripts", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_a_users_controller_from_a_file_flies_the_line(tmp_path):
+    r = _run("line", "--closed-loop", "--frames", "150", "--out", str(tmp_path),
+             "--controller", str(ROOT / "docs" / "example_controller.py") + ":Hover")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "line_closed_loop_no_wind_metrics.json").read_text())
+    assert m["frames"] == 150 and m["error"] is None and m["max_m"] < 0.05
+
+
+def test_the_reference_controller_flies_the_line_closed_loop_with_wind(tmp_path):
+    r = _run("line", "--closed-loop", "--wind", "--frames", "200", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "line_closed_loop_wind_metrics.json").read_text())
+    assert m["rms_m"] < 1e-3 and m["clamped_frames"] == 0
+
+
+def test_a_controller_returning_nan_stops_with_one_line_and_keeps_the_log(tmp_path):
+    (tmp_path / "bad.py").write_text(
+        "class Bad:\n    def __init__(self, params): pass\n    def reset(self): pass\n"
+        "    def update(self, t_s, state, reference):\n        return [2.1] * 4 if t_s < 0.05 else [float('nan')] * 4\n")
+    r = _run("takeoff", "--out", str(tmp_path), "--controller", f"{tmp_path / 'bad.py'}:Bad")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(lines) == 1 and "non-finite voltage at frame 5 (t = 0.05 s)" in lines[0], r.stderr
+    m = json.loads((tmp_path / "takeoff_closed_loop_no_wind_metrics.json").read_text())
+    assert m["frames"] == 5 and "frame 5" in m["error"]
+    assert len((tmp_path / "takeoff_closed_loop_no_wind.csv").read_text().splitlines()) == 1 + 6
+
+
+@pytest.mark.parametrize("args, text", [
+    (["takeoff", "--controller", "no_such_module:C"], "cannot import no_such_module"),
+    (["takeoff", "--controller", "gcs_scripts.control.geometric:Nothing"], "has no class Nothing"),
+    (["takeoff", "--controller", "nocolon"], "is not MODULE:CLASS"),
+    (["line", "--controller-params", "missing.toml"], "cannot read"),
+    (["line", "--controller", "gcs_scripts.control.geometric:GeometricController"], "need --closed-loop"),
+])
+def test_bad_controller_options_are_usage_errors(capsys, args, text):
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 2 and len(err) == 1 and text in err[0], err
