@@ -140,3 +140,13 @@ def euler_enu_to_ned(roll, pitch, yaw):
 
 
 euler_ned_to_enu = euler_enu_to_ned  # also its own inverse (up to the wrap)
+
+
+# --- compass bearings ---------------------------------------------------------------------------
+
+def wind_from_bearing_to_enu(speed, from_deg):
+    """The air's velocity (ENU, same unit as speed) of a wind of `speed` that comes FROM the bearing
+    from_deg (clockwise from north, as ArduPilot's SIM_WIND_DIR): it blows towards from_deg + 180,
+    so 0 deg (from the north) is (0, -speed, 0) and 90 deg (from the east) is (-speed, 0, 0)."""
+    b = math.radians(from_deg)
+    return (-speed * math.sin(b), -speed * math.cos(b), 0.0)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 
-from .model import Backend, make_constraint, make_derivative, motor_drive
+from .model import Backend, extensions, make_constraint, make_derivative, motor_drive
 from .params import Params
 
 
@@ -43,17 +43,48 @@ def make_frame_stepper(params: Params, be: Backend):
 
     `volts` are the clamped motor voltages (one per rotor), held over the frame; `wind` is a
     WindField (or None), whose force is held over each substep and advanced after it.
+
+    With the battery on the voltages are read as duty cycles c_i = (V_i - Vmin) / (Vmax - Vmin)
+    of the pack's terminal voltage; with the air model `wind` is a vehicle.air.AirField whose
+    velocity at the substep's start (time and position) is held over the substep. With neither,
+    the paper's stepper below, unchanged.
     """
     f = make_derivative(params, be)
     constrain = make_constraint(params, be)
     n = params.integration.substeps
     h = params.integration.dt_s / n
     still = (0.0, 0.0, 0.0)
+    air_model, _, battery_on, _ = extensions(params)
+    if air_model or battery_on:
+        return _extended_stepper(params, f, constrain, n, h, air_model, battery_on)
 
     def step(s, volts, t_s, wind=None):
         drive = motor_drive(params, volts)
         for i in range(n):
             s = rk4_step(f, s, h, drive, wind.force_enu(t_s + i * h) if wind else still)
+            if wind:
+                wind.advance()
+            s = constrain(s)
+        return s
+
+    return step
+
+
+def _extended_stepper(params: Params, f, constrain, n: int, h: float, air_model: bool, battery_on: bool):
+    from .state import state_layout
+    a = params.airframe
+    vmin, span = a.vmin_v, a.vmax_v - a.vmin_v
+    pos = state_layout(params).slices["pos_enu_m"]
+    still = (0.0, 0.0, 0.0)
+
+    def step(s, volts, t_s, wind=None):
+        command = tuple((v - vmin) / span for v in volts) if battery_on else motor_drive(params, volts)
+        for i in range(n):
+            if air_model:
+                ext = wind.update(t_s + i * h, s[pos])
+            else:
+                ext = wind.force_enu(t_s + i * h) if wind else still
+            s = rk4_step(f, s, h, command, ext)
             if wind:
                 wind.advance()
             s = constrain(s)

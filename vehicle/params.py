@@ -17,6 +17,8 @@ from .mixer import rotor_layout
 
 FRAMES = ("plus", "x")
 ATTITUDE_FORMS = ("quaternion", "euler")
+WIND_MODELS = ("force", "air")
+WIND_PROFILES = ("uniform", "power", "log")
 
 
 class ParamError(ValueError):
@@ -96,6 +98,87 @@ class Wind:
 
 
 @dataclass(frozen=True)
+class Air:
+    """Wind as air velocity (docs/model.md section 13), used when `model` is "air"; the paper's
+    force wind ([wind]) is used when it is "force" (the default). The air's velocity is
+    v_air = mean(z) + turbulence + gust, ENU, m/s; the vehicle feels v_rel = v_air - v through
+    [drag]. `density_kgpm3` also serves the drag with still air."""
+
+    model: str = "force"
+    """'force': the paper's wind force ([wind]); 'air': wind as air velocity (this section)."""
+    density_kgpm3: float = 1.225
+    speed_mps: float = 0.0
+    """Mean wind speed at ref_alt_m (the whole column with profile 'uniform'), m/s."""
+    dir_deg: float = 0.0
+    """Where the wind comes from, clockwise from north, deg (0: from the north, blowing south)."""
+    profile: str = "uniform"
+    """'uniform', 'power' (speed (z / ref_alt_m)^power_exp) or 'log' (speed ln(z / z0) / ln(ref / z0))."""
+    ref_alt_m: float = 10.0
+    power_exp: float = 0.143
+    """Power-law exponent alpha (1/7 for open terrain)."""
+    roughness_m: float = 0.03
+    """Log-profile roughness length z0, m (0.03 m: open flat terrain)."""
+    turb_sigma_mps: float = 0.0
+    """Dryden vertical intensity sigma_w at turb_alt_m, m/s; 0: no turbulence."""
+    turb_alt_m: float = 10.0
+    """Altitude of the low-altitude Dryden scales and intensity ratios, m (within 10..1000 ft)."""
+    gust_enabled: bool = False
+    gust_t0_s: float = 5.0
+    gust_rise_s: float = 1.0
+    """1-cosine rise time to the peak (d_m / V of MIL-F-8785C), s."""
+    gust_hold_s: float = 0.0
+    """Time held at the peak before the mirrored 1-cosine fall, s (0: a single 1-cosine bump)."""
+    gust_x_mps: float = 2.0
+    gust_y_mps: float = 0.0
+    gust_z_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class Drag:
+    """Drag from the air relative to the vehicle (docs/model.md section 14); all zero: none."""
+
+    cda_x_m2: float = 0.0
+    """C_d A along the body x (FLU forward), m^2."""
+    cda_y_m2: float = 0.0
+    cda_z_m2: float = 0.0
+    rotor_coeff: float = 0.0
+    """k_r of the rotor drag F = k_r (sum W_i) v_rel in the rotor plane, N s/m per rad/s (kg/rad)."""
+
+    @property
+    def enabled(self) -> bool:
+        return any((self.cda_x_m2, self.cda_y_m2, self.cda_z_m2, self.rotor_coeff))
+
+
+@dataclass(frozen=True)
+class Battery:
+    """A LiPo pack feeding the motors (docs/model.md section 15); off: voltages are ideal."""
+
+    enabled: bool = False
+    cells: int = 4
+    capacity_mah: float = 2200.0
+    r_int_ohm: float = 0.04
+    """Internal resistance of the whole pack, ohm."""
+    efficiency: float = 0.8
+    """Electrical to mechanical efficiency of motor and ESC, 0..1."""
+    soc_init: float = 1.0
+    """State of charge at reset, 0..1."""
+    cutoff_cell_v: float = 3.3
+    """Terminal voltage per cell at which the pack counts as empty, V (reported, never enforced)."""
+
+
+@dataclass(frozen=True)
+class GroundEffect:
+    """Thrust gain near the ground, Cheeseman-Bennett (docs/model.md section 16)."""
+
+    enabled: bool = False
+    rotor_radius_m: float = 0.127
+    max_gain: float = 1.5
+    """Cap of T / T_inf (reached at z = R / (4 sqrt(1 - 1/max_gain)))."""
+    rotor_height_m: float = 0.0
+    """Height of the rotor plane above the centre of mass, m (z_rotor = z + this)."""
+
+
+@dataclass(frozen=True)
 class Integration:
     """A frame of dt_s is integrated in ceil(dt_s / h_s) equal RK4 substeps (one when h_s >= dt_s)."""
 
@@ -125,6 +208,10 @@ class Params:
     airframe: Airframe = field(default_factory=Airframe)
     ground: Ground = field(default_factory=Ground)
     wind: Wind = field(default_factory=Wind)
+    air: Air = field(default_factory=Air)
+    drag: Drag = field(default_factory=Drag)
+    battery: Battery = field(default_factory=Battery)
+    ground_effect: GroundEffect = field(default_factory=GroundEffect)
     integration: Integration = field(default_factory=Integration)
     initial: InitialState = field(default_factory=InitialState)
 
@@ -152,12 +239,28 @@ _POSITIVE = {
                  "thrust_coeff_b", "wmax_radps"),
     "ground": ("stiffness_npm",),
     "wind": ("tau_s",),
+    "air": ("ref_alt_m", "roughness_m", "gust_rise_s"),
+    "battery": ("capacity_mah", "efficiency"),
+    "ground_effect": ("rotor_radius_m",),
     "integration": ("dt_s", "h_s"),
 }
 _NON_NEGATIVE = {
     "airframe": ("drag_coeff_d", "rotor_inertia_kgm2", "vmin_v", "motor_am2_per_rad", "motor_bm_radps2_per_v"),
     "ground": ("damping_nspm", "friction_mu", "friction_viscous_nspm", "rot_damping_nms"),
     "wind": ("sigma_n", "gust_t0_s"),
+    "air": ("density_kgpm3", "speed_mps", "power_exp", "turb_sigma_mps", "gust_t0_s", "gust_hold_s"),
+    "drag": ("cda_x_m2", "cda_y_m2", "cda_z_m2", "rotor_coeff"),
+    "battery": ("r_int_ohm", "soc_init", "cutoff_cell_v"),
+    "ground_effect": ("rotor_height_m",),
+}
+_RANGES = {  # (section, key): (lo, hi), inclusive
+    ("air", "dir_deg"): (-360.0, 360.0),
+    ("air", "power_exp"): (0.0, 1.0),
+    ("air", "turb_alt_m"): (3.048, 304.8),
+    ("battery", "cells"): (1, 14),
+    ("battery", "efficiency"): (0.0, 1.0),
+    ("battery", "soc_init"): (0.0, 1.0),
+    ("ground_effect", "max_gain"): (1.01, 3.0),
 }
 
 
@@ -178,6 +281,17 @@ def validate(p: Params, source: str = "<params>") -> None:
         for n in names:
             if not getattr(getattr(p, sec_name), n) >= 0:
                 raise ParamError(f"{source}: {sec_name}.{n} must be >= 0, got {getattr(getattr(p, sec_name), n)}")
+    for (sec_name, n), (lo, hi) in _RANGES.items():
+        v = getattr(getattr(p, sec_name), n)
+        if not lo <= v <= hi:
+            raise ParamError(f"{source}: {sec_name}.{n} must be in [{lo}, {hi}], got {v}")
+    if p.air.model not in WIND_MODELS:
+        raise ParamError(f"{source}: air.model must be one of {WIND_MODELS}, got {p.air.model!r}")
+    if p.air.profile not in WIND_PROFILES:
+        raise ParamError(f"{source}: air.profile must be one of {WIND_PROFILES}, got {p.air.profile!r}")
+    if p.air.profile == "log" and not p.air.roughness_m < p.air.ref_alt_m:
+        raise ParamError(f"{source}: air.roughness_m ({p.air.roughness_m}) must be < air.ref_alt_m "
+                         f"({p.air.ref_alt_m}) for the log profile")
     a, w, i = p.airframe, p.wind, p.integration
     if not a.vmin_v < a.vmax_v:
         raise ParamError(f"{source}: airframe.vmin_v ({a.vmin_v}) must be < airframe.vmax_v ({a.vmax_v})")

@@ -6,6 +6,7 @@ out by `layout` (vehicle/state.py); views read it by component name and return t
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 
@@ -14,7 +15,8 @@ import numpy as np
 from . import frames
 from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
-from .model import FLOAT, NUMPY
+from .air import AirField
+from .model import FLOAT, NUMPY, make_battery_status
 from .params import Params, validate
 from .state import initial_state, state_layout
 from .wind import WindField
@@ -49,7 +51,11 @@ class Simulation:
         if seeds is None:
             seeds = p.wind.seed if self.n is None else [p.wind.seed + i for i in range(self.n)]
         rngs = np.random.default_rng(seeds) if self.n is None else [np.random.default_rng(s) for s in seeds]
-        self.wind = WindField(p.wind, p.integration.dt_s / p.integration.substeps, rngs)
+        h = p.integration.dt_s / p.integration.substeps
+        self.wind = WindField(self._force_wind(p), h, rngs)
+        """The paper's wind force (switched off under the air model)."""
+        self.air = AirField(p.air, h, rngs) if p.air.model == "air" else None
+        """The air's velocity (vehicle.air) under the air model, else None."""
         self.k = 0
         self.state = self._broadcast(initial_state(p))
         self.volts_v = self._broadcast((p.airframe.vmin_v,) * p.airframe.rotor_count)
@@ -58,15 +64,25 @@ class Simulation:
     def set_params(self, params: Params) -> None:
         """Airframe, ground and wind parameters from the next step on (integration ones need a reset)."""
         validate(params)
-        if params.integration != self.params.integration or params.airframe.frame != self.params.airframe.frame:
-            raise ValueError("frame, dt, h and attitude form change only with reset(params)")
+        old = self.params
+        if (params.integration != old.integration or params.airframe.frame != old.airframe.frame
+                or params.air.model != old.air.model or params.battery.enabled != old.battery.enabled):
+            raise ValueError("frame, dt, h, attitude form, wind model and battery on/off change only with reset(params)")
         self.params = params
         self._build(params)
-        self.wind.set_params(params.wind, params.integration.dt_s / params.integration.substeps)
+        h = params.integration.dt_s / params.integration.substeps
+        self.wind.set_params(self._force_wind(params), h)
+        if self.air is not None:
+            self.air.set_params(params.air, h)
+
+    @staticmethod
+    def _force_wind(p: Params):
+        return dataclasses.replace(p.wind, enabled=False) if p.air.model == "air" and p.wind.enabled else p.wind
 
     def _build(self, p: Params) -> None:
         a = p.airframe
         self._stepper = make_frame_stepper(p, self._be)
+        self._battery = make_battery_status(p, self._be) if p.battery.enabled else None
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
     def step(self, volts_v) -> None:
@@ -78,8 +94,12 @@ class Simulation:
         lo, hi = self._be.maximum, self._be.minimum
         volts = tuple(hi(lo(v, a.vmin_v), a.vmax_v) for v in volts_v)
         self._before = self.state
-        self.state = self._stepper(self.state, volts, self.t_s, self.wind)
+        self.state = self._stepper(self.state, volts, self.t_s, self.air or self.wind)
         self.k += 1
+        if self._battery is not None:  # the voltages applied at t_k: c_i V_terminal, clamped
+            vt = self._battery(self.state)[0]
+            span = a.vmax_v - a.vmin_v
+            volts = tuple(hi(lo((v - a.vmin_v) / span * vt, a.vmin_v), a.vmax_v) for v in volts)
         self.volts_v = volts
 
     @property
@@ -150,6 +170,19 @@ class Simulation:
         q_before = self.state_quat(self._before)
         q_mid = frames.quat_normalise(tuple(map(operator.add, q_before, q_after)))
         return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
+
+    @property
+    def battery(self):
+        """(terminal voltage [V], current [A], state of charge 0..1) at t_k; None with the battery off."""
+        return None if self._battery is None else self._battery(self.state)
+
+    @property
+    def battery_consumed_mah(self):
+        """Charge drawn since the reset, mAh (None with the battery off)."""
+        if self._battery is None:
+            return None
+        b = self.params.battery
+        return (b.soc_init - self.state[self._slices["battery_soc"].start]) * b.capacity_mah
 
     def rotor_inputs(self):
         """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (docs/model.md section 2)."""

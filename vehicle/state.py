@@ -11,6 +11,7 @@ order (world frame ENU, body frame FLU):
     rates_radps_flu  (3)  body rates (p, q, r), rad/s
     rotor_radps      (n)  rotor speeds, rad/s, one per rotor of the airframe's rotor layout
                           (vehicle/mixer.py), in its wire order
+    battery_soc      (1)  the pack's state of charge, 0..1 (only with `battery.enabled`)
 
 A new component is added here (`state_layout` and `initial_state`) and in the model's derivative;
 the integrator and the simulation address the state only through a layout.
@@ -83,18 +84,20 @@ class StateLayout:
 
 def state_layout(params: Params) -> StateLayout:
     """The layout of the state for the attitude form and airframe of params (one shared object)."""
-    return _layout(params.integration.attitude, params.airframe.rotor_count)
+    return _layout(params.integration.attitude, params.airframe.rotor_count, params.battery.enabled)
 
 
 @functools.cache
-def _layout(attitude: str, rotor_count: int) -> StateLayout:
+def _layout(attitude: str, rotor_count: int, battery: bool = False) -> StateLayout:
+    extra = (("battery_soc", 1),) if battery else ()
     return StateLayout((("pos_enu_m", 3), ("vel_enu_mps", 3), ("attitude", ATTITUDE_SIZES[attitude]),
-                        ("rates_radps_flu", 3), ("rotor_radps", rotor_count)), attitude)
+                        ("rates_radps_flu", 3), ("rotor_radps", rotor_count), *extra), attitude)
 
 
 def initial_state(params: Params) -> tuple:
     """The state at t = 0 (floats) from params.initial, whose attitude is given as Euler angles."""
     layout, ini = state_layout(params), params.initial
     att = frames.euler_to_quat(*ini.euler_rad) if layout.attitude == "quaternion" else ini.euler_rad
+    extra = {"battery_soc": (params.battery.soc_init,)} if params.battery.enabled else {}
     return layout.pack(pos_enu_m=ini.pos_enu_m, vel_enu_mps=ini.vel_enu_mps, attitude=att,
-                       rates_radps_flu=ini.rates_radps_flu, rotor_radps=ini.rotor_radps)
+                       rates_radps_flu=ini.rates_radps_flu, rotor_radps=ini.rotor_radps, **extra)
