@@ -105,3 +105,53 @@ def global_position_int(s: VehicleState, home: Home):
         s.time_boot_ms, saturate(s.lat_deg * 1e7, I32), saturate(s.lon_deg * 1e7, I32),
         saturate(s.alt_m * 1000.0, I32), saturate((s.alt_m - home.alt_m) * 1000.0, I32),
         saturate(vx * 100.0, I16), saturate(vy * 100.0, I16), saturate(vz * 100.0, I16), hdg)
+
+
+# --- the battery (docs/model.md section 15; only with the battery on) ---------------------------
+
+U16_UNKNOWN = 65535
+I8 = (-128, 127)
+
+
+class BatteryReading:
+    """The pack at t_k in MAVLink's units: terminal voltage mV, current cA, consumed mAh, remaining
+    % and the per-cell voltage mV (all cells taken equal), whether it is at or below its cutoff."""
+
+    __slots__ = ("volts_v", "amps_a", "soc", "consumed_mah", "left_mah", "remaining_pct", "cells", "below_cutoff")
+
+    def __init__(self, sim):
+        self.volts_v, self.amps_a, self.soc = (float(x) for x in sim.battery)
+        b = sim.params.battery
+        self.consumed_mah = float(sim.battery_consumed_mah)
+        self.left_mah = max(0.0, self.soc) * b.capacity_mah
+        self.remaining_pct = min(100.0, max(0.0, 100.0 * self.soc))
+        self.cells = b.cells
+        self.below_cutoff = self.volts_v <= b.cutoff_cell_v * b.cells
+
+
+def battery_reading(sim) -> BatteryReading | None:
+    return None if sim.battery is None else BatteryReading(sim)
+
+
+def sys_status_battery(r: BatteryReading | None) -> tuple[int, int, int]:
+    """SYS_STATUS (voltage_battery mV, current_battery cA, battery_remaining %); unknown without a battery."""
+    if r is None:
+        return U16_UNKNOWN, -1, -1
+    return (saturate(r.volts_v * 1000.0, (0, U16_UNKNOWN - 1)), saturate(r.amps_a * 100.0, I16),
+            saturate(r.remaining_pct, I8))
+
+
+def battery_status(r: BatteryReading):
+    """BATTERY_STATUS of the pack: per-cell voltages (cells 1-10, then voltages_ext for 11-14),
+    current cA, consumed mAh, remaining %, time remaining at the present current, charge state."""
+    cell_mv = saturate(r.volts_v / r.cells * 1000.0, (0, U16_UNKNOWN - 1))
+    cells = [cell_mv] * min(r.cells, 10) + [U16_UNKNOWN] * (10 - min(r.cells, 10))
+    ext = [cell_mv] * max(0, r.cells - 10) + [0] * (4 - max(0, r.cells - 10))
+    time_s = saturate(r.left_mah * 3.6 / r.amps_a, I32) if r.amps_a > 0.0 and r.left_mah > 0.0 else 0
+    state = (mavlink2.MAV_BATTERY_CHARGE_STATE_CRITICAL if r.below_cutoff
+             else mavlink2.MAV_BATTERY_CHARGE_STATE_LOW if r.remaining_pct < 20.0
+             else mavlink2.MAV_BATTERY_CHARGE_STATE_OK)
+    return mavlink2.MAVLink_battery_status_message(
+        0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+        saturate(r.amps_a * 100.0, I16), saturate(r.consumed_mah, I32), -1, saturate(r.remaining_pct, I8),
+        time_s, state, ext)

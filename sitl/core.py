@@ -45,6 +45,8 @@ the motor voltages are applied every frame)."""
 HEALTH = SENSORS | mavlink2.MAV_SYS_STATUS_GEOFENCE
 """SYS_STATUS health: 1 means no error, so the fence bit is set too: there is no fence (not present,
 not enabled), hence no breach (as ArduPilot reports it; MAVProxy says "fence breach" otherwise)."""
+BATTERY_SENSOR = mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
+"""SYS_STATUS: present and enabled with the battery on, healthy above its cutoff voltage."""
 _FTP_ACKED = (mavlink2.MAV_FTP_OPCODE_TERMINATESESSION, mavlink2.MAV_FTP_OPCODE_RESETSESSION)
 _FTP_NOT_FOUND = (mavlink2.MAV_FTP_OPCODE_LISTDIRECTORY, mavlink2.MAV_FTP_OPCODE_OPENFILERO,
                   mavlink2.MAV_FTP_OPCODE_CALCFILECRC)
@@ -131,6 +133,9 @@ class VehicleCore:
             return bundle.global_position_int(s, self.home)
         if msgid == mavlink2.MAVLINK_MSG_ID_SYS_STATUS:
             return self._sys_status()
+        if msgid == mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS:
+            reading = bundle.battery_reading(self.sim)
+            return None if reading is None else bundle.battery_status(reading)
         if msgid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             return self.heartbeat(False)
         if msgid == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -141,11 +146,22 @@ class VehicleCore:
         return None
 
     def stream_messages(self, stream: GcsStream, now_s: float) -> list:
-        return [self.message(m) for m in stream.due(now_s)]
+        """The messages due for one peer (BATTERY_STATUS only while the vehicle has a battery)."""
+        return [m for m in map(self.message, stream.due(now_s)) if m is not None]
 
     def _sys_status(self):
+        """SYS_STATUS: the sensors, the drop count as errors_comm and, with the battery on, its
+        voltage (mV), current (cA) and remaining charge (%) and the battery sensor bit (healthy
+        above the cutoff); without one, voltage 65535 and current and remaining -1 (unknown)."""
         errors = min(65535, sum(self.drops.values()))
-        return mavlink2.MAVLink_sys_status_message(SENSORS, SENSORS, HEALTH, 0, 65535, -1, -1, 0, errors, 0, 0, 0, 0)
+        reading = bundle.battery_reading(self.sim)
+        volts, amps, remaining = bundle.sys_status_battery(reading)
+        present, health = SENSORS, HEALTH
+        if reading is not None:
+            present |= BATTERY_SENSOR
+            health |= 0 if reading.below_cutoff else BATTERY_SENSOR
+        return mavlink2.MAVLink_sys_status_message(present, present, health, 0, volts, amps, remaining,
+                                                   0, errors, 0, 0, 0, 0)
 
     def _autopilot_version(self):
         caps = mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2

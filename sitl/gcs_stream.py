@@ -16,13 +16,16 @@ STREAMABLE = (
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
     mavlink2.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS,
 )
 DEFAULT_INTERVAL_S = {
     mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     mavlink2.MAVLINK_MSG_ID_ATTITUDE: 0.1,
     mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.2,
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2,
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
+"""BATTERY_STATUS is due every second but sent only while the vehicle has a battery (sitl.core)."""
 MIN_INTERVAL_S = 0.001
 
 

@@ -36,21 +36,30 @@ def state_sample(sim, vehicle_id: str) -> dict:
 
 def motors_sample(sim, vehicle_id: str) -> dict:
     """Rotor speeds and applied voltages (rotor i of the frame's numbering at index i), and the
-    rotor inputs: U1 the total thrust, U2..U4 the roll, pitch and yaw torques about FLU x, y, z."""
+    rotor inputs: U1 the total thrust, U2..U4 the roll, pitch and yaw torques about FLU x, y, z.
+    With the battery on (docs/model.md section 15) also its terminal voltage battery_v, current
+    battery_a, consumed charge battery_consumed_mah and battery_remaining_pct (0..100)."""
     u1, u2, u3, u4 = sim.rotor_inputs()
-    return {
+    sample = {
         "schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "t_us": sim.t_us,
         "rotor_radps": list(sim.rotor_radps),
         "volts_v": list(sim.volts_v),
         "thrust_n": u1,
         "torque_nm_flu": [u2, u3, u4],
     }
+    battery = sim.battery
+    if battery is not None:
+        volts, amps, soc = battery
+        sample.update(battery_v=float(volts), battery_a=float(amps),
+                      battery_consumed_mah=float(sim.battery_consumed_mah),
+                      battery_remaining_pct=min(100.0, max(0.0, 100.0 * float(soc))))
+    return sample
 
 
 def wind_sample(sim, vehicle_id: str) -> dict:
     """The wind force on the vehicle from t_k on, N, ENU: its random (Gauss-Markov) part, held
     over the next integration step, plus the deterministic gust at t_k; zero with wind disabled."""
-    p = sim.params.wind
+    p = sim.wind.p  # the force model's own parameters: switched off under the air model
     random = sim.wind.random_enu if p.enabled and p.random_enabled else _ZERO3
     gust = gust_force_enu(p, sim.t_s) if p.enabled else _ZERO3
     return {

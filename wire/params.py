@@ -1,4 +1,4 @@
-"""The MAVLink parameter table (SIM_*, GND_*, WIND_*, INIT_*): the one place that maps the names
+"""The MAVLink parameter table (SIM_*, GND_*, WIND_*, AGUST_*, AIR_*, DRAG_*, BAT_*, INIT_*): the one place that maps the names
 to `vehicle.Params` fields, with units, ranges and when a change acts.
 
 They are the SITL's MAVLink parameters and its `--param NAME=VALUE` names, and what its clients
@@ -21,6 +21,8 @@ from vehicle.params import ParamError, Params, validate
 
 FRAME_CODES = ("plus", "x")
 ATTITUDE_CODES = ("quaternion", "euler")
+WIND_MODEL_CODES = ("force", "air")
+WIND_PROFILE_CODES = ("uniform", "power", "log")
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,45 @@ TABLE: tuple[ParamSpec, ...] = (
     _f("WIND_GUST_X", "wind", "gust_x_n", "N", -1e3, 1e3, "step", "gust peak force x, ENU"),
     _f("WIND_GUST_Y", "wind", "gust_y_n", "N", -1e3, 1e3, "step", "gust peak force y, ENU"),
     _f("WIND_GUST_Z", "wind", "gust_z_n", "N", -1e3, 1e3, "step", "gust peak force z, ENU"),
+    ParamSpec("WIND_MODEL", "air", "model", None, "0/1", 0, 1, "enum", "reset",
+              "wind model: 0 the paper's force (WIND_ENABLE...), 1 air velocity (WIND_SPD...) with drag",
+              WIND_MODEL_CODES),
+    _f("WIND_SPD", "air", "speed_mps", "m/s", 0, 100, "step", "mean wind speed at WIND_REF_ALT (air model)"),
+    _f("WIND_DIR", "air", "dir_deg", "deg", -360, 360, "step",
+       "where the wind comes from, clockwise from north (air model)"),
+    ParamSpec("WIND_PROFILE", "air", "profile", None, "0/1/2", 0, 2, "enum", "step",
+              "mean wind over altitude: 0 uniform, 1 power law, 2 log law", WIND_PROFILE_CODES),
+    _f("WIND_REF_ALT", "air", "ref_alt_m", "m", 0.1, 1000, "step", "reference altitude of WIND_SPD for the profiles"),
+    _f("WIND_PROF_EXP", "air", "power_exp", "1", 0, 1, "step", "power-law exponent alpha"),
+    _f("WIND_Z0", "air", "roughness_m", "m", 1e-4, 10, "step", "log-law roughness length z0"),
+    _f("WIND_TURB", "air", "turb_sigma_mps", "m/s", 0, 20, "step",
+       "Dryden vertical intensity sigma_w at WIND_TURB_ALT, 0 off"),
+    _f("WIND_TURB_ALT", "air", "turb_alt_m", "m", 3.048, 304.8, "step", "altitude of the Dryden scales"),
+    _f("AIR_DENSITY", "air", "density_kgpm3", "kg/m^3", 0, 10, "step", "air density rho (drag)"),
+    _b("AGUST_ENABLE", "air", "gust_enabled", "step", "1-cosine air gust on (air model)"),
+    _f("AGUST_T0", "air", "gust_t0_s", "s", 0, 1e6, "step", "1-cosine gust start time"),
+    _f("AGUST_RISE", "air", "gust_rise_s", "s", 1e-3, 1e4, "step", "1-cosine gust rise time to its peak"),
+    _f("AGUST_HOLD", "air", "gust_hold_s", "s", 0, 1e6, "step", "time the gust holds its peak"),
+    _f("AGUST_X", "air", "gust_x_mps", "m/s", -100, 100, "step", "gust peak air velocity x, ENU"),
+    _f("AGUST_Y", "air", "gust_y_mps", "m/s", -100, 100, "step", "gust peak air velocity y, ENU"),
+    _f("AGUST_Z", "air", "gust_z_mps", "m/s", -100, 100, "step", "gust peak air velocity z, ENU"),
+    _f("DRAG_CDA_X", "drag", "cda_x_m2", "m^2", 0, 10, "step", "body drag C_d A along body x (FLU)"),
+    _f("DRAG_CDA_Y", "drag", "cda_y_m2", "m^2", 0, 10, "step", "body drag C_d A along body y (FLU)"),
+    _f("DRAG_CDA_Z", "drag", "cda_z_m2", "m^2", 0, 10, "step", "body drag C_d A along body z (FLU)"),
+    _f("DRAG_ROTOR", "drag", "rotor_coeff", "N s/m/(rad/s)", 0, 1, "step",
+       "rotor drag k_r: F = k_r (sum W_i) in-plane v_rel"),
+    _b("BAT_ENABLE", "battery", "enabled", "reset", "LiPo battery on: controls become duty cycles"),
+    ParamSpec("BAT_CELLS", "battery", "cells", None, "1", 1, 14, "int", "step", "cells in series"),
+    _f("BAT_CAPACITY", "battery", "capacity_mah", "mAh", 1, 1e6, "step", "pack capacity"),
+    _f("BAT_R_INT", "battery", "r_int_ohm", "ohm", 0, 10, "step", "pack internal resistance"),
+    _f("BAT_EFF", "battery", "efficiency", "1", 0.01, 1, "step", "motor and ESC efficiency"),
+    _f("BAT_SOC_INIT", "battery", "soc_init", "1", 0, 1, "reset", "state of charge at reset"),
+    _f("BAT_CUTOFF_V", "battery", "cutoff_cell_v", "V", 0, 5, "step", "cutoff voltage per cell (reported)"),
+    _b("GND_EFFECT", "ground_effect", "enabled", "step", "ground effect (Cheeseman-Bennett) on"),
+    _f("ROTOR_RADIUS", "ground_effect", "rotor_radius_m", "m", 1e-3, 5, "step", "rotor radius R"),
+    _f("GND_EFF_MAX", "ground_effect", "max_gain", "1", 1.01, 3, "step", "cap of the ground-effect thrust gain"),
+    _f("GND_EFF_HGT", "ground_effect", "rotor_height_m", "m", 0, 10, "step",
+       "rotor plane above the centre of mass"),
     *_INIT,
 )
 
@@ -165,13 +206,17 @@ def with_value(params: Params, name: str, value: float) -> Params:
 
 def split_active(requested: Params, active: Params) -> Params:
     """What acts from the next step: `requested` with its reset-time parts taken from `active`
-    (integration, initial state, frame, wind seed). Raises ParamError if that mix is invalid."""
+    (integration, initial state, frame, wind seed, wind model, battery on/off and initial charge).
+    Raises ParamError if that mix is invalid."""
     mixed = dataclasses.replace(
         requested,
         integration=active.integration,
         initial=active.initial,
         airframe=dataclasses.replace(requested.airframe, frame=active.airframe.frame),
-        wind=dataclasses.replace(requested.wind, seed=active.wind.seed))
+        wind=dataclasses.replace(requested.wind, seed=active.wind.seed),
+        air=dataclasses.replace(requested.air, model=active.air.model),
+        battery=dataclasses.replace(requested.battery, enabled=active.battery.enabled,
+                                    soc_init=active.battery.soc_init))
     validate(mixed, "active parameters")
     return mixed
 
