@@ -5,6 +5,10 @@
 2. Batch: vehicle-steps per second of our Simulation(n=N) next to a minimal bare-numpy RK4 of
    the paper's 16-state Euler-angle model on a packed (N, 16) array, written below; ours is run
    in both attitude forms, so the Euler row is the like-for-like one.
+3. The models beyond the paper (docs/model.md sections 13-16): our quaternion step with all of
+   them on (air velocity with a power-law profile, Dryden turbulence and the 1-cosine gust, body
+   and rotor drag, the battery, ground effect) next to all of them off, single vehicle and batch.
+   With them off the step is the paper's, built without them: the first two tables are unchanged.
 The baselines inline the paper's numbers and equations on purpose: they are the yardstick.
 """
 from __future__ import annotations
@@ -128,6 +132,33 @@ def batch() -> None:
               f" {rates[2]:>12,.0f} {rates[2] / rates[0]:>5.2f}x")
 
 
+def all_models_on(p: Params) -> Params:
+    return (p.replace("air", model="air", speed_mps=5.0, dir_deg=270.0, profile="power", turb_sigma_mps=1.0,
+                      gust_enabled=True)
+            .replace("drag", cda_x_m2=0.02, cda_y_m2=0.02, cda_z_m2=0.04, rotor_coeff=1e-5)
+            .replace("battery", enabled=True).replace("ground_effect", enabled=True))
+
+
+def models_on_off() -> None:
+    print("\nmodels beyond the paper, quaternion step: all off (the paper's) vs all on:")
+    off, on = paper_params("quaternion"), all_models_on(paper_params("quaternion"))
+    t_off = best_of(lambda: Simulation(off).step(VOLTS), 1, 1)  # warm-up
+    sims = Simulation(off), Simulation(on)
+    t_off = best_of(lambda: sims[0].step(VOLTS), 7, 3000)
+    t_on = best_of(lambda: sims[1].step(VOLTS), 7, 3000)
+    print(f"  single vehicle  off {t_off * 1e6:7.2f} us   on {t_on * 1e6:7.2f} us   on/off {t_on / t_off:5.2f}x")
+    for n in (100, 10_000):
+        number = max(3, min(300, 300_000 // n))
+        rates = []
+        for p in (off, on):
+            sim = Simulation(p, n=n)
+            rates.append(n / best_of(lambda: sim.step(VOLTS), 3, number))
+        print(f"  batch N={n:<6d}  off {rates[0]:>12,.0f}   on {rates[1]:>12,.0f} vehicle-steps/s"
+              f"   on/off time {rates[0] / rates[1]:5.2f}x")
+
+
 if __name__ == "__main__":
     single_vehicle()
     batch()
+    if "--models" in sys.argv or len(sys.argv) == 1:
+        models_on_off()

@@ -1,0 +1,168 @@
+"""Scenarios of the models beyond the paper (docs/model.md sections 13-16), with figures.
+
+    python -m gcs_scripts.physics_scenarios hover [--wind-model force|air] [--turbulence none|light|moderate|severe]
+                                                  [--wind-speed M/S] [--seconds S] [--seed N] [--out DIR]
+    python -m gcs_scripts.physics_scenarios endurance [--capacity MAH] [--out DIR]
+
+hover: the paper's quadrotor at 10 m, open loop at the hover voltage, through a SITL of its own:
+once with the paper's ideal model (no wind), once with the chosen wind (air: mean wind from the
+west, Dryden turbulence at the MIL-F-8785C level, body drag C_d A 0.02/0.02/0.04 m^2); the table
+says how far each drifts. endurance: a battery hover (vehicle.Simulation, no SITL: 1e5 frames)
+whose duty cycle is corrected for the measured pack voltage each frame (c = V_h / V_term, as a
+voltage-compensating ESC does), until the terminal voltage reaches the cutoff; the flight time
+next to the estimate capacity / hover current at full charge.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from vehicle import Params, Simulation, hover_rotor_speed_radps, hover_voltage_v
+
+TURBULENCE_W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
+"""MIL-F-8785C's wind at 20 ft for each turbulence level; sigma_w = 0.1 W20."""
+KT = 0.514444
+DRAG = {"DRAG_CDA_X": 0.02, "DRAG_CDA_Y": 0.02, "DRAG_CDA_Z": 0.04}
+
+
+def sigma_w_mps(level: str) -> float:
+    return 0.1 * TURBULENCE_W20_KT[level] * KT
+
+
+def _fly_hover(client, extra: dict, frames_n: int):
+    p = Params()
+    wh = hover_rotor_speed_radps(p.airframe)
+    for name, value in {"INIT_Z": 10.0, **{f"INIT_W{i}": wh for i in range(1, 5)}, **extra}.items():
+        client.set_param(name, value)
+    s = client.reset()
+    vh = hover_voltage_v(p.airframe)
+    rows = [(s.t_s, *s.pos_enu_m, *s.euler_rad)]
+    for _ in range(frames_n):
+        s = client.step_volts((vh,) * 4)
+        rows.append((s.t_s, *s.pos_enu_m, *s.euler_rad))
+    return np.array(rows)
+
+
+def hover(args) -> int:
+    from .client import LockstepClient, SitlProcess
+    frames_n = int(round(args.seconds / 0.01))
+    if args.wind_model == "air":
+        wind = {"WIND_MODEL": 1.0, "WIND_SPD": args.wind_speed, "WIND_DIR": 270.0,
+                "WIND_TURB": sigma_w_mps(args.turbulence), "WIND_TURB_ALT": 10.0, "WIND_SEED": float(args.seed), **DRAG}
+    else:
+        wind = {"WIND_ENABLE": 1.0, "WIND_SEED": float(args.seed)}
+    with SitlProcess() as sitl, LockstepClient(sitl.address) as c:
+        c.connect()
+        ideal = _fly_hover(c, {}, frames_n)
+        windy = _fly_hover(c, wind, frames_n)
+    args.out.mkdir(parents=True, exist_ok=True)
+    label = f"{args.wind_model} wind" + (f", {args.turbulence} turbulence" if args.wind_model == "air" else "")
+    print("| hover at 10 m, open loop | final drift [m] | max |tilt| [deg] |")
+    print("|---|---|---|")
+    for name, r in (("paper's ideal model", ideal), (label, windy)):
+        drift = np.linalg.norm(r[-1, 1:4] - r[0, 1:4])
+        tilt = np.degrees(np.max(np.abs(r[:, 4:6])))
+        print(f"| {name} | {drift:.4f} | {tilt:.3f} |")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for r, name, style in ((ideal, "paper's ideal model", "--"), (windy, label, "-")):
+        for i, axis in enumerate("xyz"):
+            axes[0].plot(r[:, 0], r[:, 1 + i] - r[0, 1 + i], style, label=f"{axis}, {name}")
+        axes[1].plot(r[:, 0], np.degrees(r[:, 4]), style, label=f"roll, {name}")
+        axes[1].plot(r[:, 0], np.degrees(r[:, 5]), style, label=f"pitch, {name}")
+    axes[0].set_title(f"hover, {label}: drift (ENU, x east, y north, z up)")
+    axes[0].set_ylabel("displacement [m]")
+    axes[1].set_ylabel("angle [deg]")
+    axes[1].set_xlabel("t [s]")
+    for a in axes:
+        a.legend(fontsize=7)
+        a.grid(True)
+    path = args.out / f"hover_{args.wind_model}_{args.turbulence}.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"plot: {path}")
+    return 0
+
+
+def endurance(args) -> int:
+    p = Params().replace("ground", enabled=False).replace("battery", enabled=True, capacity_mah=args.capacity)
+    wh = hover_rotor_speed_radps(p.airframe)
+    p = p.replace("initial", pos_enu_m=(0.0, 0.0, 10.0), rotor_radps=(wh,) * 4)
+    sim = Simulation(p)
+    vh, vmax = hover_voltage_v(p.airframe), p.airframe.vmax_v
+    cutoff = p.battery.cutoff_cell_v * p.battery.cells
+    v0, i0, _ = sim.battery
+    rows = [(0.0, v0, i0, 1.0, sim.pos_enu_m[2])]
+    while True:
+        v, i, soc = sim.battery
+        if v <= cutoff or sim.t_s > 7200:
+            break
+        sim.step((min(1.0, vh / v) * vmax,) * 4)   # duty V_h / V_term, commanded as volts of the full scale
+        if sim.k % 100 == 0:
+            rows.append((sim.t_s, *sim.battery, sim.pos_enu_m[2]))
+    r = np.array(rows)
+    estimate_s = p.battery.capacity_mah / 1000.0 / i0 * 3600.0
+    print("| battery hover | value |")
+    print("|---|---|")
+    print(f"| pack | {p.battery.cells}S {p.battery.capacity_mah:g} mAh, R {p.battery.r_int_ohm:g} ohm, eta {p.battery.efficiency:g} |")
+    print(f"| hover current at full charge | {i0:.3f} A |")
+    print(f"| flight time to the cutoff ({cutoff:.1f} V) | {sim.t_s:.1f} s |")
+    print(f"| estimate capacity / hover current | {estimate_s:.1f} s |")
+    print(f"| charge drawn at the cutoff | {sim.battery_consumed_mah:.1f} mAh ({100 * (1 - sim.battery[2]):.1f} %) |")
+    print(f"| altitude change | {sim.pos_enu_m[2] - 10.0:+.4f} m |")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(r[:, 0] / 60, r[:, 1], label="terminal voltage")
+    axes[0].axhline(cutoff, ls="--", color="k", label="cutoff")
+    axes[0].set_ylabel("V")
+    axes[1].plot(r[:, 0] / 60, r[:, 2], label="current")
+    axes[1].axhline(i0, ls=":", color="k", label="hover current at full charge")
+    axes[1].set_ylabel("A")
+    axes[2].plot(r[:, 0] / 60, 100 * r[:, 3], label="state of charge")
+    axes[2].set_ylabel("%")
+    axes[2].set_xlabel("t [min]")
+    axes[0].set_title(f"battery endurance hover: {sim.t_s / 60:.2f} min (estimate {estimate_s / 60:.2f} min)")
+    for a in axes:
+        a.legend(fontsize=8)
+        a.grid(True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "battery_endurance.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"plot: {path}")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """Register hover and endurance on an argparse subparsers object."""
+    h = sub.add_parser("hover", help="open-loop hover in the paper's or the air-velocity wind")
+    h.add_argument("--wind-model", choices=("force", "air"), default="air")
+    h.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_KT), default="moderate")
+    h.add_argument("--wind-speed", type=float, default=5.0, metavar="M/S")
+    h.add_argument("--seconds", type=float, default=10.0)
+    h.add_argument("--seed", type=int, default=0)
+    h.add_argument("--out", type=Path, default=Path("out/physics"))
+    h.set_defaults(run=hover)
+    e = sub.add_parser("endurance", help="battery hover until the pack's cutoff")
+    e.add_argument("--capacity", type=float, default=2200.0, metavar="MAH")
+    e.add_argument("--out", type=Path, default=Path("out/physics"))
+    e.set_defaults(run=endurance)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m gcs_scripts.physics_scenarios", description=__doc__.split("\n\n")[0])
+    add_parsers(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
