@@ -34,7 +34,7 @@ from wire import params as wire_params
 
 from vehicle import ParamError, load_params
 
-from . import report, runs, scenarios, zenoh_reference
+from . import physics_scenarios, report, runs, scenarios, zenoh_reference
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader
 from .flatness import LimitError
@@ -144,6 +144,7 @@ def _parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the line with and without wind through a SITL started here")
     demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", metavar="DIR", help="output folder (default out/demo)")
     demo.add_argument("--frames", **frames)
+    physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
     return parser
 
 
@@ -300,7 +301,8 @@ def cmd_demo(args) -> int:
 
 
 COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, "takeoff": cmd_closed_loop,
-            **{name: cmd_scenario for name in scenarios.SCENARIOS}}
+            **{name: cmd_scenario for name in scenarios.SCENARIOS},
+            "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args)}
 
 
 def main(argv=None) -> int:
