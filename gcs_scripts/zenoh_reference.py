@@ -4,8 +4,9 @@ viewer (`python -m sitl.view`) draws it beside the flight.
 
 The sample, JSON, schema version 1: scenario name, `t_s` (s of sim time) and `points_enu_m`
 (ENU, metres, relative to home), one point every REFERENCE_STEP_S of the plan's p_ref(t_k) and
-its last one. It is put once when the flight starts and answered to every query until the
-command ends. `<id>` is the SITL's MAVLink system id (its default `--vehicle-id`).
+its last one. It is put when the flight starts, put again when the first subscriber appears
+(one that joined while this session was still finding its peers), and answered to every query
+until the command ends. `<id>` is the SITL's MAVLink system id (its default `--vehicle-id`).
 
 Imports nothing of sitl/: the Zenoh session is opened here with eclipse-zenoh directly.
 """
@@ -69,7 +70,7 @@ def published(args, vehicle_id: str):
     """With --zenoh and a scenario with a reference (line, circle): a Zenoh session (peer,
     connected to --zenoh-endpoint, listening on a free loopback port so that the SITL's other
     peers reach it) that puts the reference of the plan the command flies (--frames included)
-    once and answers queries of it until the block ends."""
+    at once and when a first subscriber matches, and answers queries of it until the block ends."""
     if not getattr(args, "zenoh", False) or args.command not in scenarios.REFERENCES:
         yield
         return
@@ -91,7 +92,9 @@ def published(args, vehicle_id: str):
         raise ValueError(f"--zenoh-endpoint {args.zenoh_endpoint}: cannot open the Zenoh session: {e}") from None
     try:
         session.declare_queryable(key, lambda query: query.reply(key, payload, encoding="application/json"))
-        session.put(key, payload, encoding="application/json")
+        publisher = session.declare_publisher(key, encoding="application/json")
+        publisher.declare_matching_listener(lambda status: status.matching and publisher.put(payload))
+        publisher.put(payload)
         yield
     finally:
         session.close()

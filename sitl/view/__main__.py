@@ -1,0 +1,89 @@
+"""`python -m sitl.view`: serve a live view of every vehicle publishing on Zenoh (docs/view.md).
+
+    python -m sitl.view [--host 127.0.0.1] [--port 8090] [--rate-hz 20] [Zenoh options as sitl.watch]
+
+It joins the Zenoh network as `sitl.watch` does (by default it connects to a default SITL's
+tcp/127.0.0.1:7447), prints `quadsitl.view: serving http://HOST:PORT/` and serves until Ctrl-C
+or SIGTERM (exit status 0). A port in use, a bad option or a Zenoh session that cannot open is
+one line on stderr and exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+
+from ..zenoh_publisher import lower_priority
+from ..zenoh_session import DEFAULT_PREFIX, PRIORITIES, add_session_arguments, open_session, session_config
+from . import feed
+from .fleet import Fleet
+from .server import ViewServer
+
+DEFAULT_PORT = 8090
+PROG = "quadsitl.view"
+
+
+def _port(text: str) -> int:
+    if not text.isdigit() or int(text) > 65535:
+        raise argparse.ArgumentTypeError(f"expected 0..65535 (0: a free port), got {text!r}")
+    return int(text)
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and 0 < value <= 100):
+        raise argparse.ArgumentTypeError(f"must be in (0, 100], got {text}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sitl.view", description=__doc__.split("\n")[0],
+                                     epilog="exit status: 0 ended by Ctrl-C or SIGTERM, 2 usage error")
+    add_session_arguments(parser)
+    parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
+                        help=f"the SITLs' key prefix (default {DEFAULT_PREFIX})")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="the address to serve on (default 127.0.0.1; 0.0.0.0 opens it to the network, "
+                             "without authentication)")
+    parser.add_argument("--port", type=_port, default=DEFAULT_PORT, help=f"HTTP port (default {DEFAULT_PORT}; 0: a free one)")
+    parser.add_argument("--rate-hz", type=_rate, default=20.0, metavar="HZ",
+                        help="updates pushed to each page per second of wall time (default 20)")
+    parser.add_argument("--priority", choices=PRIORITIES, default="idle",
+                        help="this process's CPU priority (default idle: only CPU time the SITLs leave over)")
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+    fleet = Fleet()
+    try:
+        server = ViewServer((args.host, args.port), fleet, args.rate_hz, stop)
+    except OSError as e:
+        hint = " (another view? give this one --port N, or --port 0 for a free one)" if e.errno == 98 else ""
+        parser.exit(2, f"{parser.prog}: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}\n")
+    try:
+        session = open_session(session_config(args, serves=False))
+    except ValueError as e:
+        server.server_close()
+        parser.exit(2, f"{parser.prog}: error: {e}\n")
+    if args.priority == "idle":
+        lower_priority()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    feed.attach(session, args.zenoh_prefix, fleet, stop)
+    host, port = server.server_address[:2]
+    print(f"{PROG}: serving http://{host}:{port}/", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop.set()
+        server.server_close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
