@@ -10,6 +10,7 @@ one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import signal
 import sys
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server = ViewServer((args.host, args.port), fleet, args.rate_hz, stop)
     except OSError as e:
-        hint = " (another view? give this one --port N, or --port 0 for a free one)" if e.errno == 98 else ""
+        hint = " (another view? give this one --port N, or --port 0 for a free one)" if e.errno == errno.EADDRINUSE else ""
         parser.exit(2, f"{parser.prog}: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}\n")
     try:
         session = open_session(session_config(args, serves=False))
