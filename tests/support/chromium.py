@@ -3,8 +3,8 @@ WebSocket client of a few lines (RFC 6455: masked text frames out, unmasked fram
 Runtime.evaluate and Page.captureScreenshot.
 
 `Chromium(url)` starts `chromium --headless --remote-debugging-port=0` on a fresh profile,
-reads the DevTools port from the line Chromium prints, and attaches to its page; close() stops
-it. BROWSER is the executable found on PATH, or None (then the browser tests skip, saying so).
+reads the DevTools port from the line Chromium prints, attaches to its page and waits until it
+has loaded; close() stops it. BROWSER is the executable found on PATH, or None (then the browser tests skip, saying so).
 """
 from __future__ import annotations
 
@@ -41,10 +41,12 @@ class Chromium:
             with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as answer:
                 page = next(t for t in json.load(answer) if t["type"] == "page")
             self._sock = _websocket(page["webSocketDebuggerUrl"])
+            self._id = 0
+            self.wait_for(f"location.href === {json.dumps(url)} && document.readyState === 'complete'",
+                          START_TIMEOUT_S)
         except BaseException:
             self.close()
             raise
-        self._id = 0
 
     def _devtools_port(self) -> int:
         deadline = time.monotonic() + START_TIMEOUT_S
