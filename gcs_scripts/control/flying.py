@@ -108,7 +108,7 @@ def fly_mavlink(mission: Mission, controller, client, delay_frames: int = 0, pro
     apply_plan_params(mission.params, client)
     state = client.reset()
     driver = _Driver(mission, controller, None, delay_frames)
-    rows, wanted, error = [state_row(state)], [], None
+    rows, quat, wanted, error = [state_row(state)], [state.quat_wxyz_enu_flu], [], None
     for k in range(mission.n_frames):
         try:
             controls, w = driver.controls(k, state)
@@ -116,10 +116,8 @@ def fly_mavlink(mission: Mission, controller, client, delay_frames: int = 0, pro
             error = str(e)
             break
         state = client.step_controls(controls)
-        rows.append(state_row(state))
-        wanted.append(w)
+        rows.append(state_row(state)), quat.append(state.quat_wxyz_enu_flu), wanted.append(w)
         if progress:
             progress()
     h = History.from_rows(rows)
-    quat = np.array([frames.euler_to_quat(*e) for e in h.euler_rad])
-    return Flown(h.pos_enu_m, h.vel_enu_mps, quat, np.array(wanted).reshape(-1, 4), h, error)
+    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, 4), h, error)

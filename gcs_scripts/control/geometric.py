@@ -59,9 +59,10 @@ def _dot(a, b):
 def _taylor(r, lead_s):
     """(acc, jerk, snap) of a FlatOutput carried lead_s ahead, ENU."""
     h2 = 0.5 * lead_s * lead_s
-    acc = tuple(a + lead_s * j + h2 * s for a, j, s in zip(r.acc_enu_mps2, r.jerk_enu_mps3, r.snap_enu_mps4))
-    jerk = tuple(j + lead_s * s for j, s in zip(r.jerk_enu_mps3, r.snap_enu_mps4))
-    return acc, jerk, r.snap_enu_mps4
+    (a0, a1, a2), (j0, j1, j2), snap = r.acc_enu_mps2, r.jerk_enu_mps3, r.snap_enu_mps4
+    s0, s1, s2 = snap
+    return ((a0 + lead_s * j0 + h2 * s0, a1 + lead_s * j1 + h2 * s1, a2 + lead_s * j2 + h2 * s2),
+            (j0 + lead_s * s0, j1 + lead_s * s1, j2 + lead_s * s2), snap)
 
 
 class GeometricController:
@@ -72,11 +73,13 @@ class GeometricController:
         self._dt_us = round(self.dt_s * 1e6)
         rotors = rotor_layout(a.frame, a.arm_length_m)
         self._spin = tuple(float(r.spin) for r in rotors)
-        self._inverse_mixer = np.linalg.inv(mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d)).tolist()
+        self._inverse_mixer = tuple(map(tuple, np.linalg.inv(mixer_matrix(rotors, a.thrust_coeff_b,
+                                                                          a.drag_coeff_d)).tolist()))
         self._kp = gains.position_radps ** 2
         self._kd = 2.0 * gains.position_damping * gains.position_radps
         self._kr = gains.attitude_radps ** 2
         self._kw = 2.0 * gains.attitude_damping * gains.attitude_radps
+        self._motor = (a.motor_am2_per_rad, a.motor_bm_radps2_per_v, a.vmin_v, a.vmax_v)
         self.observer = ForceObserver(params, gains.observer_radps)
         self.reset()
 
@@ -88,71 +91,62 @@ class GeometricController:
     def update(self, t_s, state, reference):
         """Four motor voltages [V] for the frame starting at t_s."""
         be = FLOAT if isinstance(state.pos_enu_m[0], float) else NUMPY
-        a = self.params.airframe
         prev = self._previous
         if prev is not None and state.t_us - prev.t_us == self._dt_us:
             self.observer.update(prev, state)
         self._previous = state
-        w_now = self._rotors_at(state, round(t_s * 1e6))
-        force = self._force_enu(state, reference)
-        x_d, y_d, z_d, f_norm = self._desired_axes(force, reference.yaw_rad, be)
-        quat = state.quat_wxyz_enu_flu
-        b1, b2, b3 = _body_axes(quat)
-        u1 = _dot(force, b3)
-        torques = self._torques(state, reference, (x_d, y_d, z_d), f_norm, (b1, b2, b3), w_now, be)
-        targets = self._rotor_targets((u1, *torques), be)
-        drives = [drive_for_speed(w, target, a.motor_am2_per_rad, self.dt_s) for w, target in zip(w_now, targets)]
-        volts = tuple(d / a.motor_bm_radps2_per_v for d in drives)
-        self._applied[round(t_s * 1e6)] = tuple(be.minimum(be.maximum(v, a.vmin_v), a.vmax_v) for v in volts)
-        self._applied.pop(round(t_s * 1e6) - 4 * self._dt_us, None)
+        t_us = round(t_s * 1e6)
+        w_now = self._rotors_at(state, t_us)
+        acc, jerk, snap = _taylor(reference, self.dt_s)
+        force = self._force_enu(state, reference, acc, be)
+        yaw = reference.yaw_rad
+        x_c, y_c = (math.cos(yaw), math.sin(yaw), 0.0), (-math.sin(yaw), math.cos(yaw), 0.0)
+        x_d, y_d, z_d, f_norm = _desired_axes(force, y_c, be)
+        body = _body_axes(state.quat_wxyz_enu_flu)
+        u2, u3, u4 = self._torques(state, reference, jerk, snap, (x_c, y_c), (x_d, y_d, z_d), f_norm, body, w_now, be)
+        am2, bm, vmin, vmax = self._motor
+        dt, sqrt, lo, hi = self.dt_s, be.sqrt, be.maximum, be.minimum
+        u1 = _dot(force, body[2])
+        volts = tuple(drive_for_speed(w, sqrt(lo(m1 * u1 + m2 * u2 + m3 * u3 + m4 * u4, 0.0)), am2, dt) / bm
+                      for w, (m1, m2, m3, m4) in zip(w_now, self._inverse_mixer))
+        self._applied[t_us] = tuple(hi(lo(v, vmin), vmax) for v in volts)
+        self._applied.pop(t_us - 4 * self._dt_us, None)
         return volts
 
     # --- the steps ----------------------------------------------------------------------------
 
     def _rotors_at(self, state, t_us: int):
         """Rotor speeds [rad/s] at t_us: the state's, carried through the voltages applied since."""
-        a = self.params.airframe
+        am2, bm, _, _ = self._motor
         w, k_us = state.rotor_radps, state.t_us
         while k_us < t_us and k_us in self._applied:
-            w = tuple(speed_after(wi, a.motor_bm_radps2_per_v * v, a.motor_am2_per_rad, self.dt_s)
-                      for wi, v in zip(w, self._applied[k_us]))
+            w = tuple(speed_after(wi, bm * v, am2, self.dt_s) for wi, v in zip(w, self._applied[k_us]))
             k_us += self._dt_us
         return w
 
-    def _force_enu(self, state, r):
+    def _force_enu(self, state, r, acc, be):
         """The force the rotors must make at the frame's end, N, ENU: PD on the position error
-        around the reference acceleration, minus the observed external force."""
-        acc, _, _ = _taylor(r, self.dt_s)
-        m, g = self.params.airframe.mass_kg, self.params.airframe.gravity_mps2
-        kp, kd, fe = self._kp, self._kd, self.observer.force_enu_n
-        fb = tuple(-kp * (state.pos_enu_m[i] - r.pos_enu_m[i]) - kd * (state.vel_enu_mps[i] - r.vel_enu_mps[i])
-                   for i in range(3))
-        be = FLOAT if isinstance(fb[0], float) else NUMPY
-        scale = FEEDBACK_LIMIT_MPS2 / be.maximum(be.sqrt(_dot(fb, fb)), FEEDBACK_LIMIT_MPS2)
-        return tuple(m * (acc[i] + scale * fb[i] + (g if i == 2 else 0.0)) - fe[i] for i in range(3))
+        around the reference acceleration (acc, at the frame's end), minus the observed external force."""
+        a = self.params.airframe
+        m, g = a.mass_kg, a.gravity_mps2
+        kp, kd, (f0, f1, f2) = self._kp, self._kd, self.observer.force_enu_n
+        (x, y, z), (vx, vy, vz) = state.pos_enu_m, state.vel_enu_mps
+        (rx, ry, rz), (rvx, rvy, rvz) = r.pos_enu_m, r.vel_enu_mps
+        b0, b1, b2 = -kp * (x - rx) - kd * (vx - rvx), -kp * (y - ry) - kd * (vy - rvy), -kp * (z - rz) - kd * (vz - rvz)
+        scale = FEEDBACK_LIMIT_MPS2 / be.maximum(be.sqrt(b0 * b0 + b1 * b1 + b2 * b2), FEEDBACK_LIMIT_MPS2)
+        return (m * (acc[0] + scale * b0 + 0.0) - f0, m * (acc[1] + scale * b1 + 0.0) - f1,
+                m * (acc[2] + scale * b2 + g) - f2)
 
-    @staticmethod
-    def _desired_axes(force, yaw_rad, be):
-        """(x_d, y_d, z_d, |f|): z_d along f, x_d orthogonal to y_C = (-sin yaw, cos yaw, 0)."""
-        f_norm = be.sqrt(_dot(force, force))
-        z_d = tuple(f / f_norm for f in force)
-        y_c = (-math.sin(yaw_rad), math.cos(yaw_rad), 0.0)
-        x = _cross(y_c, z_d)
-        x_norm = be.sqrt(_dot(x, x))
-        x_d = tuple(c / x_norm for c in x)
-        return x_d, _cross(z_d, x_d), z_d, f_norm
-
-    def _torques(self, state, r, desired, f_norm, body, w_now, be):
+    def _torques(self, state, r, jerk, snap, yaw_axes, desired, f_norm, body, w_now, be):
         """U2, U3, U4 [N m]: the geometric attitude law with the flatness feedforward."""
         a = self.params.airframe
+        x_c, y_c = yaw_axes
         x_d, y_d, z_d = desired
-        _, jerk, snap = _taylor(r, self.dt_s)
         c = f_norm / a.mass_kg                       # specific thrust wanted, m/s^2
         c1 = _dot(z_d, jerk)
-        h = tuple((j - c1 * z) / c for j, z in zip(jerk, z_d))
+        h = ((jerk[0] - c1 * z_d[0]) / c, (jerk[1] - c1 * z_d[1]) / c, (jerk[2] - c1 * z_d[2]) / c)
         p_d, q_d = -_dot(h, y_d), _dot(h, x_d)
-        yaw, yaw1, yaw2 = r.yaw_rad, r.yaw_rate_radps, r.yaw_acc_radps2
-        x_c, y_c = (math.cos(yaw), math.sin(yaw), 0.0), (-math.sin(yaw), math.cos(yaw), 0.0)
+        yaw1, yaw2 = r.yaw_rate_radps, r.yaw_acc_radps2
         yc_z, xc_x = _dot(y_c, z_d), _dot(x_c, x_d)
         n = 1.0 / be.sqrt(1.0 - yc_z * yc_z)
         r_d = (yaw1 * xc_x + q_d * yc_z) * n
@@ -161,29 +155,37 @@ class GeometricController:
         az = (2.0 * yaw1 * r_d * _dot(x_c, y_d) - 2.0 * yaw1 * q_d * _dot(x_c, z_d) - p_d * q_d * _dot(y_c, y_d)
               - p_d * r_d * yc_z + ay * yc_z + yaw2 * xc_x) * n
         b1, b2, b3 = body
-        omega_w = tuple(p_d * x + q_d * y + r_d * z for x, y, z in zip(x_d, y_d, z_d))
-        alpha_w = tuple(ax * x + ay * y + az * z for x, y, z in zip(x_d, y_d, z_d))
+        omega_w = (p_d * x_d[0] + q_d * y_d[0] + r_d * z_d[0], p_d * x_d[1] + q_d * y_d[1] + r_d * z_d[1],
+                   p_d * x_d[2] + q_d * y_d[2] + r_d * z_d[2])
+        alpha_w = (ax * x_d[0] + ay * y_d[0] + az * z_d[0], ax * x_d[1] + ay * y_d[1] + az * z_d[1],
+                   ax * x_d[2] + ay * y_d[2] + az * z_d[2])
         w_d = (_dot(b1, omega_w), _dot(b2, omega_w), _dot(b3, omega_w))
-        al_d = (_dot(b1, alpha_w), _dot(b2, alpha_w), _dot(b3, alpha_w))
         # M_ij = d_i . b_j; e_R = vee(M - M^T) / 2
         e_r = (0.5 * (_dot(z_d, b2) - _dot(y_d, b3)),
                0.5 * (_dot(x_d, b3) - _dot(z_d, b1)),
                0.5 * (_dot(y_d, b1) - _dot(x_d, b2)))
-        w = state.rates_radps_flu
+        p, q, rr = w = state.rates_radps_flu
         w_x_wd = _cross(w, w_d)
         kr, kw = self._kr, self._kw
-        alpha = tuple(-kr * e_r[i] - kw * (w[i] - w_d[i]) - w_x_wd[i] + al_d[i] for i in range(3))
+        alpha = (-kr * e_r[0] - kw * (p - w_d[0]) - w_x_wd[0] + _dot(b1, alpha_w),
+                 -kr * e_r[1] - kw * (q - w_d[1]) - w_x_wd[1] + _dot(b2, alpha_w),
+                 -kr * e_r[2] - kw * (rr - w_d[2]) - w_x_wd[2] + _dot(b3, alpha_w))
         ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
-        wr = sum(s * wi for s, wi in zip(self._spin, w_now))
-        p, q, rr = w
+        s1, s2, s3, s4 = self._spin
+        wr = s1 * w_now[0] + s2 * w_now[1] + s3 * w_now[2] + s4 * w_now[3]
         return (ixx * alpha[0] - (iyy - izz) * q * rr + jr * q * wr,
                 iyy * alpha[1] - (izz - ixx) * p * rr - jr * p * wr,
                 izz * alpha[2] - (ixx - iyy) * p * q)
 
-    def _rotor_targets(self, inputs, be):
-        """Rotor speeds [rad/s] for the inputs (U1 [N], U2, U3, U4 [N m]): the inverse mixer."""
-        return tuple(be.sqrt(be.maximum(sum(m * u for m, u in zip(row, inputs)), 0.0))
-                     for row in self._inverse_mixer)
+
+def _desired_axes(force, y_c, be):
+    """(x_d, y_d, z_d, |f|): z_d along f, x_d orthogonal to y_C = (-sin yaw, cos yaw, 0)."""
+    f_norm = be.sqrt(_dot(force, force))
+    z_d = (force[0] / f_norm, force[1] / f_norm, force[2] / f_norm)
+    x = _cross(y_c, z_d)
+    x_norm = be.sqrt(_dot(x, x))
+    x_d = (x[0] / x_norm, x[1] / x_norm, x[2] / x_norm)
+    return x_d, _cross(z_d, x_d), z_d, f_norm
 
 
 def _body_axes(q):

@@ -14,6 +14,7 @@ order as floats (one vehicle) or (N,) arrays; the vehicle clamps them to [Vmin, 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -50,6 +51,9 @@ class Controller(Protocol):
 def checked_volts(volts, k: int, t_s: float, n: int | None) -> tuple:
     """The controller's answer for frame k as a tuple of four finite floats (n None) or (n,) arrays;
     ControllerError naming the frame otherwise."""
+    if n is None and type(volts) in (tuple, list) and len(volts) == N_ROTORS \
+            and all(type(v) is float and math.isfinite(v) for v in volts):
+        return tuple(volts)              # one vehicle answering floats: no numpy on scalars
     where = f"at frame {k} (t = {t_s:.2f} s)"
     try:
         parts = [np.asarray(v, dtype=float) for v in volts]

@@ -15,22 +15,12 @@ from __future__ import annotations
 
 NEWTON_ITERATIONS = 3
 """From the midpoint guess, 3 Newton steps reach float64 precision for any |W1 - W0| <= 150 rad/s (tested)."""
-_DEPTH = 6
-"""Levels of the continued fraction: float64-exact for |X| <= 0.05 (X is 0.004 at Wmax, -0.02 for a
-wanted -50 V)."""
 
 
 def _phi(x):
-    """phi(X) = 1 / (1 + X / (3 + X / (5 + ...)))."""
-    tail = 2.0 * _DEPTH + 1.0
-    for n in range(_DEPTH, 0, -1):
-        tail = (2.0 * n - 1.0) + x / tail
-    return 1.0 / tail
-
-
-def _dphi(x):
-    """dphi/dX to O(X^3) (its series; Newton needs no more)."""
-    return -1.0 / 3.0 + x * (4.0 / 15.0 - x * (17.0 / 105.0))
+    """phi(X) = 1 / (1 + X / (3 + X / (5 + ...))), six levels: float64-exact for |X| <= 0.05 (X is
+    0.004 at Wmax, -0.02 for a wanted -50 V)."""
+    return 1.0 / (1.0 + x / (3.0 + x / (5.0 + x / (7.0 + x / (9.0 + x / (11.0 + x / 13.0))))))
 
 
 def speed_after(w0_radps, drive, am2, t_s):
@@ -45,11 +35,14 @@ def drive_for_speed(w0_radps, w1_radps, am2, t_s):
     """The drive c = Bm V [rad/s^2] that takes the rotor from w0 to w1 [rad/s] in t_s (negative
     where the unpowered spin-down is too slow: a voltage below 0 the vehicle will clamp)."""
     at = am2 * t_s
+    at2 = at * at
+    at3 = at2 * at
     mid = 0.5 * (w0_radps + w1_radps)
     s = mid * mid + (w1_radps - w0_radps) / at      # the inverse motor model at the midpoint
     for _ in range(NEWTON_ITERATIONS):
-        x = at * at * s
-        g, dg = at * _phi(x), at * at * at * _dphi(x)
+        x = at2 * s
+        g = at * _phi(x)
+        dg = at3 * (-1.0 / 3.0 + x * (4.0 / 15.0 - x * (17.0 / 105.0)))   # dphi/dX to O(X^3), enough for Newton
         den = 1.0 + w0_radps * g
         num = w0_radps + s * g
         df = ((g + s * dg) * den - num * w0_radps * dg) / (den * den)

@@ -45,21 +45,22 @@ class ForceObserver:
         for w0, w1 in zip(s0.rotor_radps, s1.rotor_radps):
             total = total + squared_speed_impulse(w0, w1, drive_for_speed(w0, w1, am2, T), am2, T)
         thrust = self.b * total / T
-        w, x, y, z = (a + b for a, b in zip(s0.quat_wxyz_enu_flu, s1.quat_wxyz_enu_flu))
+        (w0, x0, y0, z0), (w1, x1, y1, z1) = s0.quat_wxyz_enu_flu, s1.quat_wxyz_enu_flu
+        w, x, y, z = w0 + w1, x0 + x1, y0 + y1, z0 + z1
         n2 = w * w + x * x + y * y + z * z
-        zb = (2.0 * (x * z + w * y) / n2, 2.0 * (y * z - w * x) / n2, 1.0 - 2.0 * (x * x + y * y) / n2)
         m = self.mass_kg
-        v0, v1 = s0.vel_enu_mps, s1.vel_enu_mps
-        return (m * (v1[0] - v0[0]) / T - zb[0] * thrust,
-                m * (v1[1] - v0[1]) / T - zb[1] * thrust,
-                m * (v1[2] - v0[2]) / T + m * self.g - zb[2] * thrust)
+        (u0, u1, u2), (v0, v1, v2) = s0.vel_enu_mps, s1.vel_enu_mps
+        return (m * (v0 - u0) / T - 2.0 * (x * z + w * y) / n2 * thrust,
+                m * (v1 - u1) / T - 2.0 * (y * z - w * x) / n2 * thrust,
+                m * (v2 - u2) / T + m * self.g - (1.0 - 2.0 * (x * x + y * y) / n2) * thrust)
 
     def update(self, s0, s1):
         """Fold in the frame s0 -> s1; returns the estimate, N, ENU."""
-        measured = self.measure(s0, s1)
+        m0, m1, m2 = self.measure(s0, s1)
         self._updates += 1
         gain = self.gain * min(1.0, self._updates * self.dt_s / SOFT_START_S)
         if self.ground:
             gain = gain * ((s0.pos_enu_m[2] > 0.0) * (s1.pos_enu_m[2] > 0.0))
-        self.force_enu_n = tuple(f + gain * (m - f) for f, m in zip(self.force_enu_n, measured))
+        f0, f1, f2 = self.force_enu_n
+        self.force_enu_n = (f0 + gain * (m0 - f0), f1 + gain * (m1 - f1), f2 + gain * (m2 - f2))
         return self.force_enu_n
