@@ -22,7 +22,7 @@ def _all_on(p: Params) -> Params:
 
 def test_models_off_build_the_papers_derivative():
     assert make_derivative(Params()).__qualname__ == "make_derivative.<locals>.derivative"
-    assert make_derivative(_all_on(Params())).__qualname__ == "_make_extended_derivative.<locals>.derivative"
+    assert make_derivative(_all_on(Params())).__code__.co_filename == "<string>"   # vehicle/extended.py's
 
 
 def test_models_off_fly_bit_identical_whatever_their_other_parameters():

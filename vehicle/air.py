@@ -26,6 +26,7 @@ u, v's two states, w's two), so a batch member equals its single run bit for bit
 """
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -168,14 +169,22 @@ class AirField:
     def mean_enu(self, z_m):
         """The mean wind at height z_m (float or array), m/s, ENU. A batch evaluates the profile's
         power or logarithm per vehicle with the float functions (numpy's may differ in the last
-        bit), so that a batch member equals its single run bit for bit."""
+        bit), so that a batch member equals its single run bit for bit; the rest of
+        `profile_factor` (the clamp and the divisions, correctly rounded either way) in numpy."""
         mx, my = self._mean
-        if self.p.profile == "uniform":
+        p = self.p
+        if p.profile == "uniform":
             return (mx, my, 0.0)
         if self.batch:
-            f = np.fromiter((profile_factor(self.p, z) for z in z_m.tolist()), float, len(z_m))
+            n = len(z_m)
+            if p.profile == "power":
+                base = np.maximum(z_m, 0.0) / p.ref_alt_m
+                f = np.fromiter(map(math.pow, base.tolist(), itertools.repeat(p.power_exp, n)), float, n)
+            else:
+                base = np.maximum(z_m, p.roughness_m) / p.roughness_m
+                f = np.fromiter(map(math.log, base.tolist()), float, n) / math.log(p.ref_alt_m / p.roughness_m)
         else:
-            f = profile_factor(self.p, z_m)
+            f = profile_factor(p, z_m)
         return (mx * f, my * f, 0.0 * f)
 
     def update(self, t_s: float, pos_enu_m):

@@ -7,6 +7,7 @@ on the state's layout beyond its length.
 from __future__ import annotations
 
 import functools
+import math
 
 from .model import Backend, extensions, make_constraint, make_derivative, motor_drive
 from .params import Params
@@ -46,17 +47,17 @@ def make_frame_stepper(params: Params, be: Backend):
 
     With the battery on the voltages are read as duty cycles c_i = (V_i - Vmin) / (Vmax - Vmin)
     of the pack's terminal voltage; with the air model `wind` is a vehicle.air.AirField whose
-    velocity at the substep's start (time and position) is held over the substep. With neither,
-    the paper's stepper below, unchanged.
+    velocity at the substep's start (time and position) is held over the substep. With any model
+    beyond the paper's on, `_extended_stepper`; with none, the paper's stepper below, unchanged.
     """
-    f = make_derivative(params, be)
-    constrain = make_constraint(params, be)
     n = params.integration.substeps
     h = params.integration.dt_s / n
-    still = (0.0, 0.0, 0.0)
     air_model, _, battery_on, _ = extensions(params)
-    if air_model or battery_on:
-        return _extended_stepper(params, f, constrain, n, h, air_model, battery_on)
+    if any(extensions(params)):
+        return _extended_stepper(params, be, n, h, air_model, battery_on)
+    f = make_derivative(params, be)
+    constrain = make_constraint(params, be)
+    still = (0.0, 0.0, 0.0)
 
     def step(s, volts, t_s, wind=None):
         drive = motor_drive(params, volts)
@@ -70,24 +71,41 @@ def make_frame_stepper(params: Params, be: Backend):
     return step
 
 
-def _extended_stepper(params: Params, f, constrain, n: int, h: float, air_model: bool, battery_on: bool):
+def _extended_stepper(params: Params, be: Backend, n: int, h: float, air_model: bool, battery_on: bool):
+    """The stepper of the models beyond the paper: each substep one generated call (RK4 and the
+    constraint, vehicle/extended.py), equal to rk4_step over make_reference_derivative then the
+    constraint, to float rounding."""
+    from .extended import build
     from .state import state_layout
     a = params.airframe
+    substep = build(params, be.sqrt is math.sqrt)[1]
     vmin, span = a.vmin_v, a.vmax_v - a.vmin_v
-    pos = state_layout(params).slices["pos_enu_m"]
+    i_pos = state_layout(params).slices["pos_enu_m"]
     still = (0.0, 0.0, 0.0)
+    duty = _duty_cycles(a.rotor_count, vmin, span)
+    bm = a.motor_bm_radps2_per_v
 
     def step(s, volts, t_s, wind=None):
-        command = tuple((v - vmin) / span for v in volts) if battery_on else motor_drive(params, volts)
+        command = duty(volts) if battery_on else tuple(bm * v for v in volts)
         for i in range(n):
             if air_model:
-                ext = wind.update(t_s + i * h, s[pos])
+                ext = wind.update(t_s + i * h, s[i_pos])
             else:
                 ext = wind.force_enu(t_s + i * h) if wind else still
-            s = rk4_step(f, s, h, command, ext)
+            s = substep(s, command, ext)
             if wind:
                 wind.advance()
-            s = constrain(s)
         return s
 
     return step
+
+
+@functools.cache
+def _duty_cycles(n: int, vmin: float, span: float):
+    """duty(volts) -> each (V_i - vmin) / span, generated unrolled for n rotors."""
+    names = ", ".join(f"v{i}" for i in range(n)) + ","
+    src = (f"def duty(volts):\n    {names} = volts\n"
+           f"    return ({', '.join(f'(v{i} - {vmin!r}) / {span!r}' for i in range(n))},)\n")
+    ns: dict = {}
+    exec(src, ns)  # generated from the template above only
+    return ns["duty"]

@@ -155,7 +155,8 @@ def make_derivative(params: Params, be: Backend = FLOAT):
     cycles c_i (battery on) or the drives Bm V_i, ext the air's velocity [m/s, ENU] (air model) or
     the wind force [N, ENU]."""
     if any(extensions(params)):
-        return _make_extended_derivative(params, be)
+        from .extended import build
+        return build(params, be is FLOAT)[0]
     a, g = params.airframe, params.ground
     layout = state_layout(params)
     rotor_terms, _ = _rotor_functions(params, be)
@@ -205,9 +206,10 @@ def make_derivative(params: Params, be: Backend = FLOAT):
     return derivative
 
 
-def _make_extended_derivative(params: Params, be: Backend):
-    """The paper's derivative with the chosen models beyond it; each branch below is on a constant
-    of the build."""
+def make_reference_derivative(params: Params, be: Backend = FLOAT):
+    """The paper's derivative with the chosen models beyond it, written plainly over the models'
+    modules; each branch below is on a constant of the build. The reference of the generated
+    derivative and stepper that the simulation runs (vehicle/extended.py: equal to float rounding)."""
     from . import battery as battery_model
     from .drag import make_drag
     from .ground_effect import make_gain
@@ -296,7 +298,14 @@ def _make_extended_derivative(params: Params, be: Backend):
 
 def make_battery_status(params: Params, be: Backend = FLOAT):
     """status(state) -> (terminal voltage [V], current [A], state of charge) of a state with the
-    battery on: the same expressions the derivative uses, at that state."""
+    battery on: the same expressions the derivative uses, at that state (generated unrolled,
+    vehicle/extended.py)."""
+    from .extended import build
+    return build(params, be is FLOAT)[2]
+
+
+def make_reference_battery_status(params: Params, be: Backend = FLOAT):
+    """make_battery_status written plainly over vehicle/battery.py (the generated one's reference)."""
     from . import battery as battery_model
     layout = state_layout(params)
     bat, a = params.battery, params.airframe

@@ -16,6 +16,7 @@ from . import frames
 from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
 from .air import AirField
+from .extended import build as build_extended
 from .model import FLOAT, NUMPY, make_battery_status
 from .params import Params, validate
 from .state import initial_state, state_layout
@@ -83,6 +84,7 @@ class Simulation:
         a = p.airframe
         self._stepper = make_frame_stepper(p, self._be)
         self._battery = make_battery_status(p, self._be) if p.battery.enabled else None
+        self._applied = build_extended(p, self._be is FLOAT)[3] if p.battery.enabled else None
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
     def step(self, volts_v) -> None:
@@ -96,11 +98,8 @@ class Simulation:
         self._before = self.state
         self.state = self._stepper(self.state, volts, self.t_s, self.air or self.wind)
         self.k += 1
-        if self._battery is not None:  # the voltages applied at t_k: c_i V_terminal, clamped
-            vt = self._battery(self.state)[0]
-            span = a.vmax_v - a.vmin_v
-            volts = tuple(hi(lo((v - a.vmin_v) / span * vt, a.vmin_v), a.vmax_v) for v in volts)
-        self.volts_v = volts
+        # the voltages applied at t_k: with the battery c_i V_terminal, clamped
+        self.volts_v = volts if self._applied is None else self._applied(volts, self.state)
 
     @property
     def t_s(self) -> float:

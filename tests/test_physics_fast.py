@@ -1,0 +1,91 @@
+"""The generated derivative, RK4 substep and battery status of the models beyond the paper
+(vehicle/extended.py) against their plain reference (vehicle.model.make_reference_derivative,
+vehicle.integrator.rk4_step, vehicle.model.make_constraint): equal to float rounding, for floats
+and for batches, in every combination of the models."""
+import itertools
+
+import numpy as np
+import pytest
+
+from vehicle import Params, hover_rotor_speed_radps
+from vehicle.extended import build
+from vehicle.integrator import rk4_step
+from vehicle.model import (FLOAT, NUMPY, make_constraint, make_derivative, make_reference_battery_status,
+                           make_reference_derivative)
+from vehicle.state import initial_state, state_layout
+
+
+def _params(attitude, air, drag, battery, ge, ground, frame="plus", r_int=0.012):
+    p = Params().replace("integration", attitude=attitude).replace("ground", enabled=ground)
+    p = p.replace("airframe", frame=frame)
+    p = p.replace("air", model="air" if air else "force", speed_mps=4.0, profile="power")
+    if drag:
+        p = p.replace("drag", cda_x_m2=0.02, cda_y_m2=0.03, cda_z_m2=0.05, rotor_coeff=1e-5)
+    p = p.replace("battery", enabled=battery, r_int_ohm=r_int).replace("ground_effect", enabled=ge)
+    wh = hover_rotor_speed_radps(p.airframe)
+    return p.replace("initial", pos_enu_m=(0.0, 0.0, 0.2), rotor_radps=(wh,) * p.airframe.rotor_count)
+
+
+CASES = [c for c in itertools.product(("quaternion", "euler"), (False, True), (False, True), (False, True),
+                                      (False, True), (False, True)) if any(c[1:5])]
+
+
+def _random_states(p, rng, n):
+    """n states near a hover with a tilt, rates, the ground touched for some (z < 0), and the
+    battery at various charges (both ends included)."""
+    layout = state_layout(p)
+    base = np.array(initial_state(p), dtype=float)
+    states = np.tile(base, (n, 1))
+    states += rng.normal(0.0, 0.1, states.shape)
+    sl = layout.slices
+    states[:, sl["pos_enu_m"].start + 2] = rng.uniform(-0.02, 1.0, n)
+    states[:, sl["vel_enu_mps"]] = rng.normal(0.0, 2.0, (n, 3))
+    states[:, sl["rotor_radps"]] += rng.normal(0.0, 40.0, (n, layout.sizes["rotor_radps"]))
+    if layout.attitude == "quaternion":
+        q = states[:, sl["attitude"]]
+        states[:, sl["attitude"]] = q / np.linalg.norm(q, axis=1, keepdims=True) * rng.uniform(0.999, 1.001, (n, 1))
+    if "battery_soc" in sl:
+        states[:, sl["battery_soc"].start] = np.r_[0.0, 1.0, -0.01, 1.01, rng.uniform(0.0, 1.0, n - 4)]
+    return [tuple(row) for row in states.tolist()]
+
+
+def _close(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return np.allclose(a, b, rtol=1e-12, atol=1e-12 * (1.0 + np.max(np.abs(b))))
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(
+    str(x) if i == 0 else ("on" if x else "off") for i, x in enumerate(c)))
+def test_generated_derivative_and_substep_equal_the_reference(case):
+    p = _params(*case)
+    rng = np.random.default_rng(len(CASES) + CASES.index(case))
+    states = _random_states(p, rng, 24)
+    nr = p.airframe.rotor_count
+    h = p.integration.dt_s / p.integration.substeps
+    ref_f, fast_f = make_reference_derivative(p, FLOAT), make_derivative(p, FLOAT)
+    constrain = make_constraint(p, FLOAT)
+    substep = build(p, True)[1]
+    for s in states:
+        command = tuple(rng.uniform(0.1, 0.3, nr)) if p.battery.enabled else tuple(rng.uniform(1500.0, 2500.0, nr))
+        ext = tuple(rng.normal(0.0, 3.0, 3))
+        assert _close(fast_f(s, command, ext), ref_f(s, command, ext))
+        ref_step = constrain(rk4_step(ref_f, s, h, command, ext))
+        assert _close(substep(s, command, ext), ref_step)
+    # a batch of the same states: each member equals its float evaluation bit for bit
+    cols = tuple(np.array(c) for c in zip(*states))
+    command = tuple(np.full(len(states), 0.2 if p.battery.enabled else 2000.0) for _ in range(nr))
+    ext = (np.linspace(-3.0, 3.0, len(states)), np.full(len(states), 1.0), np.zeros(len(states)))
+    batch = build(p, False)[1](cols, command, ext)
+    assert _close(make_derivative(p, NUMPY)(cols, command, ext), make_reference_derivative(p, NUMPY)(cols, command, ext))
+    for i, s in enumerate(states):
+        single = substep(s, tuple(float(c[i]) for c in command), tuple(float(x[i]) for x in ext))
+        assert single == tuple(float(c[i]) for c in batch)
+
+
+@pytest.mark.parametrize("r_int", [0.0, 0.012, 5.0])
+def test_generated_battery_status_equals_the_reference(r_int):
+    p = _params("quaternion", True, True, True, True, True, r_int=r_int)
+    rng = np.random.default_rng(3)
+    ref, fast = make_reference_battery_status(p, FLOAT), build(p, True)[2]
+    for s in _random_states(p, rng, 30):
+        assert _close(fast(s), ref(s))
