@@ -23,6 +23,8 @@ bench: $(STAMP)
 	$(PY) bench/lockstep.py
 	$(PY) bench/zenoh_cost.py
 	$(PY) bench/montecarlo.py
+	$(PY) bench/closed_loop.py
+	$(PY) bench/view_cost.py
 
 clean:
 	rm -rf $(VENV) out
