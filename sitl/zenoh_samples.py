@@ -57,16 +57,26 @@ def motors_sample(sim, vehicle_id: str) -> dict:
 
 
 def wind_sample(sim, vehicle_id: str) -> dict:
-    """The wind force on the vehicle from t_k on, N, ENU: its random (Gauss-Markov) part, held
-    over the next integration step, plus the deterministic gust at t_k; zero with wind disabled."""
+    """The wind on the vehicle from t_k on. The paper's force model (WIND_MODEL 0): the force, N,
+    ENU, its random (Gauss-Markov) part, held over the next integration step, plus the
+    deterministic gust at t_k; zero with wind disabled. The air model (WIND_MODEL 1): the air's
+    velocity at the vehicle air_vel_enu_mps (mean, turbulence and gust, held over the next
+    integration step) and the aerodynamic force it gives, drag_enu_n (body and rotor drag, zero
+    with drag off), which is then force_enu_n; random_enu_n and gust_enu_n are the force model's
+    parts, zero. wind_model names the model ("force" or "air")."""
     p = sim.wind.p  # the force model's own parameters: switched off under the air model
     random = sim.wind.random_enu if p.enabled and p.random_enabled else _ZERO3
     gust = gust_force_enu(p, sim.t_s) if p.enabled else _ZERO3
+    air, drag = sim.aero_enu()
+    air_model = sim.params.air.model == "air"
     return {
         "schema_version": SCHEMA_VERSION, "vehicle_id": vehicle_id, "t_us": sim.t_us,
-        "force_enu_n": list(sim.wind.force_enu(sim.t_s)),
+        "force_enu_n": list(map(float, drag)) if air_model else list(sim.wind.force_enu(sim.t_s)),
         "random_enu_n": list(random),
         "gust_enu_n": list(gust),
+        "wind_model": sim.params.air.model,
+        "air_vel_enu_mps": list(map(float, air)),
+        "drag_enu_n": list(map(float, drag)),
     }
 
 

@@ -115,3 +115,28 @@ def test_1_cosine_gust_shape():
     a = Params().air.__class__(gust_enabled=True, gust_t0_s=1.0, gust_rise_s=2.0, gust_hold_s=1.0)
     assert [gust_shape(a, t) for t in (0.5, 1.0, 2.0, 3.0, 3.5, 4.0, 5.0, 6.0)] == \
         pytest.approx([0.0, 0.0, 0.5, 1.0, 1.0, 1.0, 0.5, 0.0])
+
+
+def test_zenoh_wind_sample_reports_the_air_and_its_drag():
+    """Under the air model the wind sample carries the air's velocity and the drag it gives: the
+    force the derivative adds to the thrust (physics: m dv/dt - R e3 U1 + m g e3)."""
+    from sitl.zenoh_samples import wind_sample
+    from vehicle import frames
+    from vehicle.model import make_reference_derivative
+    p = (Params().replace("ground", enabled=False)
+         .replace("air", model="air", speed_mps=6.0, dir_deg=250.0, turb_sigma_mps=0.7)
+         .replace("drag", cda_x_m2=0.02, cda_y_m2=0.03, cda_z_m2=0.05, rotor_coeff=1e-5)
+         .replace("initial", pos_enu_m=(0.0, 0.0, 5.0), rotor_radps=(hover_rotor_speed_radps(Params().airframe),) * 4))
+    sim = Simulation(p)
+    for _ in range(50):
+        sim.step((2.2, 2.15, 2.2, 2.15))
+    sample = wind_sample(sim, "1")
+    assert sample["wind_model"] == "air" and sample["random_enu_n"] == [0.0, 0.0, 0.0]
+    air = sim.air.update(sim.t_s, sim.pos_enu_m)
+    assert sample["air_vel_enu_mps"] == list(air)
+    acc = make_reference_derivative(p)(sim.state, (0.0,) * 4, air)[3:6]
+    thrust = frames.quat_rotate(sim.quat_wxyz_enu_flu, (0.0, 0.0, sim.rotor_inputs()[0]))
+    m, g = p.airframe.mass_kg, p.airframe.gravity_mps2
+    expected = [m * a - t + (m * g if i == 2 else 0.0) for i, (a, t) in enumerate(zip(acc, thrust))]
+    assert sample["drag_enu_n"] == sample["force_enu_n"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    assert math.hypot(*sample["drag_enu_n"][:2]) > 0.05

@@ -183,6 +183,23 @@ class Simulation:
         b = self.params.battery
         return (b.soc_init - self.state[self._slices["battery_soc"].start]) * b.capacity_mah
 
+    def aero_enu(self):
+        """(air velocity [m/s, ENU] at the vehicle from t_k on, aerodynamic force [N, ENU]: body and
+        rotor drag of the relative air at the state of t_k, docs/model.md sections 13-14). The air
+        velocity is zero under the paper's force model (the relative air is then -v); the force is
+        zero with drag off. Floats or (N,) arrays."""
+        from .drag import make_drag
+        from .model import _quat_rotation
+        zero = self._broadcast((0.0, 0.0, 0.0))
+        air = self.air.update(self.t_s, self.pos_enu_m) if self.air is not None else zero
+        if not self.params.drag.enabled:
+            return self._broadcast(air), zero
+        vx, vy, vz = self.vel_enu_mps
+        ax, ay, az = air
+        rot = _quat_rotation(self.quat_wxyz_enu_flu, self._be)
+        force = make_drag(self.params, self._be)(rot, (ax - vx, ay - vy, az - vz), sum(self.rotor_radps))
+        return self._broadcast(air), self._broadcast(force)
+
     def rotor_inputs(self):
         """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (docs/model.md section 2)."""
         sq = [w * w for w in self.rotor_radps]
