@@ -3,6 +3,7 @@
     python -m gcs_scripts.physics_scenarios hover [--wind-model force|air] [--turbulence none|light|moderate|severe]
                                                   [--wind-speed M/S] [--seconds S] [--seed N] [--out DIR]
     python -m gcs_scripts.physics_scenarios endurance [--capacity MAH] [--out DIR]
+    python -m gcs_scripts.physics_scenarios physics [--turbulence LEVEL] [--wind-speed M/S] [--seed N] [--out DIR]
 
 hover: the paper's quadrotor at 10 m, open loop at the hover voltage, through a SITL of its own:
 once with the paper's ideal model (no wind), once with the chosen wind (air: mean wind from the
@@ -10,7 +11,11 @@ west, Dryden turbulence at the MIL-F-8785C level, body drag C_d A 0.02/0.02/0.04
 says how far each drifts. endurance: a battery hover (vehicle.Simulation, no SITL: 1e5 frames)
 whose duty cycle is corrected for the measured pack voltage each frame (c = V_h / V_term, as a
 voltage-compensating ESC does), until the terminal voltage reaches the cutoff; the flight time
-next to the estimate capacity / hover current at full charge.
+next to the estimate capacity / hover current at full charge. physics: the report of what each
+effect changes next to the paper's ideal model (docs/model.md section 17): the closed-loop line and
+circle (the reference controller, gcs_scripts.control, on vehicle.Simulation) with no wind, the
+paper's force wind, air-velocity wind with drag, and with drag and Dryden turbulence; the hover
+voltage with ground effect over height; the battery endurance.
 """
 from __future__ import annotations
 
@@ -141,6 +146,89 @@ def endurance(args) -> int:
     return 0
 
 
+def _closed_loop_cases(args) -> dict:
+    """The truth of each closed-loop case: (label, wind of the paper's force model on, Params edits)."""
+    air = {"model": "air", "speed_mps": args.wind_speed, "dir_deg": 270.0, "turb_alt_m": 10.0}
+    drag = {"cda_x_m2": DRAG["DRAG_CDA_X"], "cda_y_m2": DRAG["DRAG_CDA_Y"], "cda_z_m2": DRAG["DRAG_CDA_Z"]}
+    return {
+        "ideal (no wind)": (False, {}),
+        "paper's force wind": (True, {}),
+        "drag, still air": (False, {"air": {"model": "air"}, "drag": drag}),
+        f"air {args.wind_speed:g} m/s + drag": (False, {"air": air, "drag": drag}),
+        f"air + drag + {args.turbulence} turbulence": (False, {"air": {**air, "turb_sigma_mps": sigma_w_mps(args.turbulence)},
+                                                               "drag": drag}),
+    }
+
+
+def _fly_closed_loop(name: str, wind: bool, edits: dict, seed: int):
+    from .control import missions
+    from .control.flying import fly_offline
+    from .control.geometric import GeometricController
+    from .control.results import flight_metrics
+    mission = missions.build(name, wind=wind, seed=seed)
+    truth = mission.params
+    for section, values in edits.items():
+        truth = truth.replace(section, **values)
+    truth = truth.replace("wind", seed=seed)   # the seed of the force wind and of the turbulence
+    mission = missions.Mission(mission.name, truth, mission.reference, mission.n_frames, mission.motors_off_frame)
+    flown = fly_offline(mission, GeometricController(missions.build(name).params))
+    e = np.linalg.norm(flown.pos_enu_m - mission.reference_enu_m[:len(flown.pos_enu_m)], axis=1)
+    return flight_metrics(mission, flown), mission.t_s[:len(e)], e, flown.error
+
+
+def physics(args) -> int:
+    """The report: closed-loop tracking, ground effect's hover voltage, battery endurance."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from vehicle.ground_effect import gain_closed_form
+    args.out.mkdir(parents=True, exist_ok=True)
+    cases = _closed_loop_cases(args)
+    print("| mission | truth | RMS [mm] | max [mm] | final [mm] | max tilt [deg] |")
+    print("|---|---|---|---|---|---|")
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7))
+    for ax, name in zip(axes, ("line", "circle")):
+        for label, (wind, edits) in cases.items():
+            m, t, e, error = _fly_closed_loop(name, wind, edits, args.seed)
+            print(f"| {name} | {label} | {1e3 * m['rms_m']:.3g} | {1e3 * m['max_m']:.3g} | {1e3 * m['final_m']:.3g} | "
+                  f"{m['max_tilt_deg']:.2f} |" + (f" stopped: {error}" if error else ""))
+            ax.semilogy(t, np.maximum(e, 1e-6), label=label, lw=1)
+        ax.set_title(f"closed-loop {name}: tracking error |p_ref - p|")
+        ax.set_ylabel("m")
+        ax.grid(True, which="both", alpha=0.4)
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    path = args.out / "physics_closed_loop.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"plot: {path}\n")
+
+    p = Params().replace("ground_effect", enabled=True)
+    a = p.airframe
+    vh = hover_voltage_v(a)
+    heights = np.linspace(0.0, 1.0, 201)
+    volts = [vh / gain_closed_form(p, float(z)) for z in heights]   # V ~ W^2 ~ T_needed / gain
+    print("| height z [m] | hover voltage, ground effect [V] | paper's (no ground effect) [V] | change |")
+    print("|---|---|---|---|")
+    for z in (0.05, 0.1, 0.2, 0.5, 1.0):
+        v = vh / gain_closed_form(p, z)
+        print(f"| {z:g} | {v:.4f} | {vh:.4f} | {100 * (v / vh - 1):+.2f} % |")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(heights, volts, label="with ground effect (Cheeseman-Bennett, capped)")
+    ax.axhline(vh, ls="--", color="k", label="the paper's hover voltage")
+    ax.set_xlabel("centre-of-mass height z [m]")
+    ax.set_ylabel("hover voltage [V]")
+    ax.grid(True)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = args.out / "physics_ground_effect.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"plot: {path}\n")
+    return endurance(argparse.Namespace(capacity=2200.0, out=args.out))
+
+
 def add_parsers(sub) -> None:
     """Register hover and endurance on an argparse subparsers object."""
     h = sub.add_parser("hover", help="open-loop hover in the paper's or the air-velocity wind")
@@ -155,6 +243,13 @@ def add_parsers(sub) -> None:
     e.add_argument("--capacity", type=float, default=2200.0, metavar="MAH")
     e.add_argument("--out", type=Path, default=Path("out/physics"))
     e.set_defaults(run=endurance)
+    r = sub.add_parser("physics", help="report: what each model beyond the paper changes (closed-loop line and "
+                                       "circle in air wind with drag and turbulence, ground effect, battery)")
+    r.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_KT), default="moderate")
+    r.add_argument("--wind-speed", type=float, default=5.0, metavar="M/S")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", type=Path, default=Path("out/physics"))
+    r.set_defaults(run=physics)
 
 
 def main(argv=None) -> int:
