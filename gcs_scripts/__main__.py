@@ -302,7 +302,8 @@ def cmd_demo(args) -> int:
 
 COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, "takeoff": cmd_closed_loop,
             **{name: cmd_scenario for name in scenarios.SCENARIOS},
-            "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args)}
+            "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args),
+            "physics": lambda args: args.run(args)}
 
 
 def main(argv=None) -> int:
