@@ -13,7 +13,8 @@ Per frame k (t_k, frame T = dt):
    alpha = -w_a^2 e_R - 2 zeta_a w_a e_w - w x w_d + alpha_d with e_R = vee(R_d^T R - R^T R_d) / 2,
    torques U2..U4 = J alpha + w x J w + the rotor gyroscopic term;
 5. rotors: W_i^2 from the inverse mixer, the voltage that takes each rotor from its speed to W_i
-   at the frame's end (gcs_scripts.control.motor), returned unclamped (the vehicle clamps).
+   at the frame's end (gcs_scripts.control.motor; a batch's four rotors in one call), returned
+   unclamped (the vehicle clamps).
 Every step is arithmetic and sqrt on floats or (N,) arrays alike: one vehicle and a batch member
 get the same bits.
 """
@@ -28,7 +29,7 @@ from vehicle import Params
 from vehicle.mixer import mixer_matrix, rotor_layout
 from vehicle.model import FLOAT, NUMPY
 
-from .motor import drive_for_speed, speed_after
+from .motor import drive_for_speed, per_rotor, speed_after
 from .observer import ForceObserver
 
 
@@ -107,8 +108,8 @@ class GeometricController:
         am2, bm, vmin, vmax = self._motor
         dt, sqrt, lo, hi = self.dt_s, be.sqrt, be.maximum, be.minimum
         u1 = _dot(force, body[2])
-        volts = tuple(drive_for_speed(w, sqrt(lo(m1 * u1 + m2 * u2 + m3 * u3 + m4 * u4, 0.0)), am2, dt) / bm
-                      for w, (m1, m2, m3, m4) in zip(w_now, self._inverse_mixer))
+        targets = tuple(sqrt(lo(m1 * u1 + m2 * u2 + m3 * u3 + m4 * u4, 0.0)) for m1, m2, m3, m4 in self._inverse_mixer)
+        volts = tuple(d / bm for d in per_rotor(drive_for_speed, w_now, targets, am2, dt))
         self._applied[t_us] = tuple(hi(lo(v, vmin), vmax) for v in volts)
         self._applied.pop(t_us - 4 * self._dt_us, None)
         return volts
@@ -120,7 +121,7 @@ class GeometricController:
         am2, bm, _, _ = self._motor
         w, k_us = state.rotor_radps, state.t_us
         while k_us < t_us and k_us in self._applied:
-            w = tuple(speed_after(wi, bm * v, am2, self.dt_s) for wi, v in zip(w, self._applied[k_us]))
+            w = per_rotor(speed_after, w, tuple(bm * v for v in self._applied[k_us]), am2, self.dt_s)
             k_us += self._dt_us
         return w
 

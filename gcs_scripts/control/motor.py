@@ -9,9 +9,12 @@ speed, negative for a negative drive; phi(0) = 1 gives the unpowered spin-down W
 The impulse of the squared speed is exact too: integral of W^2 dt = (c T - (W(T) - W0)) / Am2.
 `drive_for_speed` inverts W(T) for c by Newton's method in s. Only arithmetic (phi by its
 continued fraction), on floats or numpy arrays alike, so one vehicle and a batch give the same
-bits. Speeds in rad/s, drives in rad/s^2, T in s.
+bits; `per_rotor` runs a batch's four rotors in one call on (4, N) arrays. Speeds in rad/s,
+drives in rad/s^2, T in s.
 """
 from __future__ import annotations
+
+import numpy as np
 
 NEWTON_ITERATIONS = 3
 """From the midpoint guess, 3 Newton steps reach float64 precision for any |W1 - W0| <= 150 rad/s (tested)."""
@@ -48,6 +51,15 @@ def drive_for_speed(w0_radps, w1_radps, am2, t_s):
         df = ((g + s * dg) * den - num * w0_radps * dg) / (den * den)
         s = s - (num / den - w1_radps) / df
     return am2 * s
+
+
+def per_rotor(fn, a, b, *constants) -> tuple:
+    """(fn(a_i, b_i, *constants) for the four rotors i): rotor by rotor on floats, in one call on
+    the stacked (4, N) arrays of a batch (elementwise arithmetic: the same bits, a quarter of the
+    numpy calls)."""
+    if isinstance(a[0], np.ndarray):
+        return tuple(fn(np.stack(a), np.stack(b), *constants))
+    return tuple(fn(ai, bi, *constants) for ai, bi in zip(a, b))
 
 
 def squared_speed_impulse(w0_radps, w1_radps, drive, am2, t_s):
