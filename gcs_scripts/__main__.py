@@ -4,7 +4,7 @@
                                    [--keep-params] [--frames N]
     python -m gcs_scripts paper [--out DIR] [--seed N] [--seeds N] [--connect ADDRESS] [--sysid N]
                                 [--keep-params] [--frames N]
-    python -m gcs_scripts montecarlo SCENARIO [--seeds N] [--out DIR]
+    python -m gcs_scripts montecarlo SCENARIO [--seeds N] [--out DIR] [--frames N] [--closed-loop [--controller ...]]
     python -m gcs_scripts demo [--out DIR] [--frames N]
 
 SCENARIO is thrust, roll, pitch, yaw, line or circle. Without --connect a SITL is started on a
@@ -36,7 +36,7 @@ from vehicle import ParamError, load_params
 
 from . import physics_scenarios, report, runs, scenarios, zenoh_reference
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
-from .control import ControllerError, loader
+from .control import ControllerError, loader, robustness
 from .flatness import LimitError
 
 DEFAULT_OUT = Path("out")
@@ -141,6 +141,8 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("scenario", choices=tuple(scenarios.REFERENCES))
     mc.add_argument("--seeds", **seeds)
     mc.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default out/)")
+    mc.add_argument("--frames", **frames)
+    _closed_loop_options(mc, always=False)
     demo = sub.add_parser("demo", help="the line with and without wind through a SITL started here")
     demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", metavar="DIR", help="output folder (default out/demo)")
     demo.add_argument("--frames", **frames)
@@ -153,7 +155,8 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
     if getattr(args, "wind", False) and args.command in scenarios.NATURAL:
         parser.error(f"--wind: the {args.command} verdict compares the flight with the model's prediction "
                      "without wind, so it cannot judge a windy one (fly line or circle with --wind)")
-    if args.command in scenarios.REFERENCES and not args.closed_loop and (args.controller or args.controller_params):
+    if (args.command in scenarios.REFERENCES or args.command == "montecarlo") and not args.closed_loop \
+            and (args.controller or args.controller_params):
         parser.error("--controller and --controller-params need --closed-loop")
     if getattr(args, "keep_params", False) and not args.connect:
         parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
@@ -218,14 +221,19 @@ def _print_scenario(result: dict) -> None:
             print(f"warning: {result['clamped_frames']} frames wanted a voltage outside [Vmin, Vmax] and were clamped")
 
 
-def _print_montecarlo(name: str, mc: dict) -> None:
-    print(f"{name}, wind, {mc['n_seeds']} seeds (vectorised core, bypassing MAVLink):")
-    print(f"  {'metric':<14}{'mean':>9}{'std':>9}{'p5':>9}{'p25':>9}{'p50':>9}{'p75':>9}{'p95':>9}")
+def _print_montecarlo(name: str, mc: dict, loop: str = "open loop") -> None:
+    print(f"{name}, wind, {loop}, {mc['n_seeds']} seeds (vectorised core, bypassing MAVLink):")
+    print(f"  {'metric':<14}{'mean':>10}{'std':>10}{'p5':>10}{'p25':>10}{'p50':>10}{'p75':>10}{'p95':>10}")
     for key, s in mc["summary"].items():
-        print(f"  {key:<14}" + "".join(f"{s[k]:9.4f}" for k in ("mean", "std", "p5", "p25", "p50", "p75", "p95")))
+        print(f"  {key:<14}" + "".join(f"{_figure(s[k]):>10}" for k in ("mean", "std", "p5", "p25", "p50", "p75", "p95")))
     for key in ("rms_m", "max_m", "final_m"):
         s = mc["summary"][key]
         print(f"  paper's {key} {report.PAPER[name]['wind'][key]:.4f} lies above {s['paper_rank_pct']:.0f} % of the seeds")
+
+
+def _figure(x: float) -> str:
+    """4 decimals, or 3 significant digits for a figure below 1e-3 (a closed loop's metres)."""
+    return f"{x:.4f}" if abs(x) >= 1e-3 or x == 0 else f"{x:.2e}"
 
 
 def _not_predicted(names) -> int:
@@ -264,9 +272,10 @@ def cmd_scenario(args) -> int:
 
 def cmd_paper(args) -> int:
     out, results, figures = args.out, {}, {}
+    controller = loader.controller_class(loader.DEFAULT)
     with _client(args.connect, args.sysid, args.keep_params) as client:
         for name in scenarios.REFERENCES:
-            results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client, args.frames)
+            results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client, args.frames, controller)
         results["natural"], figures["natural"] = {}, []
         for name in scenarios.NATURAL:
             result, _, _ = runs.run_scenario(name, False, args.seed, out, client, args.frames)
@@ -276,18 +285,24 @@ def cmd_paper(args) -> int:
     results["montecarlo"] = {}
     for name in scenarios.REFERENCES:
         results["montecarlo"][name], figs = runs.run_montecarlo(name, args.seeds, out, args.frames)
-        figures[name] += figs
+        results["montecarlo"][name]["closed_loop"], closed_figs = runs.run_montecarlo(
+            name, args.seeds, out, args.frames, controller)
+        figures[name] += figs + closed_figs
+    n_robust = min(args.seeds, len(robustness.SEEDS))
+    results["robustness"] = {"n_seeds": n_robust, "worst": runs.run_robustness(n_robust, args.frames)}
     (out / "metrics.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "report.md").write_text(report.markdown(results, figures, out, args.seed))
     for name in scenarios.REFERENCES:
-        print(report.error_table(name, results[name]))
+        print(report.error_table(name, results[name], results[name]["closed_loop"]))
+    print(report.robustness_table(results["robustness"]["worst"], n_robust))
     print(f"report: {out / 'report.md'}; metrics: {out / 'metrics.json'}")
     return _not_predicted([n for n, v in results["natural"].items() if not v["as_predicted"]])
 
 
 def cmd_montecarlo(args) -> int:
-    mc, figs = runs.run_montecarlo(args.scenario, args.seeds, args.out)
-    _print_montecarlo(args.scenario, mc)
+    cls = (args.controller or loader.controller_class(loader.DEFAULT)) if args.closed_loop else None
+    mc, figs = runs.run_montecarlo(args.scenario, args.seeds, args.out, args.frames, cls, args.controller_params)
+    _print_montecarlo(args.scenario, mc, "closed loop" if args.closed_loop else "open loop")
     print(f"histogram: {figs[0]}")
     return 0
 

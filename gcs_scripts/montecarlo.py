@@ -5,6 +5,10 @@ into the same float64 voltages by wire.controls, the same float32-rounded initia
 batch whose member i has wind seed seeds[i], so each member's trajectory is, bit for bit, the one
 the SITL flies with WIND_SEED = seeds[i] (tests/test_gcs_sitl.py checks it). The paper
 reports one wind realisation; this gives the distribution its figures come from.
+
+`run_closed_loop` does the same for a controller (gcs_scripts.control): one controller object over
+the batch, handed the state as float32 as it arrives over MAVLink, so that member i flies what the
+SITL flies with that seed.
 """
 from __future__ import annotations
 
@@ -14,6 +18,8 @@ import numpy as np
 
 from vehicle import Simulation, frames
 
+from .control import ControllerError, flying, results
+from .control.missions import Mission
 from .flight import Plan
 from .metrics import position_error_m
 
@@ -23,7 +29,8 @@ PERCENTILES = (5, 25, 50, 75, 95)
 @dataclass(frozen=True)
 class MonteCarlo:
     seeds: np.ndarray                    # (N,)
-    metrics: dict[str, np.ndarray]       # rms_m, max_m, final_m, max_roll_deg, max_pitch_deg, max_yaw_deg: (N,) each
+    metrics: dict[str, np.ndarray]       # (N,) each: rms_m, max_m, final_m and max_roll_deg, max_pitch_deg,
+                                         # max_yaw_deg (open loop) or gcs_scripts.control.results' (closed loop)
     error_m: np.ndarray                  # (K + 1, N) e(t_k) of each seed
 
 
@@ -46,6 +53,19 @@ def run(plan: Plan, seeds) -> MonteCarlo:
     metrics = {"rms_m": np.sqrt(np.mean(error * error, axis=0)), "max_m": error.max(axis=0), "final_m": error[-1],
                "max_roll_deg": peak_deg[0], "max_pitch_deg": peak_deg[1], "max_yaw_deg": peak_deg[2]}
     return MonteCarlo(seeds, metrics, error)
+
+
+def run_closed_loop(mission: Mission, controller, seeds) -> MonteCarlo:
+    """Fly `mission` (wind enabled in mission.params) closed loop with `controller`, once per seed
+    in one batch."""
+    seeds = np.asarray(seeds, dtype=np.int64)
+    if seeds.size == 0:
+        raise ValueError("a Monte Carlo needs at least one seed")
+    flown = flying.fly_offline(mission, controller, seeds=seeds, wire_state=True)
+    if flown.error:
+        raise ControllerError(flown.error)
+    error = position_error_m(np.moveaxis(flown.pos_enu_m, -1, 1), mission.reference_enu_m[:, None, :])
+    return MonteCarlo(seeds, results.flight_metrics(mission, flown), error)
 
 
 def summary(mc: MonteCarlo) -> dict[str, dict[str, float]]:

@@ -79,6 +79,20 @@ def positions(path: Path, case: str, reference_enu_m, runs: dict) -> Path:
     return _save(fig, path)
 
 
+def errors(path: Path, case: str, reference_enu_m, runs: dict) -> Path:
+    """The position error e(t) = |p_ref(t) - p(t)| of each run, m, on a log scale (open and closed
+    loop differ by orders of magnitude); exact zeros are left out."""
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    ref = np.asarray(reference_enu_m)
+    for i, (label, h) in enumerate(runs.items()):
+        e = np.linalg.norm(h.pos_enu_m - ref[:len(h.t_s)], axis=1)
+        ax.plot(h.t_s, np.where(e > 0.0, e, np.nan), label=label, linestyle=LINE_STYLES[i % len(LINE_STYLES)])
+    ax.set_yscale("log")
+    ax.set_xlabel("t [s]"), ax.set_ylabel("|p_ref - p| [m], ENU"), ax.set_title(f"{case}: position error")
+    ax.grid(True, which="both", alpha=0.4), ax.legend(fontsize="small")
+    return _save(fig, path)
+
+
 def wind_force(path: Path, case: str, t_s, force_enu_n) -> Path:
     """The wind force, N, ENU, against time."""
     fig, ax = plt.subplots(figsize=(7, 3.5))

@@ -13,7 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import montecarlo, plots, report, scenarios
-from .control import missions, results
+from .control import missions, results, robustness
 from .control.flying import Flown
 from .control.flying import fly_mavlink as fly_closed
 from .control.loader import believed_params
@@ -65,42 +65,78 @@ def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: in
 
 def _errors_only(result: dict) -> dict:
     keep = ("rms_m", "max_m", "final_m", "max_roll_deg", "max_pitch_deg", "max_yaw_deg", "clamped_frames")
-    return {k: result[k] for k in keep}
+    return {k: result[k] for k in keep + tuple(k for k in ("max_tilt_deg", "error") if k in result)}
 
 
-def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | None = None
+def _case_label(loop: str, wind: bool) -> str:
+    return f"{loop}, {case_name(wind).replace('_', ' ')}"
+
+
+def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | None = None, controller_cls=None
                       ) -> tuple[dict, list[Path]]:
-    """Both cases of a tracking scenario and the paper-style combined figures."""
+    """Both cases of a tracking scenario open loop (and, given controller_cls, closed loop with it:
+    under the key "closed_loop") and the combined figures of all the flights."""
     results, runs, plan = {}, {}, None
     for wind in (False, True):
         result, h, plan = run_scenario(name, wind, seed, out, client, frames)
         results[case_name(wind)] = _errors_only(result)
-        runs[f"flown, {case_name(wind).replace('_', ' ')}"] = h
+        runs[_case_label("open loop", wind)] = h
         if not wind:  # the same trajectory in float64: what the float32 telemetry cannot resolve
             exact = tracking_metrics(fly_offline(plan).pos_enu_m, plan.reference_enu_m)
             results["no_wind"].update({f"float64_{k}": v for k, v in exact.items()})
+    if controller_cls is not None:
+        results["closed_loop"] = {}
+        for wind in (False, True):
+            result, flown = run_closed_loop(name, wind, seed, out, client, controller_cls, frames=frames)
+            results["closed_loop"][case_name(wind)] = _errors_only(result)
+            runs[_case_label("closed loop", wind)] = flown.history
     both = f"{name}, no wind and wind (seed {seed})"
     figs = [plots.path_3d(out / f"{name}_path3d.png", both, plan.reference_enu_m, runs),
             plots.positions(out / f"{name}_xyz.png", both, plan.reference_enu_m, runs),
-            plots.wind_force(out / f"{name}_wind.png", f"{name}, wind (seed {seed})", runs["flown, wind"].t_s,
-                             wind_force_enu(plan.params, plan.n_frames))]
+            plots.errors(out / f"{name}_error.png", both, plan.reference_enu_m, runs),
+            plots.wind_force(out / f"{name}_wind.png", f"{name}, wind (seed {seed})",
+                             runs[_case_label("open loop", True)].t_s, wind_force_enu(plan.params, plan.n_frames))]
     return results, figs
 
 
-def run_montecarlo(name: str, n_seeds: int, out: Path, frames: int | None = None) -> tuple[dict, list[Path]]:
+def run_montecarlo(name: str, n_seeds: int, out: Path, frames: int | None = None, controller_cls=None,
+                   believed_path=None) -> tuple[dict, list[Path]]:
     """The wind case of a reference scenario over seeds 0..n_seeds-1 (its first `frames` frames if
-    given), with the paper's value ranked in each metric's distribution and a histogram."""
-    plan = scenarios.build(name, wind=True)
-    if frames is not None:
-        plan = plan.shortened(frames)
-    mc = montecarlo.run(plan, range(n_seeds))
+    given), open loop or, given controller_cls (built on believed_path's parameters, default the
+    vehicle's), closed loop; the paper's value ranked in each metric's distribution, a histogram."""
+    if controller_cls is None:
+        plan = scenarios.build(name, wind=True)
+        plan = plan if frames is None else plan.shortened(frames)
+        mc, loop, stem = montecarlo.run(plan, range(n_seeds)), "open loop", name
+    else:
+        mission = missions.build(name, wind=True)
+        mission = mission if frames is None else mission.shortened(frames)
+        believed = believed_params(believed_path, mission.params)
+        mission.check_limits(believed)
+        mc = montecarlo.run_closed_loop(mission, controller_cls(believed), range(n_seeds))
+        loop, stem = "closed loop", f"{name}_closed_loop"
     summary = montecarlo.summary(mc)
     for key in ("rms_m", "max_m", "final_m"):
         summary[key]["paper_rank_pct"] = montecarlo.rank_percent(mc.metrics[key], report.PAPER[name]["wind"][key])
-    figs = [plots.histogram(out / f"{name}_montecarlo_rms.png",
-                            f"{name}, wind: RMS position error over {n_seeds} seeds (0..{n_seeds - 1})",
-                            mc.metrics["rms_m"], report.PAPER[name]["wind"]["rms_m"], "RMS position error [m]")]
+    title = f"{name}, wind, {loop}: RMS position error over {n_seeds} seeds (0..{n_seeds - 1})"
+    if controller_cls is None:
+        figs = [plots.histogram(out / f"{stem}_montecarlo_rms.png", title, mc.metrics["rms_m"],
+                                report.PAPER[name]["wind"]["rms_m"], "RMS position error [m]")]
+    else:  # millimetres: the paper's metres would be off the axis
+        figs = [plots.histogram(out / f"{stem}_montecarlo_rms.png", title, mc.metrics["rms_m"] * 1e3, None,
+                                "RMS position error [mm]")]
     return {"n_seeds": n_seeds, "summary": summary}, figs
+
+
+def run_robustness(n_seeds: int, frames: int | None = None) -> dict:
+    """{scenario: {case: worst metrics}} of the reference controller in every robustness case
+    (gcs_scripts.control.robustness), with the paper's wind, over seeds 0..n_seeds-1."""
+    out = {}
+    for name in scenarios.REFERENCES:
+        mission = missions.build(name, wind=True)
+        mission = mission if frames is None else mission.shortened(frames)
+        out[name] = {case: robustness.worst(mission, case, range(n_seeds)) for case in robustness.CASES}
+    return out
 
 
 def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, controller_cls, believed_path=None,

@@ -56,3 +56,18 @@ def test_bad_controller_options_are_usage_errors(capsys, args, text):
         main(args)
     err = capsys.readouterr().err.strip().splitlines()
     assert e.value.code == 2 and len(err) == 1 and text in err[0], err
+
+
+def test_montecarlo_closed_loop_flies_the_batch_with_the_reference_controller(tmp_path):
+    r = _run("montecarlo", "line", "--closed-loop", "--seeds", "6", "--frames", "200", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("line, wind, closed loop, 6 seeds") and "clamped_frames" in r.stdout
+    rms = next(line for line in r.stdout.splitlines() if line.strip().startswith("rms_m")).split()
+    assert 0 < float(rms[-1]) < 2e-3  # p95 of the RMS, m
+    assert (tmp_path / "line_closed_loop_montecarlo_rms.png").exists()
+
+
+def test_montecarlo_controller_without_closed_loop_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["montecarlo", "line", "--controller", "gcs_scripts.control.geometric:GeometricController"])
+    assert e.value.code == 2 and "need --closed-loop" in capsys.readouterr().err

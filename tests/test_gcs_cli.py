@@ -176,6 +176,9 @@ def test_montecarlo_prints_percentiles_and_the_papers_rank(tmp_path):
     assert (tmp_path / "circle_montecarlo_rms.png").exists()
 
 
+CASES = {"nominal", "model +", "model -", "one frame of extra delay", "float32 state (the wire)"}
+
+
 def test_paper_writes_the_report_and_metrics_json(tmp_path):
     r = _run("paper", "--seeds", "20", "--frames", "160", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
@@ -183,7 +186,22 @@ def test_paper_writes_the_report_and_metrics_json(tmp_path):
     for name in ("line", "circle"):
         assert m[name]["no_wind"]["rms_m"] <= 1e-6 and m[name]["wind"]["rms_m"] > 1e-3  # 1.6 s of wind: centimetres
         assert set(m[name]["wind"]) >= {"rms_m", "max_m", "final_m"}
+        closed = m[name]["closed_loop"]
+        for key in ("rms_m", "max_m", "final_m"):  # with wind the closed loop beats the open loop tenfold
+            assert closed["wind"][key] < m[name]["wind"][key] / 10 and closed["no_wind"][key] < 1e-3
+        assert closed["wind"]["error"] is None and closed["wind"]["clamped_frames"] == 0
+        mc = m["montecarlo"][name]
+        assert mc["closed_loop"]["n_seeds"] == 20 and set(mc["closed_loop"]["summary"]) >= {"rms_m", "max_tilt_deg"}
+        assert mc["closed_loop"]["summary"]["rms_m"]["p95"] < mc["summary"]["rms_m"]["p5"] / 10
+        assert set(m["robustness"]["worst"][name]) == CASES
+        assert all(w["rms_m"] < 0.01 for w in m["robustness"]["worst"][name].values())
+    assert m["robustness"]["n_seeds"] == 20
     assert all(v["as_predicted"] for v in m["natural"].values())
     assert "pitch pulse: theta rose to" in r.stdout and "as the model predicts" in r.stdout
     report = (tmp_path / "report.md").read_text()
     assert "Table 7" in report and "Table 8" in report and "0.3041" in report and "![line_path3d](line_path3d.png)" in report
+    assert "| line (paper Table 7) | paper, open loop | ours, open loop | ours, closed loop |" in report
+    assert "| wind: RMS [m] | 2.1879 |" in report and "closed loop, 20 seeds" in report
+    assert "## Robustness of the closed loop" in report and "| model - |" in report
+    for figure in ("line_xyz", "line_error", "circle_closed_loop_montecarlo_rms"):
+        assert f"![{figure}]({figure}.png)" in report and (tmp_path / f"{figure}.png").stat().st_size > 10_000
