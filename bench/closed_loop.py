@@ -1,33 +1,29 @@
-"""Bench: the closed loop's targets (docs/control.md section 7), printed next to each figure.
+"""Bench: the closed loop's targets (docs/control.md section 5), printed next to each figure.
 
 - line and circle with the paper's wind, seeds 0..19, on the batch core with the state as float32
   (what a MAVLink client sees): worst RMS / max / final error, tilt, clamped frames; no wind;
   the mismatched models (both signs), a frame of extra delay;
 - take-off with wind, seeds 0..19: hold RMS, touchdown speed, bounce;
-- the Monte Carlo of 1,000 seeds of the 14 s line, closed loop: wall time;
-- the lock-step client through a SITL, open loop and with the reference controller: steps/s and ratio.
+- the Monte Carlo of 1,000 seeds of the 14 s line, closed loop (gcs_scripts.montecarlo): wall time;
+- the lock-step client through a SITL, open loop and with the reference controller, 600 frames in
+  turn, ROUNDS times: the best steps/s of each and their ratio.
 Printed, not asserted: the machine is shared.  Run: .venv/bin/python bench/closed_loop.py [MC_SEEDS]
 """
 import sys
 import time
 
-import numpy as np
-
-from gcs_scripts import scenarios
+from gcs_scripts import montecarlo, scenarios
 from gcs_scripts.client import LockstepClient, SitlProcess
-from gcs_scripts.control import flying, missions, results, robustness
+from gcs_scripts.control import flying, missions, robustness
 from gcs_scripts.control.geometric import GeometricController
 from gcs_scripts.flight import fly_mavlink
 
-SEEDS = range(20)
+ROUNDS = 5
+"""Lock-step rounds, open and closed loop in turn; the best of each is printed (the machine is shared)."""
 
 
-def worst(mission, case, **kw) -> dict:
-    o = robustness.CASES[case]
-    believed = robustness.mismatched(mission.params, o["sign"]) if o["sign"] else mission.params
-    flown = flying.fly_offline(mission, GeometricController(believed), seeds=SEEDS, delay_frames=o["delay_frames"],
-                               wire_state=True, **kw)
-    return {k: float(np.max(v)) for k, v in results.flight_metrics(mission, flown).items()}
+def worst(mission, case) -> dict:
+    return robustness.worst(mission, case, wire_state=True)
 
 
 def main() -> None:
@@ -50,9 +46,9 @@ def main() -> None:
 
     line = missions.build("line", wind=True)
     c = GeometricController(line.params)
-    flying.fly_offline(line.shortened(10), c, seeds=range(n_mc))  # warm-up
+    montecarlo.run_closed_loop(line.shortened(10), c, range(n_mc))  # warm-up
     t0 = time.perf_counter()
-    flying.fly_offline(line, c, seeds=range(n_mc))
+    montecarlo.run_closed_loop(line, c, range(n_mc))
     print(f"montecarlo line closed loop, {n_mc} seeds x {line.n_frames} frames: {time.perf_counter() - t0:.2f} s "
           f"(target <= 5 s)")
 
@@ -61,7 +57,7 @@ def main() -> None:
     with SitlProcess() as sitl, LockstepClient(sitl.address) as client:
         client.connect()
         rates = {"open loop": [], "closed loop": []}
-        for _ in range(3):
+        for _ in range(ROUNDS):
             t0 = time.perf_counter()
             fly_mavlink(plan, client)
             rates["open loop"].append(plan.n_frames / (time.perf_counter() - t0))
