@@ -38,6 +38,7 @@ from . import physics_scenarios, report, runs, scenarios, zenoh_reference
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader, robustness
 from .flatness import LimitError
+from .identify import cli as identify_cli
 
 DEFAULT_OUT = Path("out")
 SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME["WIND_SEED"].hi))
@@ -147,6 +148,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", metavar="DIR", help="output folder (default out/demo)")
     demo.add_argument("--frames", **frames)
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
+    identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
     return parser
 
 
@@ -247,7 +249,8 @@ def _not_predicted(names) -> int:
 
 def cmd_closed_loop(args) -> int:
     cls = args.controller or loader.controller_class(loader.DEFAULT)
-    with _client(args.connect, args.sysid, args.keep_params) as client:
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
+            zenoh_reference.published(args, str(client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
                                          args.controller_params, args.frames)
     print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
@@ -318,7 +321,7 @@ def cmd_demo(args) -> int:
 COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, "takeoff": cmd_closed_loop,
             **{name: cmd_scenario for name in scenarios.SCENARIOS},
             "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args),
-            "physics": lambda args: args.run(args)}
+            "physics": lambda args: args.run(args), "identify": lambda args: args.run(args)}
 
 
 def main(argv=None) -> int:

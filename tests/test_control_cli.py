@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from gcs_scripts.__main__ import main
+from support.processes import free_tcp_port
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,6 +31,25 @@ def test_the_reference_controller_flies_the_line_closed_loop_with_wind(tmp_path)
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "line_closed_loop_wind_metrics.json").read_text())
     assert m["rms_m"] < 1e-3 and m["clamped_frames"] == 0
+
+
+def test_a_closed_loop_flight_with_zenoh_publishes_its_reference(tmp_path):
+    import zenoh
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"   # where the SITL the command starts listens
+    config = zenoh.Config()
+    for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False), ("connect/endpoints", [endpoint])):
+        config.insert_json5(key, json.dumps(value))
+    seen: dict[str, dict] = {}
+    with zenoh.open(config) as session:
+        subscriber = session.declare_subscriber(  # kept: zenoh drops a subscriber nobody holds
+            "quadsitl/*/reference", lambda s: seen.setdefault(str(s.key_expr), json.loads(s.payload.to_string())))
+        r = _run("circle", "--closed-loop", "--zenoh", "--zenoh-endpoint", endpoint, "--frames", "200",
+                 "--out", str(tmp_path))
+        subscriber.undeclare()
+    assert r.returncode == 0, r.stderr
+    reference = seen["quadsitl/1/reference"]
+    assert reference["scenario"] == "circle" and reference["points_enu_m"][0] == pytest.approx([0.8, 0.0, 1.2])
 
 
 def test_a_controller_returning_nan_stops_with_one_line_and_keeps_the_log(tmp_path):
