@@ -1,0 +1,124 @@
+"""The lock-step bundles of a MAVLink tlog, decoded into frames for the fits (docs/sitl.md section 3).
+
+A bundle of t_k is LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, then
+HIL_STATE_QUATERNION, all of that time. Its ACTUATOR_OUTPUT_STATUS carries the voltages held over
+t_(k-1)..t_k and its accelerations the specific force averaged over that frame: both belong to the
+frame that *ends* at t_k. Repeated bundles (re-sent answers) are kept once. Time going back is a
+reset, a step of more than one frame a gap: either ends a segment, and frames are only paired
+within a segment (never across a gap, never interpolated). Everything is converted to the
+model's frames (world ENU, body FLU) with vehicle.frames, float64 of the float32/int16 values.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicle import frames
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
+
+MG_MPS2 = 9.80665e-3
+"""1 mG of HIL_STATE_QUATERNION's accelerations, m/s^2."""
+PARTS = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS")
+
+
+class LogError(ValueError):
+    """A log from which nothing can be identified; the message says why."""
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Consecutive bundles t_0 .. t_K, one frame dt apart: row k is the state of t_k; volts_v[k] and
+    accel_flu_mps2[k] belong to the frame t_(k-1)..t_k (row 0's to the frame before the segment)."""
+
+    t_us: np.ndarray            # (K + 1,)
+    pos_enu_m: np.ndarray       # (K + 1, 3)
+    vel_enu_mps: np.ndarray     # (K + 1, 3)
+    quat_wxyz: np.ndarray       # (K + 1, 4) ENU<-FLU, normalised
+    rates_flu: np.ndarray       # (K + 1, 3) rad/s
+    rotor_radps: np.ndarray     # (K + 1, 4)
+    volts_v: np.ndarray         # (K + 1, 4)
+    accel_flu_mps2: np.ndarray  # (K + 1, 3) from the int16 mG fields
+
+
+@dataclass(frozen=True)
+class Log:
+    path: str
+    dt_s: float
+    segments: tuple[Segment, ...]
+    duplicates: int             # repeated bundles dropped
+    gaps: int                   # forward jumps of more than one frame
+    resets: int                 # times going back
+    controls: dict              # t_us -> the four float32 controls sent with time_usec = t_us (last one)
+
+    @property
+    def n_frames(self) -> int:
+        return sum(len(s.t_us) - 1 for s in self.segments)
+
+
+def _row(lpn, att, aos, hsq) -> tuple:
+    q = np.array(frames.quat_ned_frd_to_enu_flu(tuple(float(v) for v in (att.q1, att.q2, att.q3, att.q4))))
+    return (hsq.time_usec, frames.ned_to_enu((lpn.x, lpn.y, lpn.z)), frames.ned_to_enu((lpn.vx, lpn.vy, lpn.vz)),
+            q / np.linalg.norm(q), frames.frd_to_flu((att.rollspeed, att.pitchspeed, att.yawspeed)),
+            tuple(aos.actuator[4:8]), tuple(aos.actuator[0:4]),
+            frames.frd_to_flu(tuple(MG_MPS2 * a for a in (hsq.xacc, hsq.yacc, hsq.zacc))))
+
+
+def bundles(path: str) -> tuple[list, dict]:
+    """(the complete bundles in log order as rows of _row, {t_us: controls sent}) of a tlog."""
+    try:
+        mlog = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
+    except OSError as e:
+        raise LogError(f"{path}: cannot read: {e.strerror}") from None
+    parts: dict = {}
+    rows, controls = [], {}
+    types = [*PARTS, "HIL_STATE_QUATERNION", "HIL_ACTUATOR_CONTROLS"]
+    while (m := mlog.recv_match(type=types)) is not None:
+        kind = m.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            controls[m.time_usec] = tuple(m.controls[:4])
+        elif kind != "HIL_STATE_QUATERNION":
+            parts[kind] = m
+        else:
+            lpn, att, aos = (parts.get(k) for k in PARTS)
+            t_ms = m.time_usec // 1000
+            if lpn is not None and att is not None and aos is not None and lpn.time_boot_ms == t_ms \
+                    and att.time_boot_ms == t_ms and aos.time_usec == m.time_usec:
+                rows.append(_row(lpn, att, aos, m))
+            parts = {}
+    mlog.close()
+    return rows, controls
+
+
+def read(path: str) -> Log:
+    """The log's segments; LogError when it holds no lock-step bundle or no two consecutive ones."""
+    rows, controls = bundles(path)
+    if not rows:
+        raise LogError(f"{path}: no lock-step bundle (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, "
+                       "ACTUATOR_OUTPUT_STATUS, then HIL_STATE_QUATERNION of the same time): nothing can be "
+                       "identified; record the SITL's own --tlog or a lock-step client's")
+    t = np.array([r[0] for r in rows], dtype=np.int64)
+    steps = np.diff(t)
+    forward = steps[steps > 0]
+    if forward.size == 0:
+        raise LogError(f"{path}: {len(rows)} bundles but time never advances: no frame to identify from")
+    dt_us = int(np.median(forward))
+    keep = np.concatenate([[True], steps != 0])           # a repeated bundle (same t) is kept once
+    duplicates = int((~keep).sum())
+    rows = [r for r, k in zip(rows, keep) if k]
+    t = t[keep]
+    steps = np.diff(t)
+    breaks = np.flatnonzero(steps != dt_us) + 1
+    segments = []
+    for lo, hi in zip(np.concatenate([[0], breaks]), np.concatenate([breaks, [len(rows)]])):
+        if hi - lo >= 2:
+            cols = list(zip(*rows[lo:hi]))
+            segments.append(Segment(*(np.array(c, dtype=np.int64 if i == 0 else float) for i, c in enumerate(cols))))
+    if not segments:
+        raise LogError(f"{path}: no two consecutive bundles one frame ({dt_us} us) apart: every frame is "
+                       "cut by a gap or a reset")
+    return Log(str(path), dt_us * 1e-6, tuple(segments), duplicates, int((steps > dt_us).sum()),
+               int((steps < 0).sum()), controls)
