@@ -211,10 +211,10 @@ def unidentifiable(est: Estimate) -> list[str]:
 
 def check_alignment(log: Log, dt: float, substeps: int = 1) -> dict[int, float]:
     """The motor fit's RMS residual [rad/s] with the voltages shifted by -1, 0, +1 frames;
-    LogError when a shift other than 0 fits better (a log whose voltages are misaligned)."""
+    LogError when a shift other than 0 fits clearly (twice) better: a log whose voltages are misaligned."""
     rms = {s: fit_motor(pairs(log, s), dt, substeps).rms for s in (-1, 0, 1)}
     best = min(rms, key=rms.get)
-    if best != 0:
+    if rms[best] < 0.5 * rms[0]:
         raise LogError(f"{log.path}: the rotor speeds follow the voltages reported {abs(best)} frame "
                        f"{'later' if best > 0 else 'earlier'} (RMS {rms[best]:.3g} rad/s against {rms[0]:.3g} "
                        "as logged): the voltages of a bundle must be those held over the frame that ends at its time")

@@ -3,9 +3,10 @@
 A bundle of t_k is LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, then
 HIL_STATE_QUATERNION, all of that time. Its ACTUATOR_OUTPUT_STATUS carries the voltages held over
 t_(k-1)..t_k and its accelerations the specific force averaged over that frame: both belong to the
-frame that *ends* at t_k. Repeated bundles (re-sent answers) are kept once. Time going back is a
-reset, a step of more than one frame a gap: either ends a segment, and frames are only paired
-within a segment (never across a gap, never interpolated). Everything is converted to the
+frame that *ends* at t_k. Repeated bundles (re-sent answers: same time, same state) are kept
+once. Time going back, or the same time with another state, is a reset, a step of more than one
+frame a gap: either ends a segment, and frames are only paired within a segment (never across a
+gap, never interpolated). Everything is converted to the
 model's frames (world ENU, body FLU) with vehicle.frames, float64 of the float32/int16 values.
 """
 from __future__ import annotations
@@ -106,12 +107,13 @@ def read(path: str) -> Log:
     if forward.size == 0:
         raise LogError(f"{path}: {len(rows)} bundles but time never advances: no frame to identify from")
     dt_us = int(np.median(forward))
-    keep = np.concatenate([[True], steps != 0])           # a repeated bundle (same t) is kept once
-    duplicates = int((~keep).sum())
+    same = lambda a, b: all(np.array_equal(x, y) for x, y in zip(a, b))
+    keep = [True] + [not (s == 0 and same(a, b)) for s, a, b in zip(steps, rows, rows[1:])]
+    duplicates = len(rows) - sum(keep)                  # a re-sent bundle (same time, same state) is kept once
     rows = [r for r, k in zip(rows, keep) if k]
-    t = t[keep]
+    t = t[np.array(keep)]
     steps = np.diff(t)
-    breaks = np.flatnonzero(steps != dt_us) + 1
+    breaks = np.flatnonzero(steps != dt_us) + 1           # a reset (time back or the same) or a gap
     segments = []
     for lo, hi in zip(np.concatenate([[0], breaks]), np.concatenate([breaks, [len(rows)]])):
         if hi - lo >= 2:
@@ -121,4 +123,4 @@ def read(path: str) -> Log:
         raise LogError(f"{path}: no two consecutive bundles one frame ({dt_us} us) apart: every frame is "
                        "cut by a gap or a reset")
     return Log(str(path), dt_us * 1e-6, tuple(segments), duplicates, int((steps > dt_us).sum()),
-               int((steps < 0).sum()), controls)
+               int((steps <= 0).sum()), controls)
