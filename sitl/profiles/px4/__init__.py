@@ -19,7 +19,7 @@ from vehicle import ParamError, Params
 from wire import params as wire_params
 
 from .._sockets import bind
-from .gcs import ObserverLink
+from .._observer import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
 from .profile import px4_vehicle
 
@@ -81,7 +81,7 @@ def run(core: VehicleCore, plan: Plan) -> int:
     core.requested = plan.params
     server.listen(4)
     core.telemetry.params(wire_params.values(core.requested))
-    gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog)
+    gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog, driver="PX4")
     link = Px4Link(core, server, plan.sensors, wait_s=plan.wait_s, speed=opts.realtime or 1.0, gcs=gcs,
                    tlog=opts.tlog)
     print(f"quadsitl: PX4 link on tcp:{plan.host}:{server.getsockname()[1]}, ground stations on "

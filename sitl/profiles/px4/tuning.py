@@ -27,9 +27,11 @@ import math
 
 import numpy as np
 
-from vehicle import Params, frames, hover_voltage_v
+from vehicle import Params, frames
 from vehicle.mixer import mixer_matrix, rotor_layout
 from vehicle.params import Airframe
+
+from .._vehicle import hover_command, motor_time_constant_s, saturation_command, thrust_at_full_command_n
 
 RATE_LOOP_DAMPING = 0.7
 LOOP_SEPARATION = 4.0
@@ -38,29 +40,6 @@ THR_MAX_OF_SATURATION = 0.9
 THR_MIN_OF_HOVER = 0.4
 PX4_DEFAULT_ROLLRATE_P = 0.15
 PX4_DEFAULT_ROLLRATE_D = 0.003
-
-
-def command_for_voltage(a: Airframe, volts_v: float) -> float:
-    return (volts_v - a.vmin_v) / (a.vmax_v - a.vmin_v)
-
-
-def hover_command(a: Airframe) -> float:
-    return command_for_voltage(a, hover_voltage_v(a))
-
-
-def saturation_command(a: Airframe) -> float:
-    """The command whose steady rotor speed is Wmax."""
-    return command_for_voltage(a, a.motor_am2_per_rad * a.wmax_radps ** 2 / a.motor_bm_radps2_per_v)
-
-
-def motor_time_constant_s(a: Airframe) -> float:
-    """1 / (2 Am2 W_h): the time constant of rotor speed (and thrust) near hover."""
-    return 1.0 / (2.0 * a.motor_am2_per_rad * math.sqrt(a.mass_kg * a.gravity_mps2 / (4.0 * a.thrust_coeff_b)))
-
-
-def thrust_at_full_command_n(a: Airframe) -> float:
-    """b W^2 at command 1 on the linear steady-state model (b Bm (Vmax - Vmin) / Am2)."""
-    return a.thrust_coeff_b * a.motor_bm_radps2_per_v * (a.vmax_v - a.vmin_v) / a.motor_am2_per_rad
 
 
 def rotor_geometry(a: Airframe) -> list[tuple[float, float, float]]:
