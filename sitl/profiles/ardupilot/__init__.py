@@ -1,0 +1,93 @@
+"""The ArduPilot profile of the SITL: `python -m sitl --ardupilot [--instance N]` (docs/ardupilot.md).
+
+Our vehicle as the physics of an ArduPilot SITL through its JSON backend: UDP on 9002 + 10 N
+(ArduPilot's rule), one answer per servo packet in lock-step (lockstep.py, link.py), X or plus
+frame with ArduPilot's motor order (motors.py), ground contact on, the vehicle at rest on the
+ground at home, dt from the packets' frame_rate. ArduPilot derives its own sensors from the state.
+The SITL's ground-station UDP link (--listen, 14560+N) and telemetry keep serving the true state;
+ArduPilot's own MAVLink (TCP 5760 + 10 N) is its own business.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import logging
+import socket
+from dataclasses import dataclass
+
+from sitl.core import VehicleCore
+from sitl.options import OptionError, Options, check_host
+from vehicle import ParamError, Params
+from vehicle.params import validate
+from wire import params as wire_params
+
+from .._observer import ObserverLink
+from .._sockets import bind
+from .link import ArduPilotLink
+from .motors import PWM_INDEX
+from .profile import DEFAULT_RATE_HZ, ardupilot_vehicle
+
+NAME = "ardupilot"
+HELP = "ArduPilot drives the vehicle: the physics of its SITL JSON backend on UDP 9002+10N"
+SELECTOR = "--ardupilot"
+BASE_PORT = 9002
+PORT_PER_INSTANCE = 10
+log = logging.getLogger("sitl.profiles.ardupilot")
+
+
+def add_arguments(group) -> None:
+    group.add_argument("--ardupilot-host", default="127.0.0.1", metavar="HOST",
+                       help="address the JSON backend's UDP socket binds (default 127.0.0.1)")
+    group.add_argument("--ardupilot-port", type=int, default=None, metavar="PORT",
+                       help=f"UDP port (default {BASE_PORT} + {PORT_PER_INSTANCE} x instance; 0 picks a free one)")
+    group.add_argument("--ardupilot-frame", choices=sorted(PWM_INDEX), default="x",
+                       help="x (FRAME_TYPE 1) or plus (FRAME_TYPE 6, PLUSREV) (default x)")
+
+
+@dataclass(frozen=True)
+class Plan:
+    options: Options
+    params: Params
+    """The profile's vehicle at ArduPilot's default rate, until the first packet gives its own."""
+    host: str
+    port: int
+    frame: str
+
+
+def prepare(opts: Options) -> Plan:
+    args: argparse.Namespace = opts.args
+    port = BASE_PORT + PORT_PER_INSTANCE * opts.instance if args.ardupilot_port is None else args.ardupilot_port
+    if not 0 <= port <= 65535:
+        raise OptionError(f"--ardupilot-port {port}: must be 0..65535")
+    try:
+        params = ardupilot_vehicle(opts.params, args.ardupilot_frame, DEFAULT_RATE_HZ)
+        validate(params)
+    except ParamError as e:
+        raise OptionError(f"--ardupilot: {e}") from None
+    return Plan(opts, params, check_host(args.ardupilot_host, f"--ardupilot-host {args.ardupilot_host!r}"), port,
+                args.ardupilot_frame)
+
+
+def run(core: VehicleCore, plan: Plan) -> int:
+    opts = plan.options
+    sock = bind(plan.host, plan.port, socket.SOCK_DGRAM, "--ardupilot")
+    try:
+        udp = bind(opts.host, opts.port, socket.SOCK_DGRAM, "--listen")
+    except OptionError:
+        sock.close()
+        raise
+    core.requested = plan.params
+    core.reset()
+    core.telemetry.params(wire_params.values(core.requested))
+    gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog, driver="ArduPilot")
+    link = ArduPilotLink(core, sock, plan.frame, gcs=gcs, spin_s=opts.spin_s)
+    print(f"quadsitl: ArduPilot JSON backend on udp:{plan.host}:{sock.getsockname()[1]}, ground stations on "
+          f"udp:{opts.host}:{udp.getsockname()[1]}, sysid {opts.sysid}", flush=True)
+    gc.freeze()   # start-up objects out of the collector's scans
+    try:
+        link.serve_forever()
+    finally:
+        sock.close()
+        udp.close()
+        log.info("ArduPilot link: %s", ", ".join(f"{k} {v}" for k, v in sorted(link.stats.items())) or "no packet")
+    return 0

@@ -1,0 +1,148 @@
+"""The JSON backend link: ArduPilot's servo packets in over UDP, one answer out per packet.
+
+Each servo packet is judged by the lock-step rule (lockstep.py): a new frame_count steps the
+vehicle once with the packet's motor outputs (motors.py) and is answered with the new state
+(answer.py); a repeat is answered again without a step; a (re)start resets the vehicle to its
+initial state at t = 0 with dt = 1 / frame_rate, then steps. Datagrams that are no servo packet,
+an out-of-range frame_rate and stale frame counts are counted in core.drops and never answered;
+time never moves on them. The SITL's ground-station link (`gcs`, optional) is served in between.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import select
+import socket
+import time
+from collections import Counter
+
+from sitl.core import VehicleCore
+
+from . import answer, packets
+from .lockstep import FrameRule, Verdict
+from .motors import PWM_INDEX, controls_from_pwm
+from .profile import ardupilot_vehicle
+
+log = logging.getLogger("sitl.ardupilot")
+
+MIN_RATE_HZ = 50
+MAX_RATE_HZ = 10000
+"""frame_rate accepted, Hz (ArduPilot takes steps of (0, 0.1) s; below 50 Hz nothing flies)."""
+BURST = 64
+MAX_DATAGRAM = 65535
+GCS_PERIOD_S = 0.005
+"""The ground-station link is looked at this often at least while ArduPilot steps."""
+LOG_PERIOD_S = 5.0
+
+
+class ArduPilotLink:
+    def __init__(self, core: VehicleCore, sock: socket.socket, frame: str, gcs=None,
+                 spin_s: float = 300e-6, clock=time.monotonic):
+        self.core = core
+        self.sock = sock
+        sock.setblocking(False)
+        self.frame = frame
+        self._index = PWM_INDEX[frame]
+        self.gcs = gcs
+        self.spin_s = spin_s
+        self.clock = clock
+        self.rule = FrameRule()
+        self.rate_hz: int | None = None
+        self.stats: Counter[str] = Counter()
+        self._answer = b""
+        self._next_log_s: dict[str, float] = {}
+        self._gcs_due_s = 0.0
+        self._spin_until_s = -math.inf
+
+    def serve_forever(self) -> None:
+        while True:
+            self.turn()
+
+    def turn(self) -> None:
+        """Wait for a datagram (polling for spin_s after the last one), handle up to BURST of
+        them, then the ground-station link when it has input or its period is up."""
+        now = self.clock()
+        rlist = [self.sock] if self.gcs is None else [self.sock, self.gcs.sock]
+        timeout = 0.0 if now < self._spin_until_s else None if self.gcs is None else max(0.0, self._gcs_due_s - now)
+        readable, _, _ = select.select(rlist, [], [], timeout)
+        if self.sock in readable:
+            for _ in range(BURST):
+                try:
+                    data, addr = self.sock.recvfrom(MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    self.core.drops["recv_error"] += 1
+                    break
+                self.on_datagram(data, addr)
+            self._spin_until_s = self.clock() + self.spin_s
+        if self.gcs is not None:
+            now = self.clock()
+            if now >= self._gcs_due_s or self.gcs.sock in readable:
+                self.gcs.turn(0)
+                self._gcs_due_s = now + GCS_PERIOD_S
+
+    def on_datagram(self, data: bytes, addr) -> None:
+        try:
+            self._on_datagram(data, addr)
+        except Exception:  # a bug on one packet must not take the vehicle down
+            log.exception("internal error on a packet from %s", addr)
+            self.core.drops["internal_error"] += 1
+
+    def _on_datagram(self, data: bytes, addr) -> None:
+        try:
+            pkt = packets.parse(data)
+        except packets.BadPacket as e:
+            self.core.drops[f"ardupilot_{e.reason}"] += 1
+            return
+        if not MIN_RATE_HZ <= pkt.frame_rate_hz <= MAX_RATE_HZ:
+            self.core.drops["ardupilot_bad_frame_rate"] += 1
+            self._log_every("rate", "frame_rate %d Hz from %s refused (must lie in [%d, %d])",
+                            pkt.frame_rate_hz, addr, MIN_RATE_HZ, MAX_RATE_HZ)
+            return
+        decision = self.rule.judge(addr, pkt.frame_count, self.clock())
+        verdict = decision.verdict
+        if verdict is Verdict.REPEAT:
+            self.stats["repeats"] += 1
+            self._send(addr)
+            return
+        if verdict is Verdict.STALE:
+            self.core.drops["ardupilot_stale_frame"] += 1
+            return
+        if verdict is Verdict.START or verdict is Verdict.RESTART:
+            self._start(pkt.frame_rate_hz, decision.reason or f"first packet from {addr}")
+        elif verdict is Verdict.JUMP:
+            self.stats["jumps"] += 1
+            self._log_every("jump", "frame_count jumped from %d to %d (%d skipped); stepped once",
+                            pkt.frame_count - decision.skipped - 1, pkt.frame_count, decision.skipped)
+        if pkt.frame_rate_hz != self.rate_hz:
+            self.stats["rate_mismatches"] += 1
+            self._log_every("mismatch", "frame_rate %d Hz, stepping at %d Hz until ArduPilot restarts",
+                            pkt.frame_rate_hz, self.rate_hz)
+        core = self.core
+        core.step(core.volts_from_controls(controls_from_pwm(pkt.pwm_us, self._index)))
+        self.stats["steps"] += 1
+        self._answer = answer.encode(answer.state_values(core.sim))
+        self._send(addr)
+
+    def _start(self, rate_hz: int, why: str) -> None:
+        """The profile's vehicle at dt = 1 / rate_hz, reset to its initial state at t = 0."""
+        core = self.core
+        core.requested = ardupilot_vehicle(core.requested, self.frame, rate_hz)
+        core.reset()
+        self.rate_hz = rate_hz
+        self.stats["restarts" if self.stats["starts"] else "starts"] += 1
+        log.info("ArduPilot (re)start (%s): vehicle reset, stepping at %d Hz", why, rate_hz)
+
+    def _send(self, addr) -> None:
+        try:
+            self.sock.sendto(self._answer, addr)
+        except OSError:
+            self.core.drops["send_error"] += 1
+
+    def _log_every(self, key: str, fmt: str, *args) -> None:
+        """A warning, at most one per LOG_PERIOD_S for each key."""
+        now = self.clock()
+        if now >= self._next_log_s.get(key, 0.0):
+            self._next_log_s[key] = now + LOG_PERIOD_S
+            log.warning(fmt, *args)
