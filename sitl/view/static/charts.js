@@ -10,7 +10,8 @@ const CHARTS = [
   { title: "roll / pitch / yaw [deg]", topic: "state", series: [["roll", "#dc2626", h => h.euler[0] * 180 / Math.PI],
                                              ["pitch", "#16a34a", h => h.euler[1] * 180 / Math.PI],
                                              ["yaw", "#2563eb", h => h.euler[2] * 180 / Math.PI]] },
-  { title: "motor voltages [V]", topic: "motors", series: [0, 1, 2, 3].map(i => [`V${i + 1}`, ROTOR_COLORS[i], h => h.volts[i]]) },
+  // the voltages of t = 0 are the reset value (Vmin), not a frame flown: left out of the scale
+  { title: "motor voltages [V]", topic: "motors", series: [0, 1, 2, 3].map(i => [`V${i + 1}`, ROTOR_COLORS[i], h => h.t > 0 ? h.volts[i] : undefined]) },
   { title: "rotor speeds [rad/s]", topic: "motors", series: [0, 1, 2, 3].map(i => [`ω${i + 1}`, ROTOR_COLORS[i], h => h.rotors[i]]) },
   { title: "wind force [N ENU]", topic: "wind", series: [["E", "#dc2626", h => h.force[0]],
                                                        ["N", "#16a34a", h => h.force[1]],
