@@ -25,6 +25,8 @@ bench: $(STAMP)
 	$(PY) bench/montecarlo.py
 	$(PY) bench/closed_loop.py
 	$(PY) bench/view_cost.py
+	$(PY) bench/identify.py
+	$(PY) bench/ardupilot.py
 
 clean:
 	rm -rf $(VENV) out
