@@ -4,7 +4,6 @@ held to the JSON backend's contract: answers, frames, lock-step, restarts, bad p
 mapping, and the ground-station link beside it. The process is started and stopped here."""
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -18,7 +17,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.profiles.ardupilot import packets
-from support.processes import ROOT, stop_process
+from support.processes import ROOT
+from support.profiles import ArduPilotSitl, running
 
 os.environ.setdefault("MAVLINK20", "1")
 RATE_HZ = 1200
@@ -103,44 +103,9 @@ class Gcs:
         self.sock.close()
 
 
-class ArduPilotSitl:
-    def __init__(self, log_path, *args: str):
-        cmd = [sys.executable, "-m", "sitl", "--ardupilot", "--ardupilot-port", "0", "--listen", "udp:127.0.0.1:0",
-               "--no-zenoh", "--log-level", "info", *args]
-        self.log_path = log_path
-        self._log = open(log_path, "w")
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=self._log, text=True)
-        ready, _, _ = select.select([self.proc.stdout], [], [], 20.0)
-        line = self.proc.stdout.readline() if ready else ""
-        if "ArduPilot JSON backend on udp:" not in line:
-            self.stop()
-            raise RuntimeError(f"SITL did not start: {line!r} {self.log()!r}")
-        self.json_port = int(line.split("udp:")[1].split(",")[0].rsplit(":", 1)[1])
-        self.udp_port = int(line.split("udp:")[2].split(",")[0].rsplit(":", 1)[1])
-
-    def log(self) -> str:
-        self._log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def stop(self) -> None:
-        stop_process(self.proc)
-        self.proc.stdout.close()
-        self._log.close()
-
-
-@contextlib.contextmanager
-def ardupilot_sitl(tmp_path, *args: str):
-    sitl = ArduPilotSitl(tmp_path / "sitl.log", *args)
-    try:
-        yield sitl
-    finally:
-        sitl.stop()
-
-
 @pytest.fixture
 def sitl(tmp_path):
-    with ardupilot_sitl(tmp_path) as s:
+    with running(ArduPilotSitl, tmp_path) as s:
         yield s
 
 
@@ -244,7 +209,7 @@ def _rates_after(ap, pwm, n=60):
     (("--ardupilot-frame", "plus"), (1300, 1300, 1350, 1350), 2, +1),
 ])
 def test_pwm_drives_the_motors_in_ardupilots_order(tmp_path, frame_args, pwm, axis, sign):
-    with ardupilot_sitl(tmp_path, *frame_args) as sitl:
+    with running(ArduPilotSitl, tmp_path, *frame_args) as sitl:
         ap = FakeArduPilot(sitl.json_port)
         try:
             gyro = _rates_after(ap, pwm)

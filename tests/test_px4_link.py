@@ -6,9 +6,7 @@ Every test starts `python -m sitl --px4` itself on free loopback ports (`--px4-p
 """
 from __future__ import annotations
 
-import contextlib
 import math
-import select
 import socket
 import subprocess
 import sys
@@ -18,48 +16,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from support.processes import ROOT, stop_process
+from support.processes import ROOT
+from support.profiles import Px4Sitl, running
 from support.px4 import FakePx4
 
 DT_US = 4000
 HOME_LAT_E7, HOME_LON_E7, HOME_ALT_MM = 473977420, 85455940, 488000
-
-
-class Px4Sitl:
-    """`python -m sitl --px4` on free ports; stderr (the log) goes to a file."""
-
-    def __init__(self, log_path, *args: str):
-        cmd = [sys.executable, "-m", "sitl", "--px4", "--px4-port", "0", "--listen", "udp:127.0.0.1:0",
-               "--no-zenoh", "--log-level", "info", *args]
-        self.log_path = log_path
-        self._log = open(log_path, "w")
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=self._log, text=True)
-        ready, _, _ = select.select([self.proc.stdout], [], [], 20.0)
-        line = self.proc.stdout.readline() if ready else ""
-        if "PX4 link on tcp:" not in line:
-            self.stop()
-            raise RuntimeError(f"SITL did not start: {line!r} {self.log()!r}")
-        self.tcp_port = int(line.split("tcp:")[1].split(",")[0].rsplit(":", 1)[1])
-        self.udp_port = int(line.split("udp:")[1].split(",")[0].rsplit(":", 1)[1])
-
-    def log(self) -> str:
-        self._log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def stop(self) -> None:
-        stop_process(self.proc)
-        self.proc.stdout.close()
-        self._log.close()
-
-
-@contextlib.contextmanager
-def px4_sitl(tmp_path, *args: str):
-    sitl = Px4Sitl(tmp_path / "sitl.log", *args)
-    try:
-        yield sitl
-    finally:
-        sitl.stop()
 
 
 def _sensors(msgs):
@@ -67,7 +29,7 @@ def _sensors(msgs):
 
 
 def test_sensor_stream_starts_without_input_with_increasing_time_and_all_fields(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         msgs = px4.collect(300)
         px4.close()
@@ -89,7 +51,7 @@ def test_sensor_stream_starts_without_input_with_increasing_time_and_all_fields(
 
 
 def test_gps_at_10_hz_in_px4_units(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         msgs = px4.collect(251)  # frames 1..251: GPS at frames 25, 50, ..., 250
         px4.close()
@@ -106,7 +68,7 @@ def test_gps_at_10_hz_in_px4_units(tmp_path):
 
 
 def test_state_quaternion_at_the_interval_px4_requests(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         px4.send(mavlink2.MAVLink_command_long_message(0, 0, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                        mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000,
@@ -126,7 +88,7 @@ def test_state_quaternion_at_the_interval_px4_requests(tmp_path):
 
 
 def test_one_step_per_controls_with_matching_time(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4", "--px4-wait-ms", "900") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4", "--px4-wait-ms", "900") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         last = px4.lock()
         assert last is not None
@@ -148,7 +110,7 @@ def test_one_step_per_controls_with_matching_time(tmp_path):
 
 
 def test_bounded_wait_steps_on_and_is_logged(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4", "--px4-wait-ms", "50") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4", "--px4-wait-ms", "50") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         px4.controls(px4.next_sensor().time_usec)  # locks the step; then PX4 falls silent
         sensors = [px4.next_sensor(1.0) for _ in range(30)]
@@ -166,7 +128,7 @@ def _reconnect(px4: FakePx4, sitl: Px4Sitl) -> FakePx4:
 
 
 def test_reset_on_reconnect_and_on_heartbeat_after_silence(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4", "--px4-wait-ms", "900") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4", "--px4-wait-ms", "900") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         t = px4.lock().time_usec
         for _ in range(100):
@@ -190,7 +152,7 @@ def test_reset_on_reconnect_and_on_heartbeat_after_silence(tmp_path):
 
 
 def test_bad_input_does_not_stop_the_link(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4", "--px4-wait-ms", "900") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4", "--px4-wait-ms", "900") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         t = px4.lock().time_usec
         px4.sock.sendall(bytes(x for x in range(256) if x not in (0xFD, 0xFE)) * 4)  # no frame start
@@ -205,7 +167,7 @@ def test_bad_input_does_not_stop_the_link(tmp_path):
 
 
 def test_ground_stations_see_the_truth_and_cannot_drive(tmp_path):
-    with px4_sitl(tmp_path, "--realtime", "4") as sitl:
+    with running(Px4Sitl, tmp_path, "--realtime", "4") as sitl:
         px4 = FakePx4(sitl.tcp_port)
         px4.collect(20)
         gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
