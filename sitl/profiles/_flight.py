@@ -4,6 +4,7 @@ within 0.5 m of the takeoff point for 20 s, heading kept within 10 deg. Times ar
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 TAKEOFF_ALT_M = 2.5
@@ -65,3 +66,20 @@ def passed(figures: dict[str, float]) -> bool:
     return (figures["max_alt_m"] <= TAKEOFF_ALT_M + OVERSHOOT_M and figures["hold_alt_err_m"] <= ALT_TOL_M
             and figures["hold_pos_err_m"] <= POS_TOL_M and figures["heading_change_deg"] <= HEADING_TOL_DEG
             and figures["hold_samples"] > 0)
+
+
+class Flight:
+    """Both processes of a flight check and their MAVLink links; a subclass reads them in pump."""
+
+    def pump(self, wall_s: float) -> None:
+        """Read every link for wall_s seconds of wall time, keeping what the check needs."""
+        raise NotImplementedError
+
+    def wait(self, condition, timeout_wall_s: float) -> bool:
+        """Pump until condition() holds (True) or timeout_wall_s of wall time has passed (False)."""
+        end = time.monotonic() + timeout_wall_s
+        while time.monotonic() < end:
+            self.pump(0.1)
+            if condition():
+                return True
+        return False

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Track, judge, passed
+from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
 from .params_file import PARM_FILE
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -31,7 +31,7 @@ GUIDED = 4
 MAV = mavutil.mavlink
 
 
-class Flight:
+class Flight(FlightBase):
     def __init__(self, arducopter: Path, defaults: Path, instance: int, workdir: Path, speedup: float):
         self.instance = instance
         workdir.mkdir(parents=True, exist_ok=True)
@@ -95,14 +95,6 @@ class Flight:
                     elif kind == "STATUSTEXT":
                         self.texts.append(msg.text)
             time.sleep(0.005)
-
-    def wait(self, condition, timeout_wall_s: float) -> bool:
-        end = time.monotonic() + timeout_wall_s
-        while time.monotonic() < end:
-            self.pump(0.1)
-            if condition():
-                return True
-        return False
 
     def close(self) -> None:
         if self.ap.poll() is None:

@@ -24,13 +24,13 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Track, judge, passed
+from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
 from .load_params import env_lines
 from .params_file import PARAMS_FILE
 from .qgc_params import parse_params
 
 ROOT = Path(__file__).resolve().parents[3]
-class Flight:
+class Flight(FlightBase):
     def __init__(self, build: Path, instance: int, workdir: Path, use_params: bool, sensor_seed: int):
         self.build, self.instance = build, instance
         workdir.mkdir(parents=True, exist_ok=True)
@@ -85,14 +85,6 @@ class Flight:
                     if link is self.px4_link and msg.get_type() == "LOCAL_POSITION_NED":
                         self.sim_s = msg.time_boot_ms / 1e3
             time.sleep(0.005)
-
-    def wait(self, condition, timeout_wall_s: float) -> bool:
-        end = time.monotonic() + timeout_wall_s
-        while time.monotonic() < end:
-            self.pump(0.1)
-            if condition():
-                return True
-        return False
 
     def close(self) -> None:
         for proc in (self.px4, self.sitl):
