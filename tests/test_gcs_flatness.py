@@ -11,6 +11,7 @@ from gcs_scripts.flight import fly_offline
 from gcs_scripts.metrics import tracking_metrics
 from gcs_scripts.references import Circle, Line, smoothstep7
 from vehicle import Params, Simulation, frames
+from vehicle import state_layout
 from vehicle.model import make_derivative
 
 
@@ -31,9 +32,11 @@ def test_smoothstep_rests_at_both_ends_with_three_zero_derivatives():
     assert s[4, 0] == 840.0 and s[4, 1] == 0.0  # the snap jumps at u = 0 (right-continuous)
 
 
-def _model_state(fs, k):
-    q = frames.euler_to_quat(*fs.euler_rad[k])
-    return (*fs.pos_enu_m[k], *fs.vel_enu_mps[k], *(float(c) for c in q), *fs.rates_radps_flu[k], *fs.rotor_radps[k])
+def _model_state(layout, fs, k):
+    """The flat state of sample k as the model's state, by component name."""
+    return layout.pack(pos_enu_m=fs.pos_enu_m[k], vel_enu_mps=fs.vel_enu_mps[k],
+                       attitude=tuple(float(c) for c in frames.euler_to_quat(*fs.euler_rad[k])),
+                       rates_radps_flu=fs.rates_radps_flu[k], rotor_radps=fs.rotor_radps[k])
 
 
 @pytest.mark.parametrize("frame", ["plus", "x"])
@@ -42,17 +45,19 @@ def test_flat_inputs_give_the_reference_acceleration_and_angular_acceleration_in
     """Feed the flat state and rotor speeds to the model's own equations (gyroscopic term included)."""
     p = Params().replace("airframe", frame=frame).replace("ground", enabled=False)
     f = make_derivative(p)
+    layout = state_layout(p)
+    at = layout.slices
     t = np.linspace(0.5, 13.5, 9)
     fs = flat_state(ref, p, t)
     acc = ref.derivatives(t)[2]
     eps = 1e-6
     euler_rate = (flat_state(ref, p, t + eps).euler_rad - flat_state(ref, p, t - eps).euler_rad) / (2 * eps)
     for k in range(len(t)):
-        ds = f(_model_state(fs, k), (0.0,) * 4, (0.0, 0.0, 0.0))
-        assert np.allclose(ds[3:6], acc[k], rtol=0, atol=1e-12)
-        assert np.allclose(ds[10:13], fs.rates_dot_radps2_flu[k], rtol=0, atol=1e-11)
+        ds = f(_model_state(layout, fs, k), (0.0,) * 4, (0.0, 0.0, 0.0))
+        assert np.allclose(ds[at["vel_enu_mps"]], acc[k], rtol=0, atol=1e-12)
+        assert np.allclose(ds[at["rates_radps_flu"]], fs.rates_dot_radps2_flu[k], rtol=0, atol=1e-11)
         # the body rates are the ones the attitude kinematics need: qdot = 1/2 q (0, omega)
-        q_dot = np.array(ds[6:10])
+        q_dot = np.array(ds[at["attitude"]])
         q0 = np.array(frames.euler_to_quat(*fs.euler_rad[k]))
         q_from_euler = (np.array(frames.euler_to_quat(*(fs.euler_rad[k] + eps * euler_rate[k]))) - q0) / eps
         assert np.allclose(q_dot, q_from_euler, rtol=0, atol=1e-7)
