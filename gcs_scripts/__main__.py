@@ -35,6 +35,8 @@ from wire import params as wire_params
 from vehicle import ParamError, load_params
 
 from . import physics_scenarios, report, runs, scenarios, zenoh_reference
+from .autopilot import commands as autopilot_commands
+from .autopilot.link import AutopilotError
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader, robustness
 from .flatness import LimitError
@@ -103,7 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0],
                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                                help=f"one of {', '.join(scenarios.SCENARIOS)}, takeoff, paper, montecarlo, demo")
+                                help=f"one of {', '.join(scenarios.SCENARIOS)}, takeoff, paper, montecarlo, demo, mission, "
+                                     "offboard")
     frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
                                          "a scenario shorter than N flies whole)")
     seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
@@ -149,6 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--frames", **frames)
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
     identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
+    autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
     return parser
 
 
@@ -321,7 +325,8 @@ def cmd_demo(args) -> int:
 COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, "takeoff": cmd_closed_loop,
             **{name: cmd_scenario for name in scenarios.SCENARIOS},
             "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args),
-            "physics": lambda args: args.run(args), "identify": lambda args: args.run(args)}
+            "physics": lambda args: args.run(args), "identify": lambda args: args.run(args),
+            "mission": lambda args: args.run(args), "offboard": lambda args: args.run(args)}
 
 
 def main(argv=None) -> int:
@@ -334,7 +339,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("gcs_scripts: interrupted", file=sys.stderr)
         return 130
-    except (SitlError, LimitError, ValueError, OSError) as e:
+    except (SitlError, AutopilotError, LimitError, ValueError, OSError) as e:
         print(f"gcs_scripts: error: {e}", file=sys.stderr)
         return 1
 

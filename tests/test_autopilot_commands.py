@@ -1,0 +1,63 @@
+"""`python -m gcs_scripts mission|offboard` end to end against the fake autopilot (and its truth
+port), the progress bar and the error metrics."""
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from gcs_scripts.__main__ import main
+from gcs_scripts.autopilot import commands, paths, plan_files, truth
+from test_autopilot_fake import FakeAutopilot
+
+
+def test_progress_bar():
+    out = io.StringIO()
+    bar = commands.Progress("upload", out, width=10)
+    bar(1, 4)
+    assert bar.line == "upload [##........] 1/4"
+    bar(4, 4)
+    bar(4, 4)  # a repeat writes nothing
+    assert out.getvalue().endswith("\rupload [##########] 4/4\n")
+
+
+def test_cross_track_and_summary():
+    line = np.array([[0.0, 0.0, 1.0], [3.0, 0.0, 1.0]])
+    e = truth.cross_track_m([[1.0, 0.3, 1.0], [4.0, 0.0, 1.0], [2.0, 0.0, 0.6]], line)
+    assert e == pytest.approx([0.3, 1.0, 0.4])
+    assert truth.summary([3.0, 4.0]) == pytest.approx({"rms_m": np.sqrt(12.5), "max_m": 4.0, "final_m": 4.0})
+
+
+@pytest.mark.parametrize("kind", ["mission", "offboard"])
+def test_the_line_through_the_fake_autopilot(tmp_path, capsys, kind):
+    with FakeAutopilot() as fake:
+        rc = main([kind, "line", "--autopilot", fake.address, "--truth", fake.truth_address,
+                   "--out", str(tmp_path), "--timeout", "20"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    result = json.loads((tmp_path / f"line_{kind}_no_wind.json").read_text())
+    assert result["autopilot"] == "ArduPilot" and result["samples"] > 10
+    assert result["cross_track"]["rms_m"] < 0.05
+    if kind == "offboard":
+        assert result["time_parametrised"]["max_m"] < 0.2
+    assert result["paper_open_loop"]["rms_m"] == 0.3041
+    assert ("mission [" in err) == (kind == "mission")
+
+
+def test_a_wpl_file_is_flown_without_truth(tmp_path, capsys):
+    plan_files.write_wpl(tmp_path / "m.waypoints", FakeAutopilot.home, paths.mission_items("line", FakeAutopilot.home))
+    with FakeAutopilot() as fake:
+        assert main(["mission", str(tmp_path / "m.waypoints"), "--autopilot", fake.address, "--timeout", "20"]) == 0
+        assert len(fake.mission) == 1 + len(paths.mission_items("line", FakeAutopilot.home))
+    assert "landed and disarmed" in capsys.readouterr().err
+
+
+def test_refusals_are_one_line(capsys):
+    with FakeAutopilot(refuse_arm="PreArm: Throttle below failsafe") as fake:
+        assert main(["offboard", "line", "--autopilot", fake.address, "--wind"]) == 1
+        assert "--wind needs --truth" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="2"):
+        main(["mission", "line", "--autopilot", "serial:x"])
+    assert "bad autopilot address 'serial:x'" in capsys.readouterr().err
