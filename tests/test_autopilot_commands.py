@@ -61,3 +61,9 @@ def test_refusals_are_one_line(capsys):
     with pytest.raises(SystemExit, match="2"):
         main(["mission", "line", "--autopilot", "serial:x"])
     assert "bad autopilot address 'serial:x'" in capsys.readouterr().err
+
+
+def test_an_item_reached_late_or_by_a_later_seq():
+    events = {1: 1.0, 3: 2.0, 5: 3.0, 26: 4.0}  # ArduCopter: a waypoint before a DO command reports the DO's seq
+    assert commands._reached(events, 2) == 2.0 and commands._reached(events, 26) == 4.0
+    assert commands._reached(events, 27) == float("inf")

@@ -122,8 +122,8 @@ class _Wind:
         if self.client:
             w = Params().wind
             self.client.connect()
+            self.client.set_param("WIND_GUST_T1", sim_now_s + w.gust_t1_s)  # T1 first: T0 < T1 always
             self.client.set_param("WIND_GUST_T0", sim_now_s + w.gust_t0_s)
-            self.client.set_param("WIND_GUST_T1", sim_now_s + w.gust_t1_s)
             self.client.set_param("WIND_ENABLE", 1.0)
 
     def stop(self) -> None:
@@ -165,6 +165,12 @@ def _follow(ap: link.Autopilot, n_items: int, progress, timeout_s: float, events
     progress(n_items, n_items)
 
 
+def _reached(events: dict[int, float], seq: int) -> float:
+    """The wall time item `seq` was reached: the first MISSION_ITEM_REACHED of `seq` or later
+    (ArduCopter reports a waypoint followed by a DO command with the DO command's seq)."""
+    return min((t for s, t in events.items() if s >= seq), default=np.inf)
+
+
 def run_mission(args) -> int:
     stack, ap, tr, wind = _flight(args)
     with stack:
@@ -174,6 +180,7 @@ def run_mission(args) -> int:
         home_item = [mission.Item(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL, (0, 0, 0, 0), *home)]
         offset = 1 if ap.autopilot == modes.ARDUPILOT else 0
         upload = home_item * offset + items
+        nav = [k + offset for k, it in enumerate(items) if it.command == mavlink.MAV_CMD_NAV_WAYPOINT]
         mission.upload(ap, upload, Progress("upload"))
         ap.set_mode("takeoff")
         ap.arm_when_ready()
@@ -183,16 +190,15 @@ def run_mission(args) -> int:
         wall0 = time.monotonic()
         if args.wind:
             def wind_on_path(m):
-                """The wind on once the first path waypoint (after the take-off) is reached."""
-                if m.get_type() == "MISSION_ITEM_REACHED" and m.seq == offset + 1 and not wind.client.changed_params:
+                """The wind on once the path's first waypoint is reached."""
+                if m.get_type() == "MISSION_ITEM_REACHED" and m.seq >= nav[0] and not wind.client.changed_params:
                     wind.start(tr.latest_sim_s())
             ap.listeners.append(wind_on_path)
         _follow(ap, len(upload), Progress("mission"), args.timeout, events)
         print(f"mission flown, landed and disarmed in {time.monotonic() - wall0:.1f} s of wall time", file=sys.stderr)
     if tr is None or args.path not in scenarios.REFERENCES:
         return 0
-    nav = [k + offset for k, it in enumerate(items) if it.command == mavlink.MAV_CMD_NAV_WAYPOINT]
-    _, sim_s, pos = tr.samples(events.get(nav[0], -np.inf), events.get(nav[-1], np.inf))
+    _, sim_s, pos = tr.samples(_reached(events, nav[0]), _reached(events, nav[-1]))
     e = truth.cross_track_m(pos, paths.path_polyline_enu(args.path))
     result = {"scenario": args.path, "kind": "mission", "wind": args.wind, "autopilot": modes.NAMES[ap.autopilot],
               "cross_track": truth.summary(e), "samples": len(e)}
