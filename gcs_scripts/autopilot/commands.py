@@ -107,8 +107,10 @@ def home_position(ap: link.Autopilot, timeout_s: float = 60.0) -> tuple[float, f
 
 
 def _prepare(ap: link.Autopilot) -> None:
-    """Streams a flight needs, in the autopilot's time: the landed state, the clock (ATTITUDE 50 Hz)."""
+    """Streams a flight needs, in the autopilot's time: the landed state, the estimate's position
+    (10 Hz), the clock (ATTITUDE 50 Hz)."""
     ap.message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0)
+    ap.message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10.0)
     ap.message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, SETPOINT_HZ)
 
 
