@@ -89,3 +89,22 @@ def test_generated_battery_status_equals_the_reference(r_int):
     ref, fast = make_reference_battery_status(p, FLOAT), build(p, True)[2]
     for s in _random_states(p, rng, 30):
         assert _close(fast(s), ref(s))
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c[0] == "quaternion"], ids=lambda c: "-".join(
+    str(x) if i == 0 else ("on" if x else "off") for i, x in enumerate(c)))
+def test_batch_with_scalar_command_and_air_equals_its_members_and_leaves_them(case):
+    """The batch's command and air as plain floats and numpy scalars (as Simulation.step passes
+    them): each member still equals its float run bit for bit, and the inputs are not written."""
+    p = _params(*case)
+    rng = np.random.default_rng(7)
+    states = _random_states(p, rng, 12)
+    cols = tuple(np.array(c) for c in zip(*states))
+    kept = tuple(c.copy() for c in cols)
+    command = tuple(np.float64(0.2 if p.battery.enabled else 2000.0) for _ in range(p.airframe.rotor_count))
+    ext = (1.5, -0.5, 0.25)
+    batch = build(p, False)[1](cols, command, ext)
+    substep = build(p, True)[1]
+    for i, s in enumerate(states):
+        assert substep(s, tuple(float(c) for c in command), ext) == tuple(float(c[i]) for c in batch)
+    assert all((a == b).all() for a, b in zip(cols, kept))

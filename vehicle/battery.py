@@ -35,8 +35,9 @@ def _segments(soc_points, volts):
 
 def make_ocv(p: Battery, batch: bool):
     """ocv(soc) -> the pack's open-circuit voltage, V: n cells times the table, linear between
-    points, held at the ends. The same operations for a float and for an (N,) array (a batch
-    member equals its single run bit for bit)."""
+    points, held at the ends. The same operations for a float and for an (N,) array (numpy's
+    interp: y_j + s_j (soc - x_j), s_j = (y_j+1 - y_j) / (x_j+1 - x_j), the ends held, so a batch
+    member equals its single run bit for bit; tests/test_physics_fast.py)."""
     xs, n = SOC_POINTS, float(p.cells)
     ys = tuple(n * v for v in OCV_CELL_V)
     slopes = _segments(xs, ys)
@@ -50,14 +51,8 @@ def make_ocv(p: Battery, batch: bool):
             j = min(bisect.bisect_right(xs, soc) - 1, last)
             return ys[j] + slopes[j] * (soc - xs[j])
         return ocv
-    ax, ay, aslope = np.array(xs), np.array(ys), np.array(slopes)
-
-    def ocv_batch(soc):
-        s = np.minimum(np.maximum(soc, 0.0), 1.0)
-        j = np.minimum(np.searchsorted(ax, s, side="right") - 1, last)
-        out = ay[j] + aslope[j] * (s - ax[j])
-        return np.where(soc <= 0.0, ys[0], np.where(soc >= 1.0, ys[-1], out))
-    return ocv_batch
+    ax, ay = np.array(xs), np.array(ys)
+    return lambda soc: np.interp(soc, ax, ay)
 
 
 def make_current(p: Battery, be):
