@@ -147,7 +147,7 @@ def _flight(args):
     return stack, ap, tr, wind
 
 
-def _items(args, ap, home):
+def _items(args, home):
     """The mission to fly, without ArduPilot's home item (seq 0, added at upload)."""
     if args.path in scenarios.REFERENCES:
         return paths.mission_items(args.path, home)
@@ -178,7 +178,7 @@ def run_mission(args) -> int:
     with stack:
         _prepare(ap)
         home = home_position(ap)
-        items = _items(args, ap, home)
+        items = _items(args, home)
         home_item = [mission.Item(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL, (0, 0, 0, 0), *home)]
         offset = 1 if ap.autopilot == modes.ARDUPILOT else 0
         upload = home_item * offset + items

@@ -115,11 +115,6 @@ def clear(ap: Autopilot) -> None:
     _acked(ap, ap.conn.mav.mission_clear_all_encode(ap.system, ap.component, MISSION), "mission clear")
 
 
-def set_current(ap: Autopilot, seq: int) -> None:
-    """MAV_CMD_DO_SET_MISSION_CURRENT: the item the mission (re)starts from."""
-    ap.command(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, seq, what=f"mission current {seq}")
-
-
 def _exchange(ap: Autopilot, msg, match, what: str):
     """Send msg until an answer matching `match` comes (retries), a MISSION_ACK refusal raising."""
     for _ in range(ap.retries):

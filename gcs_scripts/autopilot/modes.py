@@ -30,8 +30,3 @@ def custom_mode(autopilot: int, role: str) -> int:
     if autopilot not in MODES:
         raise ValueError(f"autopilot MAV_AUTOPILOT {autopilot} is neither PX4 nor ArduPilot: its modes are unknown")
     return MODES[autopilot][role]
-
-
-def role_of(autopilot: int, mode: int) -> str:
-    """The role of a HEARTBEAT's custom_mode (the first listed), or `mode N` if it has none here."""
-    return next((r for r, m in MODES.get(autopilot, {}).items() if m == mode), f"mode {mode}")

@@ -24,7 +24,8 @@ from .mission import Item
 EARTH_RADIUS_M = 6378137.0
 MIN_SPEED_MPS = 0.1
 """The slowest segment speed asked (the smoothstep starts and ends at rest)."""
-USE_POS_VEL_ACC = (mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+USE_POS_VEL_ACC = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+"""SET_POSITION_TARGET_LOCAL_NED type_mask: position, velocity and acceleration used; yaw, yaw rate not."""
 
 
 def ned_to_latlon(home, ned_m) -> tuple[float, float, float]:
