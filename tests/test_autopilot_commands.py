@@ -10,7 +10,7 @@ import pytest
 
 from gcs_scripts.__main__ import main
 from gcs_scripts.autopilot import commands, paths, plan_files, truth
-from test_autopilot_fake import FakeAutopilot
+from support.autopilot import FakeAutopilot
 
 
 def test_progress_bar():

@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_scripts.autopilot import link, mission, paths, plan_files, truth
 from vehicle import frames
-from test_autopilot_fake import FakeAutopilot
+from support.autopilot import FakeAutopilot
 
 HOME = FakeAutopilot.home
 
