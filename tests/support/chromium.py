@@ -4,7 +4,9 @@ Runtime.evaluate and Page.captureScreenshot.
 
 `Chromium(url)` starts `chromium --headless --remote-debugging-port=0` on a fresh profile,
 reads the DevTools port from the line Chromium prints, attaches to its page and waits until it
-has loaded; close() stops it. BROWSER is the executable found on PATH, or None (then the browser tests skip, saying so).
+has loaded; close() stops it and every process it started (its own process group: renderer and
+zygote children outlive the browser process by a moment and still write into the profile), then
+removes the profile. BROWSER is the executable found on PATH, or None (then the browser tests skip, saying so).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ import json
 import os
 import select
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -29,13 +32,14 @@ START_TIMEOUT_S = 15.0
 
 class Chromium:
     def __init__(self, url: str, width: int = 1400, height: int = 1100):
-        self._profile = tempfile.TemporaryDirectory(prefix="quadsitl-chromium-")
+        self._profile = tempfile.mkdtemp(prefix="quadsitl-chromium-")
         self.proc = subprocess.Popen(
             [BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
              "--disable-dev-shm-usage", "--remote-debugging-port=0", "--remote-allow-origins=*",
-             f"--user-data-dir={self._profile.name}", f"--window-size={width},{height}", url],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             f"--user-data-dir={self._profile}", f"--window-size={width},{height}", url],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
         try:
             port = self._devtools_port()
             with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as answer:
@@ -100,7 +104,26 @@ class Chromium:
             self._sock.close()
         stop_process(self.proc)
         self.proc.stderr.close()
-        self._profile.cleanup()
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        _remove_profile(self._profile)
+
+
+def _remove_profile(path: str, timeout_s: float = 5.0) -> None:
+    """Remove the profile directory, retrying while a dying child still writes into it."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            shutil.rmtree(path)
+            return
+        except FileNotFoundError:
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def _websocket(url: str) -> socket.socket:
