@@ -110,6 +110,16 @@ def test_power_and_log_profiles():
     assert profile_factor(log, 0.01) == 0.0
 
 
+@pytest.mark.parametrize("profile", ["power", "log"])
+def test_a_batch_evaluates_the_profile_as_each_member_does_bit_for_bit(profile):
+    from vehicle.air import AirField
+    p = Params().air.__class__(model="air", speed_mps=5.0, dir_deg=250.0, profile=profile)
+    z = np.r_[-1.0, 0.0, 0.01, 1.0, 10.0, np.random.default_rng(2).uniform(0.0, 300.0, 2000)]
+    batch = AirField(p, 0.01, [np.random.default_rng(0)] * len(z)).mean_enu(z)
+    single = AirField(p, 0.01, np.random.default_rng(0))
+    assert [tuple(float(c[i]) for c in batch) for i in range(len(z))] == [single.mean_enu(float(x)) for x in z]
+
+
 def test_1_cosine_gust_shape():
     from vehicle.air import gust_shape
     a = Params().air.__class__(gust_enabled=True, gust_t0_s=1.0, gust_rise_s=2.0, gust_hold_s=1.0)

@@ -26,7 +26,6 @@ u, v's two states, w's two), so a batch member equals its single run bit for bit
 """
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -167,22 +166,21 @@ class AirField:
         self.turb_enu = (xu * ex - v * ey, xu * ey + v * ex, w)
 
     def mean_enu(self, z_m):
-        """The mean wind at height z_m (float or array), m/s, ENU. A batch evaluates the profile's
-        power or logarithm per vehicle with the float functions (numpy's may differ in the last
-        bit), so that a batch member equals its single run bit for bit; the rest of
-        `profile_factor` (the clamp and the divisions, correctly rounded either way) in numpy."""
+        """The mean wind at height z_m (float or array), m/s, ENU. A batch member equals its single
+        run bit for bit: the power law through numpy's float_power, which calls the C library's
+        pow as Python's float power does (numpy's power may use its own SIMD routine, which can
+        differ in the last bit), the logarithm per vehicle with math.log (numpy's log may differ
+        likewise); the clamps and divisions, correctly rounded either way, in numpy."""
         mx, my = self._mean
         p = self.p
         if p.profile == "uniform":
             return (mx, my, 0.0)
         if self.batch:
-            n = len(z_m)
             if p.profile == "power":
-                base = np.maximum(z_m, 0.0) / p.ref_alt_m
-                f = np.fromiter(map(math.pow, base.tolist(), itertools.repeat(p.power_exp, n)), float, n)
+                f = np.float_power(np.maximum(z_m, 0.0) / p.ref_alt_m, p.power_exp)
             else:
                 base = np.maximum(z_m, p.roughness_m) / p.roughness_m
-                f = np.fromiter(map(math.log, base.tolist()), float, n) / math.log(p.ref_alt_m / p.roughness_m)
+                f = np.fromiter(map(math.log, base.tolist()), float, len(base)) / math.log(p.ref_alt_m / p.roughness_m)
         else:
             f = profile_factor(p, z_m)
         return (mx * f, my * f, 0.0 * f)
