@@ -33,13 +33,15 @@ def test_px4_modes_are_packed_as_px4_does():
         assert fake.mode == 4 << 16 | 4 << 24
 
 
-def test_arm_takeoff_land_and_the_landed_state(fake):
-    with link.Autopilot(fake.address, timeout_s=0.3) as ap:
+@pytest.mark.parametrize("autopilot", [modes.PX4, modes.ARDUPILOT])
+def test_arm_takeoff_land_and_the_landed_state(autopilot):
+    with FakeAutopilot(autopilot=autopilot) as fake, link.Autopilot(fake.address, timeout_s=0.3) as ap:
         ap.connect(timeout_s=3)
         ap.set_mode("takeoff")
         ap.arm()
-        ap.takeoff(1.0)
+        ap.takeoff(1.0, fake.home[2])  # PX4 reads an altitude above sea level, ArduCopter above home
         ap.wait(lambda m: fake.pos[2] < -0.99, 5, "altitude")
+        assert fake.target[2] == pytest.approx(-1.0)
         ap.land()
         ap.wait_landed(5)
         assert not ap.armed

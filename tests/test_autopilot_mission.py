@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_scripts.autopilot import link, mission, paths, plan_files, truth
+from gcs_scripts.autopilot import link, mission, modes, paths, plan_files, truth
 from vehicle import frames
 from support.autopilot import FakeAutopilot
 
@@ -48,6 +49,15 @@ def test_a_refused_upload_names_the_result():
             mission.upload(ap, paths.mission_items("line", HOME))
 
 
+def test_px4_takes_the_missions_and_refuses_a_do_command_with_a_position_frame():
+    with FakeAutopilot(autopilot=modes.PX4) as fake, _connected(fake) as ap:
+        for name in ("line", "circle"):
+            mission.upload(ap, paths.mission_items(name, HOME))
+        speed = mission.Item(mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, (1, 0.5, -1, 0))
+        with pytest.raises(link.Refused, match="MAV_MISSION_UNSUPPORTED"):
+            mission.upload(ap, paths.mission_items("line", HOME)[:2] + [speed])
+
+
 def test_a_lost_autopilot_times_out():
     with FakeAutopilot() as fake, _connected(fake, timeout_s=0.1) as ap:
         fake.silent = True
@@ -66,6 +76,10 @@ def test_the_missions_follow_the_paths():
         assert truth.cross_track_m(enu, paths.path_polyline_enu(name)).max() < 1e-6
         speeds = [it.params[1] for it in items if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED]
         assert min(speeds) >= paths.MIN_SPEED_MPS and max(speeds) < 1.0
+        assert {it.frame for it in items if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED} == {mavlink.MAV_FRAME_MISSION}
+        spacing_m = np.linalg.norm(np.diff(wps, axis=0)[1:], axis=1)
+        radii = [it.params[1] for it in items if it.command == mavlink.MAV_CMD_NAV_WAYPOINT]
+        assert max(radii) <= spacing_m.min() / 2 + 1e-6 and min(radii) > 0
 
 
 @pytest.mark.parametrize("write,read", [(plan_files.write_plan, plan_files.read_plan),

@@ -213,9 +213,10 @@ def run_offboard(args) -> int:
     with stack:
         _prepare(ap)
         start = paths.setpoint(args.path, 0.0)[0]
+        home = home_position(ap)
         ap.set_mode("takeoff")
         ap.arm_when_ready()
-        ap.takeoff(-start[2])
+        ap.takeoff(-start[2], home[2])
         ap.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and abs(m.z - start[2]) < 0.1, 60.0,
                 "LOCAL_POSITION_NED at the take-off altitude")
         pairs = []

@@ -185,9 +185,12 @@ class Autopilot:
         while (left := deadline - time.monotonic()) > 0:
             self.recv(min(left, 0.2))
 
-    def takeoff(self, altitude_m: float) -> None:
-        """MAV_CMD_NAV_TAKEOFF to altitude_m above home (ArduCopter in GUIDED, PX4 AUTO.TAKEOFF)."""
-        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"), altitude_m,
+    def takeoff(self, altitude_m: float, home_amsl_m: float) -> None:
+        """MAV_CMD_NAV_TAKEOFF to altitude_m above home (ArduCopter in GUIDED, PX4 AUTO.TAKEOFF).
+        param7 is the altitude above home for ArduCopter, above mean sea level for PX4 (home's
+        altitude home_amsl_m, from HOME_POSITION, added)."""
+        param7 = altitude_m + home_amsl_m if self.autopilot == modes.PX4 else altitude_m
+        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"), param7,
                      what=f"take-off to {altitude_m:g} m")
 
     def land(self) -> None:

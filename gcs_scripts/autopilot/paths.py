@@ -2,7 +2,10 @@
 
 As a mission: take-off to the start's altitude, the first waypoint at the start, then waypoints
 along the path at `spacing_m`, each after a MAV_CMD_DO_CHANGE_SPEED to the reference's mean speed
-over that segment, then land. Positions are the scenario's ENU metres from home, turned to NED
+over that segment, then land. Each waypoint carries its own acceptance radius (param2, half the
+spacing: PX4's default of 2 m would count a dozen of them reached at once; ArduCopter ignores it),
+and the DO command is in MAV_FRAME_MISSION, as the mission protocol asks for an item without a
+position (PX4 refuses any other frame with MAV_MISSION_UNSUPPORTED). Positions are the scenario's ENU metres from home, turned to NED
 (vehicle.frames) and to latitude/longitude on a flat earth about home (WGS-84 radius; exact to
 micrometres over these few metres).
 
@@ -57,17 +60,18 @@ def mission_items(name: str, home, spacing_m: float = 0.25) -> list[Item]:
     """Take-off, the path of scenario `name` (line or circle), land; global frame relative to home."""
     ref, times = REFERENCES[name], waypoint_times(name, spacing_m)
     p = ref.derivatives(times)[0]
-    rel = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    rel, no_position = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_MISSION
+    reached_m = spacing_m / 2
 
     def at(enu_m):
         return ned_to_latlon(home, frames.enu_to_ned(enu_m))
 
     items = [Item(mavlink.MAV_CMD_NAV_TAKEOFF, rel, (0, 0, 0, math.nan), *at((0.0, 0.0, p[0][2])))]
-    items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, rel, (0, 0, 0, math.nan), *at(p[0])))
+    items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, rel, (0, reached_m, 0, math.nan), *at(p[0])))
     for k in range(1, len(times)):
         speed = max(MIN_SPEED_MPS, float(np.linalg.norm(p[k] - p[k - 1]) / (times[k] - times[k - 1])))
-        items.append(Item(mavlink.MAV_CMD_DO_CHANGE_SPEED, rel, (1, speed, -1, 0)))
-        items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, rel, (0, 0, 0, math.nan), *at(p[k])))
+        items.append(Item(mavlink.MAV_CMD_DO_CHANGE_SPEED, no_position, (1, speed, -1, 0)))
+        items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, rel, (0, reached_m, 0, math.nan), *at(p[k])))
     items.append(Item(mavlink.MAV_CMD_NAV_LAND, rel, (0, 0, 0, math.nan), *at((*p[-1][:2], 0.0))))
     return items
 

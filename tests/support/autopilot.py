@@ -1,8 +1,10 @@
 """A fake autopilot on loopback UDP for the autopilot client's tests.
 
-It speaks as PX4 or ArduPilot (HEARTBEAT autopilot and custom_mode), answers arm, mode, take-off,
-mission start and message-interval commands, serves the mission protocol (with dropped and
-repeated messages on request) and flies a kinematic point at `speed_mps` toward its target, sim
+It speaks as PX4 or ArduPilot (HEARTBEAT autopilot and custom_mode), answers arm, mode, take-off
+(param7 above sea level for PX4, above home for ArduPilot), mission start and message-interval
+commands, serves the mission protocol (with dropped and
+repeated messages on request; as PX4, an item without a position outside MAV_FRAME_MISSION is
+MAV_MISSION_UNSUPPORTED) and flies a kinematic point at `speed_mps` toward its target, sim
 time running `speedup` times the wall clock. A second port streams the true LOCAL_POSITION_NED,
 as our SITL's ground-station link does.
 """
@@ -111,6 +113,9 @@ class FakeAutopilot:
             else:
                 self._request(0)
         elif kind == "MISSION_ITEM_INT" and self.expected is not None and m.seq == self.expected:
+            if self.autopilot == modes.PX4 and m.command not in NAV and m.frame != mavlink.MAV_FRAME_MISSION:
+                self.expected = None  # PX4 refuses an item without a position in any other frame
+                return self.send(self.mav.mission_ack_encode(255, 0, mavlink.MAV_MISSION_UNSUPPORTED, 0))
             self.incoming[m.seq] = m
             if m.seq + 1 < len(self.incoming):
                 self._request(m.seq + 1)
@@ -143,7 +148,8 @@ class FakeAutopilot:
         elif m.command == mavlink.MAV_CMD_NAV_TAKEOFF:
             if not self.armed:
                 return self._ack(m.command, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
-            self.target = np.array([self.pos[0], self.pos[1], -m.param7])
+            up_m = m.param7 - self.home[2] if self.autopilot == modes.PX4 else m.param7  # PX4: AMSL
+            self.target = np.array([self.pos[0], self.pos[1], -up_m])
         elif m.command == mavlink.MAV_CMD_REQUEST_MESSAGE and m.param1 == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             self._ack(m.command)
             lat, lon, alt = (round(self.home[0] * 1e7), round(self.home[1] * 1e7), round(self.home[2] * 1e3))
