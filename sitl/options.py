@@ -124,6 +124,18 @@ def _number(text: str, what: str) -> float:
     return v
 
 
+MAX_SPEED_FACTOR = 1000.0
+
+
+def speed_factor(text: str, what: str) -> float:
+    """A speed factor (times wall-clock speed) in (0, MAX_SPEED_FACTOR], from `text`, named `what`
+    in the error."""
+    v = _number(text, what)
+    if not 0 < v <= MAX_SPEED_FACTOR:
+        raise OptionError(f"{what} {text!r}: must lie in (0, {MAX_SPEED_FACTOR:.0f}]")
+    return v
+
+
 def _home(text: str) -> Home:
     parts = text.split(",")
     if len(parts) != 3:
@@ -176,11 +188,7 @@ def parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> Options:
     params = _params(args)
     home = _home(args.home)
     sysid = instance + 1 if args.sysid is None else _int(args.sysid, "--sysid", 1, 255)
-    realtime = None
-    if args.realtime is not None:
-        realtime = _number(args.realtime, "--realtime")
-        if not 0 < realtime <= 1000:
-            raise OptionError(f"--realtime {args.realtime!r}: must lie in (0, 1000]")
+    realtime = None if args.realtime is None else speed_factor(args.realtime, "--realtime")
     spin_s = _int(args.spin_us, "--spin-us", 0, 100_000) * 1e-6
     key = _signing_key(args.signing_key) if args.signing_key else None
     opts = Options(host, port, params, home, sysid, realtime, None, key, args.log_level, spin_s, instance, args,

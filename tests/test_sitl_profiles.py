@@ -68,3 +68,15 @@ def test_px4_plan_of_an_instance():
     assert plan.params.airframe.frame == "x" and plan.params.integration.dt_s == px4.profile.DT_S
     plan = parse(build_parser(), ["--px4", "--instance", "3", "--px4-port", "0", "--listen", "udp:127.0.0.1:0"]).plan
     assert (plan.port, plan.options.port) == (0, 0)
+
+
+def test_px4_pace_is_realtime_else_px4_sim_speed_factor_else_real_time(monkeypatch):
+    monkeypatch.delenv("PX4_SIM_SPEED_FACTOR", raising=False)
+    assert parse(build_parser(), ["--px4"]).plan.speed == 1.0
+    monkeypatch.setenv("PX4_SIM_SPEED_FACTOR", "12.5")
+    assert parse(build_parser(), ["--px4"]).plan.speed == 12.5
+    assert parse(build_parser(), ["--px4", "--realtime", "3"]).plan.speed == 3.0
+    for bad in ("0", "fast", "nan", "1001"):
+        monkeypatch.setenv("PX4_SIM_SPEED_FACTOR", bad)
+        with pytest.raises(OptionError, match=f"PX4_SIM_SPEED_FACTOR {bad!r}"):
+            parse(build_parser(), ["--px4"])

@@ -75,7 +75,7 @@ class Flight(FlightBase):
         for link in (self.ap_link, self.truth_link):
             link.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             for msgid in (MAV.MAVLINK_MSG_ID_LOCAL_POSITION_NED, MAV.MAVLINK_MSG_ID_ATTITUDE):
-                link.mav.command_long_send(1, 1, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, 50000, 0, 0, 0, 0, 0)
+                link.mav.command_long_send(0, 0, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, 50000, 0, 0, 0, 0, 0)
 
     def pump(self, wall_s: float) -> None:
         end = time.monotonic() + wall_s

@@ -3,17 +3,19 @@
 Our vehicle as the simulator of a PX4 SITL: TCP server on 4560+N, X frame with PX4's rotor
 numbering, ground contact on, the vehicle on the ground at home, frame dt 4 ms, sensors from the
 true state (sitl.sensors), PX4's lock-step rule (lockstep.py, link.py). The SITL's ground-station
-UDP link (--listen, 14560+N) and telemetry keep serving the true state.
+UDP link (--listen, 14560+N) and telemetry keep serving the true state. The pace: --realtime,
+else PX4_SIM_SPEED_FACTOR from the environment (as PX4's own simulators read it), else 1x.
 """
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import socket
 from dataclasses import dataclass
 
 from sitl.core import VehicleCore
-from sitl.options import OptionError, Options, check_host
+from sitl.options import OptionError, Options, check_host, speed_factor
 from sitl.sensors import SensorParams
 from vehicle import ParamError, Params
 from wire import params as wire_params
@@ -51,6 +53,8 @@ class Plan:
     """The TCP server's address."""
     wait_s: float
     sensors: SensorParams
+    speed: float
+    """At most this many times wall-clock speed."""
 
 
 def prepare(opts: Options) -> Plan:
@@ -67,7 +71,16 @@ def prepare(opts: Options) -> Plan:
     except ParamError as e:
         raise OptionError(f"--px4: {e}") from None
     return Plan(opts, params, check_host(args.px4_host, f"--px4-host {args.px4_host!r}"), port,
-                args.px4_wait_ms / 1e3, SensorParams(seed=args.sensor_seed))
+                args.px4_wait_ms / 1e3, SensorParams(seed=args.sensor_seed), _speed(opts))
+
+
+def _speed(opts: Options) -> float:
+    """--realtime, else PX4_SIM_SPEED_FACTOR (the variable PX4's SIH and Gazebo honour, and PX4's
+    startup script scales its link-loss timeouts by), else 1 (real time, for people watching)."""
+    if opts.realtime is not None:
+        return opts.realtime
+    env = os.environ.get("PX4_SIM_SPEED_FACTOR")
+    return 1.0 if env is None else speed_factor(env, "PX4_SIM_SPEED_FACTOR")
 
 
 def run(core: VehicleCore, plan: Plan) -> int:
@@ -82,10 +95,11 @@ def run(core: VehicleCore, plan: Plan) -> int:
     server.listen(4)
     core.telemetry.params(wire_params.values(core.requested))
     gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog, driver="PX4")
-    link = Px4Link(core, server, plan.sensors, wait_s=plan.wait_s, speed=opts.realtime or 1.0, gcs=gcs,
+    link = Px4Link(core, server, plan.sensors, wait_s=plan.wait_s, speed=plan.speed, gcs=gcs,
                    tlog=opts.tlog)
     print(f"quadsitl: PX4 link on tcp:{plan.host}:{server.getsockname()[1]}, ground stations on "
           f"udp:{opts.host}:{udp.getsockname()[1]}, sysid {opts.sysid}", flush=True)
+    log.info("at most %gx real time", plan.speed)
     try:
         link.serve_forever()
     finally:

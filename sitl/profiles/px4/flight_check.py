@@ -10,6 +10,10 @@ the flight on PX4's LOCAL_POSITION_NED (its estimate, from its ground-station li
 altitude without passing it by more than 0.3 m, altitude within 0.3 m and position within 0.5 m
 of the takeoff point for 20 s, heading kept within 10 deg, landed and disarmed. Times are sim
 time (both links stamp their messages with it). Exit status 0 when every check passes.
+
+Both processes run with PX4_SIM_SPEED_FACTOR=--speed (default 20): our SITL paces itself by it
+and PX4's startup script scales its link-loss timeouts by it. 20 is more than two cores hold, so
+the lock-step runs as fast as the two processes go; `--speed 1` flies in real time.
 """
 from __future__ import annotations
 
@@ -31,14 +35,16 @@ from .qgc_params import parse_params
 
 ROOT = Path(__file__).resolve().parents[3]
 class Flight(FlightBase):
-    def __init__(self, build: Path, instance: int, workdir: Path, use_params: bool, sensor_seed: int):
+    def __init__(self, build: Path, instance: int, workdir: Path, use_params: bool, sensor_seed: int,
+                 speed: float):
         self.build, self.instance = build, instance
         workdir.mkdir(parents=True, exist_ok=True)
+        paced = dict(os.environ, PX4_SIM_SPEED_FACTOR=f"{speed:g}")
         self.sitl = subprocess.Popen(
             [sys.executable, "-m", "sitl", "--px4", "--instance", str(instance), "--no-zenoh", "--log-level", "info",
              "--sensor-seed", str(sensor_seed)],
-            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=open(workdir / "sitl.log", "w"))
-        env = dict(os.environ, PX4_SYS_AUTOSTART="10016", PX4_SIM_MODEL="none_iris")
+            cwd=ROOT, env=paced, stdout=subprocess.DEVNULL, stderr=open(workdir / "sitl.log", "w"))
+        env = dict(paced, PX4_SYS_AUTOSTART="10016", PX4_SIM_MODEL="none_iris")
         if use_params:
             for line in env_lines(parse_params(PARAMS_FILE.read_text())):
                 name, value = line.removeprefix("export ").split("=", 1)
@@ -69,7 +75,7 @@ class Flight(FlightBase):
         for link in (self.px4_link, self.truth_link):
             link.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             for msgid in (mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE):
-                link.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                link.mav.command_long_send(0, 0, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                            msgid, 50000, 0, 0, 0, 0, 0)
 
     def pump(self, wall_s: float) -> None:
@@ -140,12 +146,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workdir", type=Path, default=None, help="logs and PX4's files (default /tmp/quadsitl-px4-N)")
     parser.add_argument("--no-params", action="store_true", help="fly PX4's stock 10016 tuning instead of ours")
     parser.add_argument("--sensor-seed", type=int, default=0, help="our sensors' seed (default 0)")
+    parser.add_argument("--speed", type=float, default=20.0,
+                        help="PX4_SIM_SPEED_FACTOR of both processes, in (0, 1000] (default 20: as fast as they go)")
     args = parser.parse_args(argv)
     if not (args.px4_build / "bin" / "px4").exists():
         print(f"error: {args.px4_build}/bin/px4 not found", file=sys.stderr)
         return 2
+    if not 0 < args.speed <= 1000:
+        print(f"error: --speed {args.speed:g}: must lie in (0, 1000]", file=sys.stderr)
+        return 2
     workdir = args.workdir or Path(f"/tmp/quadsitl-px4-{args.instance}")
-    flight = Flight(args.px4_build.resolve(), args.instance, workdir, not args.no_params, args.sensor_seed)
+    flight = Flight(args.px4_build.resolve(), args.instance, workdir, not args.no_params, args.sensor_seed,
+                    args.speed)
+    wall0 = time.monotonic()
     try:
         ok, figures = fly(flight)
     except RuntimeError as e:
@@ -157,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         print(source, ", ".join(f"{k} {v:.3f}" for k, v in figures[source].items()))
     print("events (sim s):", ", ".join(f"{k} {v:.1f}" for k, v in figures["events_s"].items()))
     print("after landing:", ", ".join(f"{k} {v:.3f}" for k, v in figures["after_landing"].items()))
+    print(f"wall time {time.monotonic() - wall0:.1f} s for {figures['events_s']['disarmed']:.1f} s of sim time")
     print("PASS" if ok else "FAIL", f"(logs in {workdir})")
     return 0 if ok else 1
 
