@@ -61,16 +61,43 @@ def test_in_flight_the_charge_is_the_integral_of_the_current_and_the_voltage_sag
     assert v0 * i0 == pytest.approx(power, rel=1e-12)
     assert v0 == pytest.approx(16.8 - i0 * 0.08, rel=1e-12)
     duty = hover_voltage_v(p.airframe) / v0 * p.airframe.vmax_v       # a command read as duty c = V / Vmax
-    charge, last = 0.0, i0
+    charge, trapezoid, last = 0.0, 0.0, i0
     for _ in range(3000):
         sim.step((duty,) * 4)
         v, i, soc = sim.battery
-        charge += 0.5 * (last + i) * 0.01
+        charge += last * 0.01                  # the current at each step's start, held over it
+        trapezoid += 0.5 * (last + i) * 0.01   # the integral of the current, to O(h^2)
         last = i
-    assert sim.battery_consumed_mah == pytest.approx(charge / 3.6, rel=1e-6)
+    assert sim.battery_consumed_mah == pytest.approx(charge / 3.6, rel=1e-10)
+    # the hold's whole error against the integral: h/2 (I(T) - I(0)) (docs/model.md section 15)
+    assert trapezoid - charge == pytest.approx(0.5 * 0.01 * (last - i0), rel=1e-6)
+    assert abs(trapezoid - charge) < 1e-5 * charge
     assert v < v0                                                       # the pack drains: the same duty...
     assert sim.pos_enu_m[2] < 10.0 - 0.1                               # ...gives less thrust
     assert sim.volts_v[0] == pytest.approx(duty / 16.8 * v, rel=1e-12)
+
+
+@pytest.mark.parametrize("duty, seconds, bounds", [
+    (lambda k: 2.1397651 / 16.47, 30, (5e-4, 6e-4, 4e-6)),            # hover, sinking as the pack drains
+    (lambda k: 0.45 if k // 100 % 2 == 0 else 0.05, 10, (1.5, 1.2e-3, 1.2e-3)),  # steps every second
+])
+def test_the_held_terminal_voltage_stays_within_its_bound_of_a_stagewise_battery(duty, seconds, bounds):
+    """The pack's terminal voltage held over each step (docs/model.md section 15) against RK4 with
+    the battery evaluated at every stage: rotor speeds [rad/s], height (of the distance climbed) and
+    charge drawn (of itself) within the documented figures."""
+    from vehicle.model import make_constraint, make_reference_derivative
+    p = _battery_hover()
+    sim, f, constrain = Simulation(p), make_reference_derivative(p), make_constraint(p)
+    s, worst_w, currents = sim.state, 0.0, []
+    for k in range(100 * seconds):
+        sim.step((duty(k) * p.airframe.vmax_v,) * 4)
+        s = constrain(rk4_step(f, s, 0.01, (duty(k),) * 4, (0.0, 0.0, 0.0)))
+        worst_w = max(worst_w, max(abs(a - b) for a, b in zip(sim.rotor_radps, s[13:17])))
+        currents.append(sim.battery[1])
+    assert worst_w < bounds[0]
+    assert abs(sim.pos_enu_m[2] - s[2]) < bounds[1] * max(abs(s[2] - 10.0), 1.0)
+    assert abs(sim.state[17] - s[17]) < bounds[2] * (1.0 - s[17])
+    assert max(currents) < 55.0
 
 
 def test_sys_status_and_battery_status_report_the_pack():

@@ -1,6 +1,7 @@
 """The generated derivative, RK4 substep and battery status of the models beyond the paper
 (vehicle/extended.py) against their plain reference (vehicle.model.make_reference_derivative,
-vehicle.integrator.rk4_step, vehicle.model.make_constraint): equal to float rounding, for floats
+vehicle.integrator.rk4_step, vehicle.model.make_constraint; with the battery its terminal voltage
+and current held over the substep, docs/model.md section 15): equal to float rounding, for floats
 and for batches, in every combination of the models."""
 import itertools
 
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from vehicle import Params, hover_rotor_speed_radps
+from vehicle.battery import soc_rate_per_a
 from vehicle.extended import build
 from vehicle.integrator import rk4_step
 from vehicle.model import (FLOAT, NUMPY, make_constraint, make_derivative, make_reference_battery_status,
@@ -49,6 +51,26 @@ def _random_states(p, rng, n):
     return [tuple(row) for row in states.tolist()]
 
 
+def _reference_substep(p):
+    """RK4 of the reference derivative over one substep, then the constraint. With the battery its
+    terminal voltage and current are held at their values at the substep's start (the reference
+    status): the reference derivative of the vehicle without the battery, driven by
+    Bm clamp(c_i V_terminal), and the charge soc + h dsoc/dt of that current."""
+    h = p.integration.dt_s / p.integration.substeps
+    if not p.battery.enabled:
+        f, constrain = make_reference_derivative(p, FLOAT), make_constraint(p, FLOAT)
+        return lambda s, command, ext: constrain(rk4_step(f, s, h, command, ext))
+    q = p.replace("battery", enabled=False)
+    f, constrain = make_reference_derivative(q, FLOAT), make_constraint(q, FLOAT)
+    status, a, rate = make_reference_battery_status(p, FLOAT), p.airframe, soc_rate_per_a(p.battery)
+
+    def substep(s, command, ext):
+        vt, amps, soc = status(s)
+        drive = tuple(a.motor_bm_radps2_per_v * min(max(c * vt, a.vmin_v), a.vmax_v) for c in command)
+        return constrain(rk4_step(f, s[:-1], h, drive, ext)) + (soc + h * rate * amps,)
+    return substep
+
+
 def _close(a, b):
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return np.allclose(a, b, rtol=1e-12, atol=1e-12 * (1.0 + np.max(np.abs(b))))
@@ -61,16 +83,13 @@ def test_generated_derivative_and_substep_equal_the_reference(case):
     rng = np.random.default_rng(len(CASES) + CASES.index(case))
     states = _random_states(p, rng, 24)
     nr = p.airframe.rotor_count
-    h = p.integration.dt_s / p.integration.substeps
     ref_f, fast_f = make_reference_derivative(p, FLOAT), make_derivative(p, FLOAT)
-    constrain = make_constraint(p, FLOAT)
-    substep = build(p, True)[1]
+    ref_substep, substep = _reference_substep(p), build(p, True)[1]
     for s in states:
         command = tuple(rng.uniform(0.1, 0.3, nr)) if p.battery.enabled else tuple(rng.uniform(1500.0, 2500.0, nr))
         ext = tuple(rng.normal(0.0, 3.0, 3))
         assert _close(fast_f(s, command, ext), ref_f(s, command, ext))
-        ref_step = constrain(rk4_step(ref_f, s, h, command, ext))
-        assert _close(substep(s, command, ext), ref_step)
+        assert _close(substep(s, command, ext), ref_substep(s, command, ext))
     # a batch of the same states: each member equals its float evaluation bit for bit
     cols = tuple(np.array(c) for c in zip(*states))
     command = tuple(np.full(len(states), 0.2 if p.battery.enabled else 2000.0) for _ in range(nr))

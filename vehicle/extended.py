@@ -10,10 +10,15 @@ reference to float rounding (tests/test_physics_fast.py), and is the same code f
 max as conditional expressions, ~4x cheaper than the builtins) and for (N,) numpy arrays (numpy's
 maximum/minimum), so a batch member equals its single run bit for bit.
 
-Shared subexpressions are computed once per stage: the rotor speeds' squares (thrust, torques and
-the battery's power W^3 = W^2 W) and sum (rotor drag), the quaternion's products (the rotation's
-nine entries, whose third column is also the thrust direction), the relative air's body components
-and the in-plane drag factor (body and rotor drag).
+What does not change within a substep is computed once at its start (`_held`): the force model's
+wind force per unit mass, and the battery's status and drives (its terminal voltage held over the
+substep, docs/model.md section 15). Within a stage, shared subexpressions are computed once: the
+rotor speeds' squares (thrust and torques) and sum (rotor drag), the quaternion's products (the
+rotation's third column, the thrust direction, and its second where the drag needs it), the
+relative air's speed and the in-plane drag factor. The rotor terms come per unit mass and inertia
+(1/m and 1/I folded into the constants), the drag in the form of vehicle/drag.py, terms of equal
+coefficient under one product, zero terms left out; a stage's input is formed only for the state
+entries the derivative reads (`_reads`).
 
 For arrays the same operations run in the same order, but each line's expression writes its
 results into its own first temporary (numpy's out=, `_in_place`), so that an expression allocates
@@ -25,7 +30,6 @@ the air's velocity or the wind force (x0, x1, x2) [m/s or N, ENU]; world ENU, bo
 from __future__ import annotations
 
 import ast
-import bisect
 import functools
 import math
 import re
@@ -59,6 +63,16 @@ class _Source:
         else:
             self.emit(f"maximum({x}, {bound}, out={x})" if out == x else f"{out} = maximum({x}, {bound})", indent)
 
+    def sqrt(self, out: str, x: str) -> None:
+        """out = sqrt(x), x an expression (for arrays taken in place in x's temporary, out a name of
+        this function)."""
+        if self.is_float:
+            self.emit(f"{out} = sqrt({x})")
+        else:
+            if x != out:
+                self.emit(f"{out} = {x}")
+            self.emit(f"sqrt({out}, out={out})")
+
     def hi(self, out: str, x: str, bound: str, indent: int = 1) -> None:
         """out = min(x, bound), x a name (out == x: a temporary of this function, clamped in place)."""
         if self.is_float:
@@ -67,70 +81,79 @@ class _Source:
             self.emit(f"minimum({x}, {bound}, out={x})" if out == x else f"{out} = minimum({x}, {bound})", indent)
 
 
-def _stage(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[str], k: list[str]) -> None:
-    """Emit the derivative's lines: state names e, command names cmd, ext names -> outputs k."""
-    a, g = params.airframe, params.ground
+def _combination(coeffs, names: list[str]) -> str:
+    """sum_i coeffs_i names_i as source text, the terms of equal |coeff| under one product
+    (c (a - b) for c a - c b: one operation fewer, and exact when a and b nearly cancel)."""
+    groups: dict[float, tuple[list[str], list[str]]] = {}
+    for c, x in zip(coeffs, names):
+        if c != 0.0:
+            groups.setdefault(abs(c), ([], []))[c < 0.0].append(x)
+    if not groups:
+        return f"0.0 * {names[0]}"
+    parts = []
+    for m, (pos, neg) in groups.items():
+        neg_sum = " + ".join(neg) if len(neg) < 2 else f"({' + '.join(neg)})"
+        body = " + ".join(pos) + (f" - {neg_sum}" if neg else "") if pos else neg_sum
+        parts.append(f"{_r(m if pos else -m)} * ({body})")
+    return " + ".join(parts)
+
+
+def _terms(terms: list[tuple[str, str]]) -> str:
+    """A sum of signed terms [("+", x), ("-", y), ...] as source text."""
+    text = terms[0][1] if terms[0][0] == "+" else f"-{terms[0][1]}"
+    return text + "".join(f" {sign} {x}" for sign, x in terms[1:])
+
+
+def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[str], k: list) -> None:
+    """Emit the derivative's lines at the state names e (None: an entry it does not read) into the
+    outputs k (None: not emitted); drive the rotors' drives Bm V_i [rad/s^2], ext the air's
+    velocity [m/s, ENU] (air model) or the wind force per unit mass [m/s^2, ENU] (force model), both
+    held over the substep. The rotor terms come per unit mass and inertia (the thrust's
+    acceleration at [m/s^2], the torques' angular accelerations u2..u4 [rad/s^2]), so that 1/m and
+    1/I are constants of the build, not operations."""
+    a, g, d = params.airframe, params.ground, params.drag
     air_model = params.air.model == "air"
-    drag_on, battery_on, ge_on = params.drag.enabled, params.battery.enabled, params.ground_effect.enabled
     layout = state_layout(params)
     sl = layout.slices
     quat = layout.attitude == "quaternion"
     em = src.emit
-    w = [e[i] for i in range(sl["rotor_radps"].start, sl["rotor_radps"].stop)]
+    w = e[sl["rotor_radps"]]
     z = e[sl["pos_enu_m"].start + 2]
-    vx, vy, vz = (e[i] for i in range(sl["vel_enu_mps"].start, sl["vel_enu_mps"].stop))
-    p, q, r = (e[i] for i in range(sl["rates_radps_flu"].start, sl["rates_radps_flu"].stop))
-    att = [e[i] for i in range(sl["attitude"].start, sl["attitude"].stop)]
+    v = e[sl["vel_enu_mps"]]
+    p, q, r = e[sl["rates_radps_flu"]]
+    att = e[sl["attitude"]]
+    inv_m = 1.0 / a.mass_kg
+    ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
 
-    # rotor speeds' squares and sum (rotor drag), the battery's drives
+    # rotor terms: at, u2..u4 (the mixer's rows over m, Ixx, Iyy, Izz), Wr; the rotor speeds' squares
     rotors = rotor_layout(a.frame, a.arm_length_m)
-    nr = len(rotors)
-    em(", ".join(f"sq{i}" for i in range(nr)) + " = " + ", ".join(f"{x} * {x}" for x in w))
-    if drag_on:
-        em(f"w_sum = {' + '.join(w)}")
-    if battery_on:
-        bat = params.battery
-        soc = e[sl["battery_soc"].start]
-        _ocv(src, bat, soc, "ocv_v")
-        em(f"power = {_r(a.drag_coeff_d)} * ({' + '.join(f'sq{i} * {x}' for i, x in enumerate(w))}) * {_r(1.0 / bat.efficiency)}")
-        _current(src, bat, "ocv_v", "power", "current_a")
-        em(f"vt = ocv_v - current_a * {_r(bat.r_int_ohm)}")
-        drive = []
-        for i, c in enumerate(cmd):
-            em(f"dv{i} = {c} * vt")
-            src.lo(f"dv{i}", f"dv{i}", _r(a.vmin_v))
-            src.hi(f"dv{i}", f"dv{i}", _r(a.vmax_v))
-            drive.append(f"{_r(a.motor_bm_radps2_per_v)} * dv{i}")
-    else:
-        drive = list(cmd)
-
-    # rotor terms: U1..U4, Wr, the motor rates (as vehicle.model._rotor_functions)
-    mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d).tolist()
-    em(f"u1 = {_r(a.thrust_coeff_b)} * ({' + '.join(f'sq{i}' for i in range(nr))})")
-    for name, row in zip(("u2", "u3", "u4"), mix[1:]):
-        em(f"{name} = " + (" + ".join(f"{_r(c)} * sq{i}" for i, c in enumerate(row) if c != 0.0) or "0.0 * sq0"))
+    sq = [f"sq{i}" for i in range(len(rotors))]
+    em(f"{', '.join(sq)} = " + ", ".join(f"{x} * {x}" for x in w))
+    mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d)
+    for name, row, scale in zip(("at", "u2", "u3", "u4"), mix, (inv_m, 1.0 / ixx, 1.0 / iyy, 1.0 / izz)):
+        em(f"{name} = {_combination((row * scale).tolist(), sq)}")
     em("wr = " + " ".join(f"{'+' if ro.spin > 0 else '-'} {x}" for x, ro in zip(w, rotors)).removeprefix("+ "))
-    if ge_on:
+    if params.ground_effect.enabled:  # T / T_inf = 1 / (1 - (R / 4 z_r)^2) = z_r^2 / (z_r^2 - R^2 / 16)
         ge = params.ground_effect
         if ge.rotor_height_m != 0.0:  # z + 0.0 only turns -0.0 into 0.0, below the cap either way
-            em(f"gk = {z} + {_r(ge.rotor_height_m)}")
-            src.lo("gk", "gk", _r(z_cap_m(params)))
+            em(f"gz = {z} + {_r(ge.rotor_height_m)}")
+            src.lo("gz", "gz", _r(z_cap_m(params)))
         else:
-            src.lo("gk", z, _r(z_cap_m(params)))
-        em(f"gk = {_r(0.25 * ge.rotor_radius_m)} / gk")
-        em("gk = 1.0 / (1.0 - gk * gk)")
-        em("u1, u2, u3 = u1 * gk, u2 * gk, u3 * gk")
+            src.lo("gz", z, _r(z_cap_m(params)))
+        em("gz = gz * gz")
+        em(f"gk = gz / (gz - {_r((0.25 * ge.rotor_radius_m) ** 2)})")
+        em("at, u2, u3 = at * gk, u2 * gk, u3 * gk")
 
-    # attitude: the rotation's entries (body FLU to world ENU) and the attitude's rate
+    # attitude: R's third column (c13, c23, c33: the thrust's direction), its second where the drag
+    # needs it, and the attitude's rate
+    lateral = d.enabled and d.cda_y_m2 != d.cda_x_m2
     if quat:
         qw, qx, qy, qz = att
-        em(f"qxx, qyy, qzz = {qx} * {qx}, {qy} * {qy}, {qz} * {qz}")
-        em(f"qxy, qxz, qyz = {qx} * {qy}, {qx} * {qz}, {qy} * {qz}")
-        em(f"qwx, qwy, qwz = {qw} * {qx}, {qw} * {qy}, {qw} * {qz}")
+        em(f"qxx, qyy, qxz, qwy, qyz, qwx = {qx} * {qx}, {qy} * {qy}, {qx} * {qz}, {qw} * {qy}, {qy} * {qz}, {qw} * {qx}")
         em("c13, c23, c33 = 2.0 * (qxz + qwy), 2.0 * (qyz - qwx), 1.0 - 2.0 * (qxx + qyy)")
-        if drag_on:
-            em("c11, c12, c21 = 1.0 - 2.0 * (qyy + qzz), 2.0 * (qxy - qwz), 2.0 * (qxy + qwz)")
-            em("c22, c31, c32 = 1.0 - 2.0 * (qxx + qzz), 2.0 * (qxz - qwy), 2.0 * (qyz + qwx)")
+        if lateral:
+            em(f"qzz, qxy, qwz = {qz} * {qz}, {qx} * {qy}, {qw} * {qz}")
+            em("c12, c22, c32 = 2.0 * (qxy - qwz), 1.0 - 2.0 * (qxx + qzz), 2.0 * (qyz + qwx)")
         rate = (f"-0.5 * ({qx} * {p} + {qy} * {q} + {qz} * {r})",
                 f"0.5 * ({qw} * {p} + {qy} * {r} - {qz} * {q})",
                 f"0.5 * ({qw} * {q} + {qz} * {p} - {qx} * {r})",
@@ -139,93 +162,120 @@ def _stage(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list
         ph, th, ps = att
         em(f"cph, sph, cth, sth, cps, sps = cos({ph}), sin({ph}), cos({th}), sin({th}), cos({ps}), sin({ps})")
         em("c13, c23, c33 = cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth")
-        if drag_on:
-            em("c11, c12, c21 = cps * cth, cps * sth * sph - sps * cph, sps * cth")
-            em("c22, c31, c32 = sps * sth * sph + cps * cph, -sth, cth * sph")
+        if lateral:
+            em("c12, c22, c32 = cps * sth * sph - sps * cph, sps * sth * sph + cps * cph, cth * sph")
         em(f"qs_rc = {q} * sph + {r} * cph")
         rate = (f"{p} + qs_rc * sth / cth", f"{q} * cph - {r} * sph", "qs_rc / cth")
 
-    # external force: the paper's wind force, or none under the air model; drag from the relative air
-    forces = ["0.0", "0.0", "0.0"] if air_model else list(ext)
-    if drag_on:
-        d = params.drag
-        half_rho = 0.5 * params.air.density_kgpm3
-        if air_model:
-            em(f"rx, ry, rz = {ext[0]} - {vx}, {ext[1]} - {vy}, {ext[2]} - {vz}")
-        else:
-            em(f"rx, ry, rz = -{vx}, -{vy}, -{vz}")
-        em("bx = c11 * rx + c21 * ry + c31 * rz")
-        em("by = c12 * rx + c22 * ry + c32 * rz")
-        em("bz = c13 * rx + c23 * ry + c33 * rz")
-        em("speed = sqrt(rx * rx + ry * ry + rz * rz)")
-        # the in-plane drag per m/s of relative air [kg/s], once when C_d A is the same along x and y
-        kx, ky = _r(half_rho * d.cda_x_m2), _r(half_rho * d.cda_y_m2)
-        rotor = " + kw" if d.rotor_coeff != 0.0 else ""
-        if rotor:
-            em(f"kw = {_r(d.rotor_coeff)} * w_sum")
-        em(f"drag_x = {kx} * speed{rotor}")
-        if kx != ky:
-            em(f"drag_y = {ky} * speed{rotor}")
-        em("fbx = drag_x * bx")
-        em(f"fby = {'drag_x' if kx == ky else 'drag_y'} * by")
-        em(f"fbz = {_r(half_rho * d.cda_z_m2)} * speed * bz")
-        for i, row in enumerate((("c11", "c12", "c13"), ("c21", "c22", "c23"), ("c31", "c32", "c33"))):
-            dragged = f"{row[0]} * fbx + {row[1]} * fby + {row[2]} * fbz"
-            forces[i] = f"({dragged})" if forces[i] == "0.0" else f"{forces[i]} + ({dragged})"
-    fx, fy, fz = forces
-    u2, u3, u4 = "u2", "u3", "u4"
-    if g.enabled:
+    # the acceleration's terms besides the thrust c3 at: the force model's wind, the drag, the ground
+    acc: list[list[tuple[str, str]]] = [[] if air_model else [("+", x)] for x in ext]
+    if d.enabled:
+        # F / m = R diag(dx, dy, dz) R^T v_rel = dx v_rel + (dy - dx) b_y c2 + (dz - dx) b_z c3, with
+        # b = R^T v_rel, dx = dy = kx |v_rel| + kr sum W (the in-plane drag per m/s of relative air
+        # and unit mass, 1/s), dz = kz |v_rel|: the axial term joins the thrust along c3
+        kx, ky, kz = (0.5 * params.air.density_kgpm3 * c * inv_m for c in (d.cda_x_m2, d.cda_y_m2, d.cda_z_m2))
+        kr = d.rotor_coeff * inv_m
+        rel = ["rx", "ry", "rz"]
+        em(f"{', '.join(rel)} = " + ", ".join(f"{x} - {vi}" if air_model else f"-{vi}" for x, vi in zip(ext, v)))
+        src.sqrt("speed", "rx * rx + ry * ry + rz * rz")
+        if kr != 0.0:
+            em(f"w_sum = {' + '.join(w)}")
+        em(f"dx = {_r(kx)} * speed" + (f" + {_r(kr)} * w_sum" if kr != 0.0 else ""))
+        for i, x in enumerate(rel):
+            acc[i].append(("+", f"dx * {x}"))
+        if kz != kx or kr != 0.0:
+            em("bz = c13 * rx + c23 * ry + c33 * rz")
+            em(f"at = at + ({_r(kz)} * speed - dx) * bz")
+        if lateral:
+            em("by = c12 * rx + c22 * ry + c32 * rz")
+            em(f"ty = {_r(ky - kx)} * speed * by")
+            for i in range(3):
+                acc[i].append(("+", f"ty * c{i + 1}2"))
+    if g.enabled:  # per unit mass: the normal force, the friction per unit slip speed (docs/model.md section 9)
+        vx, vy, vz = v
         em(f"pen = -{z}")
         src.lo("pen", "pen", "0.0")
         em("touching = pen > 0.0")
-        em(f"fn = {_r(g.stiffness_npm)} * pen - {_r(g.damping_nspm)} * {vz} * touching")
+        em(f"fn = {_r(g.stiffness_npm * inv_m)} * pen - {_r(g.damping_nspm * inv_m)} * {vz} * touching")
         src.lo("fn", "fn", "0.0")
         em(f"fr = {_r(g.friction_mu)} * fn / sqrt({vx} * {vx} + {vy} * {vy} + 1e-12)")
-        em(f"fc = {_r(g.friction_viscous_nspm)} * touching")
+        em(f"fc = {_r(g.friction_viscous_nspm * inv_m)} * touching")
         src.hi("fr", "fr", "fc")
-        em(f"fx = ({fx}) - fr * {vx}")
-        em(f"fy = ({fy}) - fr * {vy}")
-        em(f"fz = ({fz}) + fn")
-        fx, fy, fz = "fx", "fy", "fz"
-        em(f"damp = {_r(g.rot_damping_nms)} * touching")
-        em(f"u2, u3, u4 = u2 - damp * {p}, u3 - damp * {q}, u4 - damp * {r}")
+        acc[0].append(("-", f"fr * {vx}"))
+        acc[1].append(("-", f"fr * {vy}"))
+        acc[2].append(("+", "fn"))
+        c = g.rot_damping_nms
+        em(f"u2, u3, u4 = u2 - {_r(c / ixx)} * touching * {p}, u3 - {_r(c / iyy)} * touching * {q}, "
+           f"u4 - {_r(c / izz)} * touching * {r}")
+    acc[2].append(("-", _r(a.gravity_mps2)))
 
     # the derivative, in the state's order
-    ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
-    inv_m = _r(1.0 / a.mass_kg)
+    i_xy = (ixx - iyy) / izz
     out = {
-        "pos_enu_m": [vx, vy, vz],
-        "vel_enu_mps": [f"(c13 * u1 + {fx}) * {inv_m}" if fx != "0.0" else f"(c13 * u1) * {inv_m}",
-                        f"(c23 * u1 + {fy}) * {inv_m}" if fy != "0.0" else f"(c23 * u1) * {inv_m}",
-                        (f"(c33 * u1 + {fz}) * {inv_m}" if fz != "0.0" else f"(c33 * u1) * {inv_m}")
-                        + f" - {_r(a.gravity_mps2)}"],
+        "pos_enu_m": list(v),
+        "vel_enu_mps": [_terms([("+", f"c{i + 1}3 * at")] + acc[i]) for i in range(3)],
         "attitude": list(rate),
-        "rates_radps_flu": [f"{_r((iyy - izz) / ixx)} * {q} * {r} + ({u2} - {_r(jr)} * {q} * wr) / {_r(ixx)}",
-                            f"{_r((izz - ixx) / iyy)} * {p} * {r} + ({u3} + {_r(jr)} * {p} * wr) / {_r(iyy)}",
-                            f"{_r((ixx - iyy) / izz)} * {p} * {q} + {u4} / {_r(izz)}"],
-        "rotor_radps": [f"{drive[i]} - {_r(a.motor_am2_per_rad)} * sq{i}" for i in range(nr)],
+        "rates_radps_flu": [f"{q} * ({_r((iyy - izz) / ixx)} * {r} - {_r(jr / ixx)} * wr) + u2",
+                            f"{p} * ({_r((izz - ixx) / iyy)} * {r} + {_r(jr / iyy)} * wr) + u3",
+                            f"{_r(i_xy)} * {p} * {q} + u4" if i_xy != 0.0 else "u4"],
+        "rotor_radps": [f"{dr} - {_r(a.motor_am2_per_rad)} * {x}" for dr, x in zip(drive, sq)],
     }
-    if battery_on:
+    if params.battery.enabled:
         out["battery_soc"] = [f"{_r(battery_model.soc_rate_per_a(params.battery))} * current_a"]
-    exprs = [x for name in layout.names for x in out[name]]
-    for kk, x in zip(k, exprs):
-        em(f"{kk} = {x}")
+    for kk, x in zip(k, [x for name in layout.names for x in out[name]]):
+        if kk is not None:
+            em(f"{kk} = {x}")
 
 
-def _ocv(src: _Source, bat, soc: str, out: str) -> None:
-    """out = the pack's open-circuit voltage at soc (vehicle.battery.make_ocv's expressions)."""
+def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[str]) -> list[str]:
+    """Emit the inputs held over a substep, at its start e, and return the rotors' drive names:
+    the force model's wind force per unit mass (ext, rebound), and with the battery the pack's
+    status at e (`_status`) and the drives dr_i = Bm clamp(c_i V_terminal, Vmin, Vmax) [rad/s^2]
+    (the terminal voltage held over the substep, as an ESC samples it: docs/model.md section 15);
+    without it the commands are the drives."""
+    a = params.airframe
+    if params.air.model != "air":
+        src.emit(f"{', '.join(ext)} = " + ", ".join(f"{x} * {_r(1.0 / a.mass_kg)}" for x in ext))
+    if not params.battery.enabled:
+        return list(cmd)
+    _status(src, params, e)
+    for i, c in enumerate(cmd):
+        src.emit(f"dr{i} = {c} * vt")
+        src.lo(f"dr{i}", f"dr{i}", _r(a.vmin_v))
+        src.hi(f"dr{i}", f"dr{i}", _r(a.vmax_v))
+        src.emit(f"dr{i} = {_r(a.motor_bm_radps2_per_v)} * dr{i}")
+    return [f"dr{i}" for i in range(len(cmd))]
+
+
+def _status(src: _Source, params: Params, e: list[str]) -> None:
+    """Emit the pack's status at the state e: ocv_v [V], current_a [A], vt (the terminal voltage) [V]."""
+    bat, a = params.battery, params.airframe
+    sl = state_layout(params).slices
+    w = e[sl["rotor_radps"]]
+    _ocv(src, e[sl["battery_soc"].start], "ocv_v")
+    src.emit(f"power = {_r(a.drag_coeff_d / bat.efficiency)} * ({' + '.join(f'{x} * {x} * {x}' for x in w)})")
+    _current(src, bat, "ocv_v", "power", "current_a")
+    src.emit(f"vt = ocv_v - current_a * {_r(bat.r_int_ohm)}")
+
+
+def _ocv(src: _Source, soc: str, out: str) -> None:
+    """out = the pack's open-circuit voltage at soc: the table's segment j = floor(n soc) of its n
+    equal intervals (OCV_B + OCV_S soc), soc held in [0, 1]: the same operations for floats and
+    arrays (a batch member's bits are its float run's), equal to vehicle.battery.make_ocv's to
+    rounding (a soc within rounding of a point may take the neighbouring segment, continuous there)."""
+    src.lo("soc_c", soc, "0.0")
+    src.hi("soc_c", "soc_c", "1.0")
+    n = _r(len(battery_model.SOC_POINTS) - 1)
     if src.is_float:
-        em = src.emit
-        em(f"if {soc} <= 0.0:")
-        em(f"{out} = OCV_Y[0]", 2)
-        em(f"elif {soc} >= 1.0:")
-        em(f"{out} = OCV_Y[-1]", 2)
-        em("else:")
-        em(f"j = bisect_right(OCV_X, {soc}) - 1", 2)
-        em(f"j = OCV_LAST if OCV_LAST < j else j", 2)
-        em(f"{out} = OCV_Y[j] + OCV_S[j] * ({soc} - OCV_X[j])", 2)
+        src.emit(f"j = int(soc_c * {n})")
+        src.emit("j = OCV_LAST if OCV_LAST < j else j")
+        src.emit(f"{out} = OCV_B[j] + OCV_S[j] * soc_c")
     else:
-        src.emit(f"{out} = interp({soc}, OCV_XA, OCV_YA)")
+        src.emit(f"j = (soc_c * {n}).astype(intp)")
+        src.emit("minimum(j, OCV_LAST, out=j)")
+        src.emit(f"{out} = OCV_S.take(j)")
+        src.emit(f"multiply({out}, soc_c, out={out})")
+        src.emit(f"add(OCV_B.take(j), {out}, out={out})")
 
 
 def _current(src: _Source, bat, ocv: str, power: str, out: str) -> None:
@@ -238,20 +288,25 @@ def _current(src: _Source, bat, ocv: str, power: str, out: str) -> None:
     src.hi(power, power, "pmax")
     src.emit(f"root = {ocv} * {ocv} - {_r(4.0 * r)} * {power}")  # 4 r: exact (a power of two)
     src.lo("root", "root", "0.0")
-    src.emit(f"{out} = 2.0 * {power} / ({ocv} + sqrt(root))")
+    src.sqrt("root", "root")
+    src.emit(f"{out} = 2.0 * {power} / ({ocv} + root)")
 
 
 def _namespace(params: Params, is_float: bool) -> dict:
+    """The generated functions' globals: the elementwise functions, and the OCV table's segments
+    (slope OCV_S [V per unit soc] and intercept OCV_B [V] on each of its equal intervals in soc)."""
     xs, n = battery_model.SOC_POINTS, float(params.battery.cells)
+    assert xs == tuple(j / (len(xs) - 1) for j in range(len(xs))), "the OCV table's points are equally spaced"
     ys = tuple(n * v for v in battery_model.OCV_CELL_V)
-    ns = {"OCV_X": xs, "OCV_Y": ys, "OCV_S": battery_model._segments(xs, ys), "OCV_LAST": len(xs) - 2,
-          "bisect_right": bisect.bisect_right}
+    slopes = battery_model._segments(xs, ys)
+    intercepts = tuple(y - s * x for x, y, s in zip(xs, ys, slopes))
+    ns = {"OCV_LAST": len(xs) - 2}
     if is_float:
-        ns.update(sqrt=math.sqrt, sin=math.sin, cos=math.cos)
+        ns.update(sqrt=math.sqrt, sin=math.sin, cos=math.cos, OCV_S=slopes, OCV_B=intercepts)
     else:
         ns.update(sqrt=np.sqrt, sin=np.sin, cos=np.cos, maximum=np.maximum, minimum=np.minimum, add=np.add,
                   subtract=np.subtract, multiply=np.multiply, divide=np.divide, negative=np.negative,
-                  interp=np.interp, OCV_XA=np.array(xs), OCV_YA=np.array(ys))
+                  intp=np.intp, OCV_S=np.array(slopes), OCV_B=np.array(intercepts))
     return ns
 
 
@@ -310,67 +365,50 @@ def _in_place(line: str) -> list[str]:
     return [indent + x for x in out] + [f"{indent}{names} = {', '.join(results)},"]
 
 
-def _rk4_floats(src: _Source, params: Params, e, cmd, ext, steps, h6: float) -> None:
-    """The substep's body for floats: the four stages (steps: the offsets c of each next stage's
-    state s + c k, h / 6 the weight of the sum), each RK4 combination and the constraint written
-    per component."""
-    em, n = src.emit, len(e)
-    tup = lambda names: ", ".join(names) + ","  # noqa: E731
-    stage_in = e
-    for j, c in enumerate(steps, start=1):
-        ks = [f"k{j}_{i}" for i in range(n)]
-        _stage(src, params, stage_in, cmd, ext, ks)
+def _reads(params: Params) -> set[int]:
+    """The state entries the derivative reads (of the position only the height, and that only with
+    ground contact or ground effect; not the charge, whose battery terms are held): the others need
+    no RK4 stage values."""
+    n = state_layout(params).size
+    scratch = _Source(True)
+    _stage(scratch, params, [f"e{i}" for i in range(n)], [f"dr{i}" for i in range(params.airframe.rotor_count)],
+           ["x0", "x1", "x2"], [f"k{i}" for i in range(n)])
+    return {int(i) for i in re.findall(r"\be(\d+)\b", "\n".join(scratch.lines))}
+
+
+def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list[str]) -> None:
+    """The substep's body after `_held`: the four stages (each next stage's input s + c k only for
+    the entries the derivative reads), y = s + h/6 (k1 + 2 (k2 + k3) + k4), the charge as
+    s + h dsoc/dt of the held current, then the constraint (rotor speeds in [0, Wmax], the
+    quaternion renormalised). Written per component as float expressions; for arrays `_in_place`
+    turns each into operations on its own temporaries."""
+    layout = state_layout(params)
+    sl, n = layout.slices, layout.size
+    h = params.integration.dt_s / params.integration.substeps
+    soc = sl["battery_soc"].start if params.battery.enabled else None
+    reads = _reads(params)
+    stage_in: list = e
+    for j, c in enumerate((0.5 * h, 0.5 * h, h, None), start=1):
+        _stage(src, params, stage_in, drive, ext, [None if i == soc else f"k{j}_{i}" for i in range(n)])
         if c is not None:
-            stage_in = [f"a{j}_{i}" for i in range(n)]
-            em(f"{tup(stage_in)} = {tup(f'e{i} + {_r(c)} * {x}' for i, x in enumerate(ks))}")
-    res = [f"y{i}" for i in range(n)]
-    em(f"{tup(res)} = {tup(f'e{i} + {_r(h6)} * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})' for i in range(n))}")
-    layout = state_layout(params)
-    sl = layout.slices
-    for i in range(sl["rotor_radps"].start, sl["rotor_radps"].stop):
-        src.lo(f"y{i}", f"y{i}", "0.0")
-        src.hi(f"y{i}", f"y{i}", _r(params.airframe.wmax_radps))
+            stage_in = [f"a{j}_{i}" if i in reads else None for i in range(n)]
+            for i in sorted(reads):
+                src.emit(f"a{j}_{i} = e{i} + {_r(c)} * k{j}_{i}")
+    y = [f"y{i}" for i in range(n)]
+    for i in range(n):
+        if i == soc:
+            src.emit(f"y{i} = e{i} + {_r(h * battery_model.soc_rate_per_a(params.battery))} * current_a")
+        else:
+            src.emit(f"y{i} = e{i} + {_r(h / 6.0)} * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})")
+    for x in y[sl["rotor_radps"]]:
+        src.lo(x, x, "0.0")
+        src.hi(x, x, _r(params.airframe.wmax_radps))
     if layout.attitude == "quaternion":
-        qa = [f"y{i}" for i in range(sl["attitude"].start, sl["attitude"].stop)]
-        em(f"norm = sqrt({' + '.join(f'{x} * {x}' for x in qa)})")
-        em(f"{tup(qa)} = {tup(f'{x} / norm' for x in qa)}")
-    em(f"return ({tup(res)})")
-
-
-def _rk4_arrays(src: _Source, params: Params, e, cmd, ext, steps, h6: float) -> None:
-    """The substep's body for (N,) arrays: the operations of `_rk4_floats`, in the same order (a
-    member's bits are its float run's), each combination's first product taking the rest of it in
-    place (out=): no temporary per operation."""
-    em, n = src.emit, len(e)
-    tup = lambda names: ", ".join(names) + ","  # noqa: E731
-    stage_in = e
-    for j, c in enumerate(steps, start=1):
-        ks = [f"k{j}_{i}" for i in range(n)]
-        _stage(src, params, stage_in, cmd, ext, ks)
-        if c is not None:  # e + c k
-            stage_in = [f"a{j}_{i}" for i in range(n)]
-            for i, (a, x) in enumerate(zip(stage_in, ks)):
-                em(f"{a} = {_r(c)} * {x}")
-                em(f"add(e{i}, {a}, out={a})")
-    res = [f"y{i}" for i in range(n)]
-    for i, y in enumerate(res):  # e + h6 (k1 + 2 k2 + 2 k3 + k4), left to right
-        em(f"{y} = 2.0 * k2_{i}")
-        em(f"add(k1_{i}, {y}, out={y})")
-        em(f"add({y}, 2.0 * k3_{i}, out={y})")
-        em(f"add({y}, k4_{i}, out={y})")
-        em(f"multiply({_r(h6)}, {y}, out={y})")
-        em(f"add(e{i}, {y}, out={y})")
-    layout = state_layout(params)
-    sl = layout.slices
-    for y in res[sl["rotor_radps"]]:
-        src.lo(y, y, "0.0")
-        src.hi(y, y, _r(params.airframe.wmax_radps))
-    if layout.attitude == "quaternion":
-        qa = res[sl["attitude"]]
-        em(f"norm = sqrt({' + '.join(f'{x} * {x}' for x in qa)})")
+        qa = y[sl["attitude"]]
+        src.sqrt("norm", " + ".join(f"{x} * {x}" for x in qa))
         for x in qa:
-            em(f"divide({x}, norm, out={x})")
-    em(f"return ({tup(res)})")
+            src.emit(f"{x} = {x} / norm" if src.is_float else f"divide({x}, norm, out={x})")
+    src.emit(f"return ({', '.join(y)},)")
 
 
 @functools.lru_cache(maxsize=32)
@@ -379,54 +417,42 @@ def build(params: Params, is_float: bool):
     step of h = dt_s / substeps and the constraint, status(s) -> (terminal voltage [V], current [A],
     soc), applied(volts, s) -> the voltages c_i V_terminal applied at s, clamped, for the voltages
     asked (read as duty cycles); the last two None with the battery off), for floats (is_float) or
-    (N,) arrays."""
+    (N,) arrays. command: the duty cycles c_i (battery on) or the drives Bm V_i [rad/s^2]; ext: the
+    air's velocity [m/s, ENU] (air model) or the wind force [N, ENU]."""
     layout = state_layout(params)
     n = layout.size
-    nr = params.airframe.rotor_count
     e = [f"e{i}" for i in range(n)]
-    cmd = [f"c{i}" for i in range(nr)]
+    cmd = [f"c{i}" for i in range(params.airframe.rotor_count)]
     ext = ["x0", "x1", "x2"]
-    tup = lambda names: ", ".join(names) + ","  # noqa: E731
     src = _Source(is_float)
     em = src.emit
-
-    em("def derivative(s, command, ext):", 0)
-    em(f"{tup(e)} = s")
-    em(f"{tup(cmd)} = command")
-    em(f"{tup(ext)} = ext")
-    _stage(src, params, e, cmd, ext, [f"k{i}" for i in range(n)])
-    em(f"return ({tup(f'k{i}' for i in range(n))})")
-
-    # one RK4 step as vehicle.integrator.rk4_step, then vehicle.model.make_constraint
-    h = params.integration.dt_s / params.integration.substeps
-    hh, h6 = 0.5 * h, h / 6.0
-    em("def substep(s, command, ext):", 0)
-    em(f"{tup(e)} = s")
-    em(f"{tup(cmd)} = command")
-    em(f"{tup(ext)} = ext")
-    (_rk4_floats if is_float else _rk4_arrays)(src, params, e, cmd, ext, (hh, hh, h, None), h6)
-    sl = layout.slices
-
+    for name in ("derivative", "substep"):
+        em(f"def {name}(s, command, ext):", 0)
+        em(f"{', '.join(e)}, = s")
+        em(f"{', '.join(cmd)}, = command")
+        em(f"{', '.join(ext)}, = ext")
+        drive = _held(src, params, e, cmd, ext)
+        if name == "derivative":
+            _stage(src, params, e, drive, ext, [f"k{i}" for i in range(n)])
+            em(f"return ({', '.join(f'k{i}' for i in range(n))},)")
+        else:
+            _rk4(src, params, e, drive, ext)
     if params.battery.enabled:
-        bat, a = params.battery, params.airframe
-        w = [f"e{i}" for i in range(sl["rotor_radps"].start, sl["rotor_radps"].stop)]
-        soc = f"e{sl['battery_soc'].start}"
+        a = params.airframe
         em("def status(s):", 0)
-        em(f"{tup(e)} = s")
-        _ocv(src, bat, soc, "ocv_v")
-        em(f"power = {_r(a.drag_coeff_d)} * ({' + '.join(f'{x} * {x} * {x}' for x in w)}) * {_r(1.0 / bat.efficiency)}")
-        _current(src, bat, "ocv_v", "power", "current_a")
-        em(f"return (ocv_v - current_a * {_r(bat.r_int_ohm)}, current_a, {soc})")
+        em(f"{', '.join(e)}, = s")
+        _status(src, params, e)
+        em(f"return (vt, current_a, e{layout.slices['battery_soc'].start})")
         # the voltages applied at a state for the voltages asked: c_i V_terminal, clamped
         span = a.vmax_v - a.vmin_v
         em("def applied(volts, s):", 0)
         em("vt = status(s)[0]")
-        em(f"{tup(cmd)} = volts")
-        for i, c in enumerate(cmd):
+        em(f"{', '.join(cmd)}, = volts")
+        for c in cmd:
             em(f"{c} = ({c} - {_r(a.vmin_v)}) / {_r(span)} * vt")
             src.lo(c, c, _r(a.vmin_v))
             src.hi(c, c, _r(a.vmax_v))
-        em(f"return ({tup(cmd)})")
+        em(f"return ({', '.join(cmd)},)")
     ns = _namespace(params, is_float)
     lines = src.lines if is_float else [y for x in src.lines for y in _in_place(x)]
     exec("\n".join(lines) + "\n", ns)  # generated from the templates above only
