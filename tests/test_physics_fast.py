@@ -71,6 +71,12 @@ def _reference_substep(p):
     return substep
 
 
+def _substep(p, is_float):
+    """The generated substep as substep(s, command, ext), with the battery given status(s)."""
+    _, substep, status, _ = build(p, is_float)
+    return (lambda s, command, ext: substep(s, command, ext, status(s))) if p.battery.enabled else substep
+
+
 def _close(a, b):
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return np.allclose(a, b, rtol=1e-12, atol=1e-12 * (1.0 + np.max(np.abs(b))))
@@ -84,7 +90,7 @@ def test_generated_derivative_and_substep_equal_the_reference(case):
     states = _random_states(p, rng, 24)
     nr = p.airframe.rotor_count
     ref_f, fast_f = make_reference_derivative(p, FLOAT), make_derivative(p, FLOAT)
-    ref_substep, substep = _reference_substep(p), build(p, True)[1]
+    ref_substep, substep = _reference_substep(p), _substep(p, True)
     for s in states:
         command = tuple(rng.uniform(0.1, 0.3, nr)) if p.battery.enabled else tuple(rng.uniform(1500.0, 2500.0, nr))
         ext = tuple(rng.normal(0.0, 3.0, 3))
@@ -94,7 +100,7 @@ def test_generated_derivative_and_substep_equal_the_reference(case):
     cols = tuple(np.array(c) for c in zip(*states))
     command = tuple(np.full(len(states), 0.2 if p.battery.enabled else 2000.0) for _ in range(nr))
     ext = (np.linspace(-3.0, 3.0, len(states)), np.full(len(states), 1.0), np.zeros(len(states)))
-    batch = build(p, False)[1](cols, command, ext)
+    batch = _substep(p, False)(cols, command, ext)
     assert _close(make_derivative(p, NUMPY)(cols, command, ext), make_reference_derivative(p, NUMPY)(cols, command, ext))
     for i, s in enumerate(states):
         single = substep(s, tuple(float(c[i]) for c in command), tuple(float(x[i]) for x in ext))
@@ -122,8 +128,8 @@ def test_batch_with_scalar_command_and_air_equals_its_members_and_leaves_them(ca
     kept = tuple(c.copy() for c in cols)
     command = tuple(np.float64(0.2 if p.battery.enabled else 2000.0) for _ in range(p.airframe.rotor_count))
     ext = (1.5, -0.5, 0.25)
-    batch = build(p, False)[1](cols, command, ext)
-    substep = build(p, True)[1]
+    batch = _substep(p, False)(cols, command, ext)
+    substep = _substep(p, True)
     for i, s in enumerate(states):
         assert substep(s, tuple(float(c) for c in command), ext) == tuple(float(c[i]) for c in batch)
     assert all((a == b).all() for a, b in zip(cols, kept))

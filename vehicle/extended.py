@@ -227,18 +227,22 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
             em(f"{kk} = {x}")
 
 
-def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[str]) -> list[str]:
+def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[str], sampled: bool) -> list[str]:
     """Emit the inputs held over a substep, at its start e, and return the rotors' drive names:
     the force model's wind force per unit mass (ext, rebound), and with the battery the pack's
-    status at e (`_status`) and the drives dr_i = Bm clamp(c_i V_terminal, Vmin, Vmax) [rad/s^2]
-    (the terminal voltage held over the substep, as an ESC samples it: docs/model.md section 15);
-    without it the commands are the drives."""
+    status at e (sampled: read from the argument `pack`, status(e) of the caller; else `_status`)
+    and the drives dr_i = Bm clamp(c_i V_terminal, Vmin, Vmax) [rad/s^2] (the terminal voltage
+    held over the substep, as an ESC samples it: docs/model.md section 15); without the battery the
+    commands are the drives."""
     a = params.airframe
     if params.air.model != "air":
         src.emit(f"{', '.join(ext)} = " + ", ".join(f"{x} * {_r(1.0 / a.mass_kg)}" for x in ext))
     if not params.battery.enabled:
         return list(cmd)
-    _status(src, params, e)
+    if sampled:
+        src.emit("vt, current_a, _ = pack")
+    else:
+        _status(src, params, e)
     for i, c in enumerate(cmd):
         src.emit(f"dr{i} = {c} * vt")
         src.lo(f"dr{i}", f"dr{i}", _r(a.vmin_v))
@@ -413,11 +417,12 @@ def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list
 
 @functools.lru_cache(maxsize=32)
 def build(params: Params, is_float: bool):
-    """(derivative(s, command, ext) -> ds/dt, substep(s, command, ext) -> the state after one RK4
-    step of h = dt_s / substeps and the constraint, status(s) -> (terminal voltage [V], current [A],
-    soc), applied(volts, s) -> the voltages c_i V_terminal applied at s, clamped, for the voltages
-    asked (read as duty cycles); the last two None with the battery off), for floats (is_float) or
-    (N,) arrays. command: the duty cycles c_i (battery on) or the drives Bm V_i [rad/s^2]; ext: the
+    """(derivative(s, command, ext) -> ds/dt, substep(s, command, ext[, pack]) -> the state after
+    one RK4 step of h = dt_s / substeps and the constraint, status(s) -> pack = (terminal voltage
+    [V], current [A], soc), applied(volts, pack) -> the voltages c_i V_terminal applied at a state of
+    that status, clamped, for the voltages asked (read as duty cycles); with the battery the
+    substep takes status(s) as pack, and the last two are None without it), for floats
+    (is_float) or (N,) arrays. command: the duty cycles c_i (battery on) or the drives Bm V_i [rad/s^2]; ext: the
     air's velocity [m/s, ENU] (air model) or the wind force [N, ENU]."""
     layout = state_layout(params)
     n = layout.size
@@ -426,18 +431,20 @@ def build(params: Params, is_float: bool):
     ext = ["x0", "x1", "x2"]
     src = _Source(is_float)
     em = src.emit
+    battery_on = params.battery.enabled
     for name in ("derivative", "substep"):
-        em(f"def {name}(s, command, ext):", 0)
+        sampled = battery_on and name == "substep"
+        em(f"def {name}(s, command, ext{', pack' if sampled else ''}):", 0)
         em(f"{', '.join(e)}, = s")
         em(f"{', '.join(cmd)}, = command")
         em(f"{', '.join(ext)}, = ext")
-        drive = _held(src, params, e, cmd, ext)
+        drive = _held(src, params, e, cmd, ext, sampled)
         if name == "derivative":
             _stage(src, params, e, drive, ext, [f"k{i}" for i in range(n)])
             em(f"return ({', '.join(f'k{i}' for i in range(n))},)")
         else:
             _rk4(src, params, e, drive, ext)
-    if params.battery.enabled:
+    if battery_on:
         a = params.airframe
         em("def status(s):", 0)
         em(f"{', '.join(e)}, = s")
@@ -445,8 +452,8 @@ def build(params: Params, is_float: bool):
         em(f"return (vt, current_a, e{layout.slices['battery_soc'].start})")
         # the voltages applied at a state for the voltages asked: c_i V_terminal, clamped
         span = a.vmax_v - a.vmin_v
-        em("def applied(volts, s):", 0)
-        em("vt = status(s)[0]")
+        em("def applied(volts, pack):", 0)
+        em("vt = pack[0]")
         em(f"{', '.join(cmd)}, = volts")
         for c in cmd:
             em(f"{c} = ({c} - {_r(a.vmin_v)}) / {_r(span)} * vt")

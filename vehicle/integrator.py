@@ -78,21 +78,26 @@ def _extended_stepper(params: Params, be: Backend, n: int, h: float, air_model: 
     from .extended import build
     from .state import state_layout
     a = params.airframe
-    substep = build(params, be.sqrt is math.sqrt)[1]
+    _, substep, status, _ = build(params, be.sqrt is math.sqrt)
     vmin, span = a.vmin_v, a.vmax_v - a.vmin_v
     i_pos = state_layout(params).slices["pos_enu_m"]
     still = (0.0, 0.0, 0.0)
     duty = _duty_cycles(a.rotor_count, vmin, span)
     bm = a.motor_bm_radps2_per_v
 
-    def step(s, volts, t_s, wind=None):
+    def step(s, volts, t_s, wind=None, pack=None):
+        """pack: with the battery, its status at s if known (status(s)), else computed here."""
         command = duty(volts) if battery_on else tuple(bm * v for v in volts)
         for i in range(n):
             if air_model:
                 ext = wind.update(t_s + i * h, s[i_pos])
             else:
                 ext = wind.force_enu(t_s + i * h) if wind else still
-            s = substep(s, command, ext)
+            if battery_on:
+                s = substep(s, command, ext, pack or status(s))
+                pack = None
+            else:
+                s = substep(s, command, ext)
             if wind:
                 wind.advance()
         return s

@@ -85,6 +85,7 @@ class Simulation:
         self._stepper = make_frame_stepper(p, self._be)
         self._battery = make_battery_status(p, self._be) if p.battery.enabled else None
         self._applied = build_extended(p, self._be is FLOAT)[3] if p.battery.enabled else None
+        self._pack = (None, None)  # (a state, the battery's status at it)
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
     def step(self, volts_v) -> None:
@@ -96,10 +97,13 @@ class Simulation:
         lo, hi = self._be.maximum, self._be.minimum
         volts = tuple(hi(lo(v, a.vmin_v), a.vmax_v) for v in volts_v)
         self._before = self.state
-        self.state = self._stepper(self.state, volts, self.t_s, self.air or self.wind)
+        if self._battery is None:
+            self.state = self._stepper(self.state, volts, self.t_s, self.air or self.wind)
+            self.volts_v = volts
+        else:  # the pack's status at the state, sampled by the step, then at t_k for the voltages applied
+            self.state = self._stepper(self.state, volts, self.t_s, self.air or self.wind, self.battery)
+            self.volts_v = self._applied(volts, self.battery)
         self.k += 1
-        # the voltages applied at t_k: with the battery c_i V_terminal, clamped
-        self.volts_v = volts if self._applied is None else self._applied(volts, self.state)
 
     @property
     def t_s(self) -> float:
@@ -172,8 +176,13 @@ class Simulation:
 
     @property
     def battery(self):
-        """(terminal voltage [V], current [A], state of charge 0..1) at t_k; None with the battery off."""
-        return None if self._battery is None else self._battery(self.state)
+        """(terminal voltage [V], current [A], state of charge 0..1) at t_k; None with the battery off.
+        Computed once per state (a state is a tuple, replaced, never changed in place)."""
+        if self._battery is None:
+            return None
+        if self._pack[0] is not self.state:
+            self._pack = (self.state, self._battery(self.state))
+        return self._pack[1]
 
     @property
     def battery_consumed_mah(self):
