@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs_scripts.__main__ import main
-from gcs_scripts.autopilot import commands, paths, plan_files, truth
+from gcs_scripts.autopilot import commands, modes, paths, plan_files, truth
 from support.autopilot import FakeAutopilot
 
 
@@ -30,19 +30,25 @@ def test_cross_track_and_summary():
     assert truth.summary([3.0, 4.0]) == pytest.approx({"rms_m": np.sqrt(12.5), "max_m": 4.0, "final_m": 4.0})
 
 
+PAPER_OPEN_LOOP_RMS_M = {"line": 0.3041, "circle": 0.1591}
+
+
+@pytest.mark.parametrize("autopilot,path", [(modes.ARDUPILOT, "line"), (modes.PX4, "circle")])
 @pytest.mark.parametrize("kind", ["mission", "offboard"])
-def test_the_line_through_the_fake_autopilot(tmp_path, capsys, kind):
-    with FakeAutopilot() as fake:
-        rc = main([kind, "line", "--autopilot", fake.address, "--truth", fake.truth_address,
-                   "--out", str(tmp_path), "--timeout", "20"])
+def test_the_paths_through_the_fake_autopilot(tmp_path, capsys, kind, autopilot, path):
+    """The circle starts 0.8 m from home: the fake PX4 gets there only in OFFBOARD, which it
+    grants only once setpoints stream."""
+    with FakeAutopilot(autopilot=autopilot) as fake:
+        rc = main([kind, path, "--autopilot", fake.address, "--truth", fake.truth_address,
+                   "--out", str(tmp_path), "--timeout", "30"])
     err = capsys.readouterr().err
     assert rc == 0, err
-    result = json.loads((tmp_path / f"line_{kind}_no_wind.json").read_text())
-    assert result["autopilot"] == "ArduPilot" and result["samples"] > 10
+    result = json.loads((tmp_path / f"{path}_{kind}_no_wind.json").read_text())
+    assert result["autopilot"] == modes.NAMES[autopilot] and result["samples"] > 10
     assert result["cross_track"]["rms_m"] < 0.05
     if kind == "offboard":
         assert result["time_parametrised"]["max_m"] < 0.2
-    assert result["paper_open_loop"]["rms_m"] == 0.3041
+    assert result["paper_open_loop"]["rms_m"] == PAPER_OPEN_LOOP_RMS_M[path]
     assert ("mission [" in err) == (kind == "mission")
 
 

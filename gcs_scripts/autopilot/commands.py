@@ -32,8 +32,8 @@ from ..flight import fly_offline
 from . import link, mission, modes, paths, plan_files, truth
 
 SETPOINT_HZ = 50.0
-HOLD_S = 3.0
-"""The hold at the start point before the path (autopilot time)."""
+PRESTREAM_S = 1.0
+"""Setpoints streamed before the switch to OFFBOARD (PX4 refuses the mode without a stream)."""
 
 
 @dataclass
@@ -222,7 +222,8 @@ def run_offboard(args) -> int:
         pairs = []
 
         def stream(t_from_s: float, t_to_s: float, t0_ms: int) -> None:
-            """Setpoints of p_ref(t), t = autopilot time - t0, one per ATTITUDE (50 Hz), t_from..t_to."""
+            """Setpoints of p_ref(t), t = autopilot time - t0, one per ATTITUDE (50 Hz), t_from..t_to,
+            at the heading yaw_rad."""
             while True:
                 m = ap.wait(lambda m: m.get_type() == "ATTITUDE", 5.0, "ATTITUDE (the autopilot's clock)")
                 t = (m.time_boot_ms - t0_ms) * 1e-3
@@ -230,14 +231,17 @@ def run_offboard(args) -> int:
                     pairs.append(tr.latest_sim_s() - m.time_boot_ms * 1e-3)
                 p, v, a = paths.setpoint(args.path, t)
                 ap.conn.mav.set_position_target_local_ned_send(
-                    m.time_boot_ms, ap.system, ap.component, mavlink.MAV_FRAME_LOCAL_NED, paths.USE_POS_VEL_ACC,
-                    *p, *v, *a, 0.0, 0.0)
+                    m.time_boot_ms, ap.system, ap.component, mavlink.MAV_FRAME_LOCAL_NED, paths.USE_POS_VEL_ACC_YAW,
+                    *p, *v, *a, yaw_rad, 0.0)
                 if t >= t_to_s:
                     return
 
-        t_hold = ap.wait(lambda m: m.get_type() == "ATTITUDE", 5.0, "ATTITUDE").time_boot_ms + int(HOLD_S * 1e3)
-        stream(-HOLD_S, 0.0, t_hold)  # the hold at the start (PX4 needs the stream before OFFBOARD)
+        first = ap.wait(lambda m: m.get_type() == "ATTITUDE", 5.0, "ATTITUDE")
+        t0_ms, yaw_rad = first.time_boot_ms, first.yaw
+        t_hold = t0_ms + int((PRESTREAM_S + paths.START_HOLD_S) * 1e3)
+        stream(-paths.START_HOLD_S - PRESTREAM_S, -paths.START_HOLD_S, t_hold)  # PX4 needs a stream before OFFBOARD
         ap.set_mode("offboard")
+        stream(-paths.START_HOLD_S, 0.0, t_hold)  # the hold at the start, in OFFBOARD / GUIDED
         if tr:
             wind.start(tr.latest_sim_s())
         wall0 = time.monotonic()

@@ -1,6 +1,7 @@
 """The paper's line and circle (gcs_scripts.references) as an autopilot flies them.
 
-As a mission: take-off to the start's altitude, the first waypoint at the start, then waypoints
+As a mission: take-off to the start's altitude, the first waypoint at the start (held
+START_HOLD_S: PX4 counts a take-off reached 0.8 m below its altitude), then waypoints
 along the path at `spacing_m`, each after a MAV_CMD_DO_CHANGE_SPEED to the reference's mean speed
 over that segment, then land. Each waypoint carries its own acceptance radius (param2, half the
 spacing: PX4's default of 2 m would count a dozen of them reached at once; ArduCopter ignores it),
@@ -10,7 +11,8 @@ position (PX4 refuses any other frame with MAV_MISSION_UNSUPPORTED). Positions a
 micrometres over these few metres).
 
 As an offboard trajectory: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED: the autopilot's
-origin, which both autopilots put at home) with position, velocity and acceleration of p_ref(t).
+origin, which both autopilots put at home) with position, velocity and acceleration of p_ref(t)
+and the heading held before the stream.
 """
 from __future__ import annotations
 
@@ -25,10 +27,14 @@ from ..scenarios import REFERENCES
 from .mission import Item
 
 EARTH_RADIUS_M = 6378137.0
+START_HOLD_S = 3.0
+"""How long the vehicle holds the start point before the path (the mission's first waypoint, the
+offboard trajectory's t < 0): the take-off's overshoot settles first."""
 MIN_SPEED_MPS = 0.1
 """The slowest segment speed asked (the smoothstep starts and ends at rest)."""
-USE_POS_VEL_ACC = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-"""SET_POSITION_TARGET_LOCAL_NED type_mask: position, velocity and acceleration used; yaw, yaw rate not."""
+USE_POS_VEL_ACC_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+"""SET_POSITION_TARGET_LOCAL_NED type_mask: position, velocity, acceleration and yaw used, yaw rate
+not (without a yaw PX4 holds whatever heading it has at each setpoint, and drifts)."""
 
 
 def ned_to_latlon(home, ned_m) -> tuple[float, float, float]:
@@ -67,7 +73,7 @@ def mission_items(name: str, home, spacing_m: float = 0.25) -> list[Item]:
         return ned_to_latlon(home, frames.enu_to_ned(enu_m))
 
     items = [Item(mavlink.MAV_CMD_NAV_TAKEOFF, rel, (0, 0, 0, math.nan), *at((0.0, 0.0, p[0][2])))]
-    items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, rel, (0, reached_m, 0, math.nan), *at(p[0])))
+    items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, rel, (START_HOLD_S, reached_m, 0, math.nan), *at(p[0])))
     for k in range(1, len(times)):
         speed = max(MIN_SPEED_MPS, float(np.linalg.norm(p[k] - p[k - 1]) / (times[k] - times[k - 1])))
         items.append(Item(mavlink.MAV_CMD_DO_CHANGE_SPEED, no_position, (1, speed, -1, 0)))

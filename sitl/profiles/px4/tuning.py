@@ -20,6 +20,9 @@ model dW/dt = -Am2 W^2 + Bm V gives W^2 = Bm V / Am2: thrust b W^2 is linear in 
   `roll_pitch_check`.
 - CA_ROTOR*: positions (FRD, m) from the vehicle's X layout, KM = d/b (positive for the
   counter-clockwise rotors 0 and 1), CT the thrust at command 1 of the linear model (N).
+- NAV_MC_ALT_RAD: the vertical acceptance of mission items, 0.1 m instead of 0.8 m. The paper's
+  paths are a few metres long at 1 m above the ground: with 0.8 m PX4 counts a 1 m take-off
+  reached at 0.2 m and starts the path from there.
 """
 from __future__ import annotations
 
@@ -40,6 +43,7 @@ THR_MAX_OF_SATURATION = 0.9
 THR_MIN_OF_HOVER = 0.4
 PX4_DEFAULT_ROLLRATE_P = 0.15
 PX4_DEFAULT_ROLLRATE_D = 0.003
+MISSION_ALT_ACCEPTANCE_M = 0.1
 
 
 def rotor_geometry(a: Airframe) -> list[tuple[float, float, float]]:
@@ -116,4 +120,5 @@ def px4_params(p: Params) -> dict[str, float | int]:
                    "MPC_THR_MIN": THR_MIN_OF_HOVER * hover,
                    "MPC_THR_MAX": THR_MAX_OF_SATURATION * saturation_command(a)})
     values.update(yaw_gains(a))
+    values["NAV_MC_ALT_RAD"] = MISSION_ALT_ACCEPTANCE_M
     return values
