@@ -7,7 +7,8 @@
    in both attitude forms, so the Euler row is the like-for-like one.
 3. The models beyond the paper (docs/model.md sections 13-16): our quaternion step with all of
    them on (air velocity with a power-law profile, Dryden turbulence and the 1-cosine gust, body
-   and rotor drag, the battery, ground effect) next to all of them off, single vehicle and batch.
+   and rotor drag, the battery, ground effect) next to all of them off, single vehicle and batch,
+   in alternating rounds that each span whole blocks of the turbulence's random draws.
    With them off the step is the paper's, built without them: the first two tables are unchanged.
 The baselines inline the paper's numbers and equations on purpose: they are the yardstick.
 """
@@ -139,22 +140,31 @@ def all_models_on(p: Params) -> Params:
             .replace("battery", enabled=True).replace("ground_effect", enabled=True))
 
 
+def alternating(fns, rounds: int, number: int) -> list[float]:
+    """Best time per call of each of fns, over `rounds` rounds that each time every fn for `number`
+    calls in turn (a change of load falls on all of them alike), seconds."""
+    best = [math.inf] * len(fns)
+    for _ in range(rounds):
+        for i, fn in enumerate(fns):
+            best[i] = min(best[i], best_of(fn, 1, number))
+    return best
+
+
 def models_on_off() -> None:
-    print("\nmodels beyond the paper, quaternion step: all off (the paper's) vs all on:")
+    """Each round spans whole blocks of the turbulence's deviates (AirField.block_steps), so that
+    it carries its share of their draws."""
+    print("\nmodels beyond the paper, quaternion step: all off (the paper's) vs all on, alternating rounds:")
     off, on = paper_params("quaternion"), all_models_on(paper_params("quaternion"))
-    t_off = best_of(lambda: Simulation(off).step(VOLTS), 1, 1)  # warm-up
     sims = Simulation(off), Simulation(on)
-    t_off = best_of(lambda: sims[0].step(VOLTS), 7, 3000)
-    t_on = best_of(lambda: sims[1].step(VOLTS), 7, 3000)
+    t_off, t_on = alternating([lambda: sims[0].step(VOLTS), lambda: sims[1].step(VOLTS)], 9,
+                              3 * sims[1].air.block_steps)
     print(f"  single vehicle  off {t_off * 1e6:7.2f} us   on {t_on * 1e6:7.2f} us   on/off {t_on / t_off:5.2f}x")
     for n in (100, 10_000):
-        number = max(3, min(300, 300_000 // n))
-        rates = []
-        for p in (off, on):
-            sim = Simulation(p, n=n)
-            rates.append(n / best_of(lambda: sim.step(VOLTS), 3, number))
-        print(f"  batch N={n:<6d}  off {rates[0]:>12,.0f}   on {rates[1]:>12,.0f} vehicle-steps/s"
-              f"   on/off time {rates[0] / rates[1]:5.2f}x")
+        batch = Simulation(off, n=n), Simulation(on, n=n)
+        t_off, t_on = alternating([lambda: batch[0].step(VOLTS), lambda: batch[1].step(VOLTS)], 5,
+                                  batch[1].air.block_steps)
+        print(f"  batch N={n:<6d}  off {n / t_off:>12,.0f}   on {n / t_on:>12,.0f} vehicle-steps/s"
+              f"   on/off time {t_on / t_off:5.2f}x")
 
 
 if __name__ == "__main__":

@@ -99,3 +99,22 @@ def test_a_batch_member_equals_its_single_run_bit_for_bit():
         single.step((2.2,) * 4)
     assert [float(c[1]) for c in batch.state] == list(single.state)
     assert single.pos_enu_m != Simulation(p).pos_enu_m
+
+
+def test_a_batch_drawing_smaller_blocks_in_chunks_equals_its_single_runs(monkeypatch):
+    """A large batch draws its deviates in blocks of fewer steps than one vehicle does, a chunk of
+    vehicles at a time: each member still gets its generator's stream in order."""
+    import vehicle.air
+    monkeypatch.setattr(vehicle.air, "_BLOCK_VALUES", 5 * 70 * 17)     # 70 vehicles: blocks of 17 steps
+    p = (Params().replace("ground", enabled=False).replace("initial", pos_enu_m=(0.0, 0.0, 10.0))
+         .replace("air", model="air", speed_mps=4.0, turb_sigma_mps=1.0))
+    batch = Simulation(p, n=70)
+    assert batch.air.block_steps == 17
+    singles = {i: Simulation(p.replace("wind", seed=p.wind.seed + i)) for i in (0, 63, 64, 69)}
+    for _ in range(40):
+        batch.step((2.2,) * 4)
+        for sim in singles.values():
+            sim.step((2.2,) * 4)
+    for i, sim in singles.items():
+        assert sim.air.block_steps == 1024
+        assert [float(c[i]) for c in batch.state] == list(sim.state)

@@ -34,6 +34,11 @@ from . import frames
 from .params import Air
 
 _BLOCK = 1024
+"""Steps of deviates drawn at once, at most; a batch draws fewer, _BLOCK_VALUES in all."""
+_BLOCK_VALUES = 1 << 23
+"""Deviates held at once by a batch, all vehicles together (64 MiB)."""
+_CHUNK = 64
+"""Vehicles whose deviates are drawn, then transposed into the block, together."""
 _FT = 0.3048
 V_MIN_MPS = 1.0
 """Lowest airspeed of the frozen-turbulence time scales T = L / V, m/s (a hovering vehicle in calm air)."""
@@ -111,7 +116,9 @@ class AirField:
     def __init__(self, p: Air, h_s: float, rngs):
         self.batch = isinstance(rngs, (list, tuple))
         self._rngs = list(rngs) if self.batch else [rngs]
-        self._k = _BLOCK
+        self.block_steps = max(16, min(_BLOCK, _BLOCK_VALUES // (5 * len(self._rngs))))
+        """Steps of turbulence deviates drawn at once (each vehicle's stream is the same whatever it is)."""
+        self._k = self.block_steps
         self._noise = None
         self.turb_enu = (0.0, 0.0, 0.0)
         self._x = None
@@ -148,13 +155,33 @@ class AirField:
         return (*phi.ravel().tolist(), float(l[0, 0]), float(l[1, 0]), float(l[1, 1]), *out, std)
 
     def _next_noise(self):
-        if self._k == _BLOCK:
-            block = np.stack([g.standard_normal((_BLOCK, 5)) for g in self._rngs], axis=-1)
-            self._noise = block if self.batch else block[..., 0].tolist()
+        """The next step's five deviates: floats, or five (N,) rows (views into the block, valid
+        until the next call)."""
+        if self._k == self.block_steps:
+            self._draw_block()
             self._k = 0
         n = self._noise[self._k]
         self._k += 1
         return n
+
+    def _draw_block(self) -> None:
+        """The next block_steps x 5 deviates of each vehicle's generator, in its stream's order; for
+        a batch laid out (step, 5, N), so that a step's deviates are contiguous rows, written a
+        chunk of vehicles at a time (a vehicle's values scattered one by one over the block cost
+        ~10x more) into the block reused from the last draw."""
+        b = self.block_steps
+        if not self.batch:
+            self._noise = self._rngs[0].standard_normal((b, 5)).tolist()
+            return
+        n = len(self._rngs)
+        if self._noise is None:
+            self._noise = np.empty((b, 5, n))
+        rows = np.empty((min(_CHUNK, n), b, 5))
+        for i0 in range(0, n, _CHUNK):
+            chunk = rows[:min(_CHUNK, n - i0)]
+            for g, row in zip(self._rngs[i0:i0 + _CHUNK], chunk):
+                g.standard_normal(out=row)
+            self._noise[:, :, i0:i0 + len(chunk)] = chunk.transpose(1, 2, 0)
 
     def _output(self):
         xu, v1, v2, w1, w2 = self._x
