@@ -11,13 +11,14 @@ max as conditional expressions, ~4x cheaper than the builtins) and for (N,) nump
 maximum/minimum), so a batch member equals its single run bit for bit.
 
 What does not change within a substep is computed once at its start (`_held`): the force model's
-wind force per unit mass, and the battery's status and drives (its terminal voltage held over the
-substep, docs/model.md section 15). Within a stage, shared subexpressions are computed once: the
-rotor speeds' squares (thrust and torques) and sum (rotor drag), the quaternion's products (the
-rotation's third column, the thrust direction, and its second where the drag needs it), the
-relative air's speed and the in-plane drag factor. The rotor terms come per unit mass and inertia
-(1/m and 1/I folded into the constants), the drag in the form of vehicle/drag.py, terms of equal
-coefficient under one product, zero terms left out; a stage's input is formed only for the state
+wind force per unit mass, and the battery's drives (its terminal voltage held over the substep,
+docs/model.md section 15). Within a stage, shared subexpressions are computed once: the rotor
+speeds and their squares summed over each spin direction (thrust and yaw torque, Wr and the rotor
+drag's sum W), the quaternion's products (the rotation's third column, the thrust direction, and
+its second where the drag needs it), the relative air's speed and the in-plane drag factor. The
+rotor terms come per unit mass and inertia (1/m and 1/I folded into the constants), the drag in
+the form of vehicle/drag.py, terms of equal coefficient under one product, zero terms left out,
+the quaternion's factor 1/2 in the RK4 weights; a stage's input is formed only for the state
 entries the derivative reads (`_reads`).
 
 For arrays the same operations run in the same order, but each line's expression writes its
@@ -104,13 +105,16 @@ def _terms(terms: list[tuple[str, str]]) -> str:
     return text + "".join(f" {sign} {x}" for sign, x in terms[1:])
 
 
-def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[str], k: list) -> None:
+def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[str], k: list,
+           halved: bool = False) -> list[float]:
     """Emit the derivative's lines at the state names e (None: an entry it does not read) into the
     outputs k (None: not emitted); drive the rotors' drives Bm V_i [rad/s^2], ext the air's
     velocity [m/s, ENU] (air model) or the wind force per unit mass [m/s^2, ENU] (force model), both
     held over the substep. The rotor terms come per unit mass and inertia (the thrust's
     acceleration at [m/s^2], the torques' angular accelerations u2..u4 [rad/s^2]), so that 1/m and
-    1/I are constants of the build, not operations."""
+    1/I are constants of the build, not operations. Returns each output's scale: k_i = scale_i
+    ds_i/dt, 1 except, when `halved`, the quaternion's rate, emitted without its factor +-1/2 (the
+    caller's RK4 weights take it, exactly: a power of two)."""
     a, g, d = params.airframe, params.ground, params.drag
     air_model = params.air.model == "air"
     layout = state_layout(params)
@@ -126,13 +130,21 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
     ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
 
     # rotor terms: at, u2..u4 (the mixer's rows over m, Ixx, Iyy, Izz), Wr; the rotor speeds' squares
+    # (the thrust b sum W^2 and the drag torques' -d sum spin W^2 from the sums over each spin)
     rotors = rotor_layout(a.frame, a.arm_length_m)
     sq = [f"sq{i}" for i in range(len(rotors))]
     em(f"{', '.join(sq)} = " + ", ".join(f"{x} * {x}" for x in w))
+
+    def by_spin(names):  # (sum over the counter-clockwise rotors, over the clockwise ones)
+        return tuple(" + ".join(x for x, ro in zip(names, rotors) if ro.spin == spin) for spin in (1, -1))
+    em("sq_ccw, sq_cw = " + ", ".join(by_spin(sq)))
+    em(f"at = {_r(a.thrust_coeff_b * inv_m)} * (sq_ccw + sq_cw)")
     mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d)
-    for name, row, scale in zip(("at", "u2", "u3", "u4"), mix, (inv_m, 1.0 / ixx, 1.0 / iyy, 1.0 / izz)):
-        em(f"{name} = {_combination((row * scale).tolist(), sq)}")
-    em("wr = " + " ".join(f"{'+' if ro.spin > 0 else '-'} {x}" for x, ro in zip(w, rotors)).removeprefix("+ "))
+    em(f"u2 = {_combination((mix[1] / ixx).tolist(), sq)}")
+    em(f"u3 = {_combination((mix[2] / iyy).tolist(), sq)}")
+    em(f"u4 = {_r(a.drag_coeff_d / izz)} * (sq_cw - sq_ccw)")
+    em("w_ccw, w_cw = " + ", ".join(by_spin(w)))
+    em("wr = w_ccw - w_cw")
     if params.ground_effect.enabled:  # T / T_inf = 1 / (1 - (R / 4 z_r)^2) = z_r^2 / (z_r^2 - R^2 / 16)
         ge = params.ground_effect
         if ge.rotor_height_m != 0.0:  # z + 0.0 only turns -0.0 into 0.0, below the cap either way
@@ -154,10 +166,11 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
         if lateral:
             em(f"qzz, qxy, qwz = {qz} * {qz}, {qx} * {qy}, {qw} * {qz}")
             em("c12, c22, c32 = 2.0 * (qxy - qwz), 1.0 - 2.0 * (qxx + qzz), 2.0 * (qyz + qwx)")
-        rate = (f"-0.5 * ({qx} * {p} + {qy} * {q} + {qz} * {r})",
-                f"0.5 * ({qw} * {p} + {qy} * {r} - {qz} * {q})",
-                f"0.5 * ({qw} * {q} + {qz} * {p} - {qx} * {r})",
-                f"0.5 * ({qw} * {r} + {qx} * {q} - {qy} * {p})")
+        rate = (f"{qx} * {p} + {qy} * {q} + {qz} * {r}", f"{qw} * {p} + {qy} * {r} - {qz} * {q}",
+                f"{qw} * {q} + {qz} * {p} - {qx} * {r}", f"{qw} * {r} + {qx} * {q} - {qy} * {p}")
+        half = (-0.5, 0.5, 0.5, 0.5)
+        if not halved:
+            rate = tuple(f"{c} * ({x})" for c, x in zip(half, rate))
     else:
         ph, th, ps = att
         em(f"cph, sph, cth, sth, cps, sps = cos({ph}), sin({ph}), cos({th}), sin({th}), cos({ps}), sin({ps})")
@@ -178,9 +191,7 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
         rel = ["rx", "ry", "rz"]
         em(f"{', '.join(rel)} = " + ", ".join(f"{x} - {vi}" if air_model else f"-{vi}" for x, vi in zip(ext, v)))
         src.sqrt("speed", "rx * rx + ry * ry + rz * rz")
-        if kr != 0.0:
-            em(f"w_sum = {' + '.join(w)}")
-        em(f"dx = {_r(kx)} * speed" + (f" + {_r(kr)} * w_sum" if kr != 0.0 else ""))
+        em(f"dx = {_r(kx)} * speed" + (f" + {_r(kr)} * (w_ccw + w_cw)" if kr != 0.0 else ""))
         for i, x in enumerate(rel):
             acc[i].append(("+", f"dx * {x}"))
         if kz != kx or kr != 0.0:
@@ -225,6 +236,10 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
     for kk, x in zip(k, [x for name in layout.names for x in out[name]]):
         if kk is not None:
             em(f"{kk} = {x}")
+    scales = [1.0] * layout.size
+    if quat and halved:
+        scales[sl["attitude"]] = half
+    return scales
 
 
 def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[str], sampled: bool) -> list[str]:
@@ -243,11 +258,12 @@ def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[
         src.emit("vt, current_a, _ = pack")
     else:
         _status(src, params, e)
+    bm = a.motor_bm_radps2_per_v
+    src.emit(f"bvt = {_r(bm)} * vt")
     for i, c in enumerate(cmd):
-        src.emit(f"dr{i} = {c} * vt")
-        src.lo(f"dr{i}", f"dr{i}", _r(a.vmin_v))
-        src.hi(f"dr{i}", f"dr{i}", _r(a.vmax_v))
-        src.emit(f"dr{i} = {_r(a.motor_bm_radps2_per_v)} * dr{i}")
+        src.emit(f"dr{i} = {c} * bvt")
+        src.lo(f"dr{i}", f"dr{i}", _r(bm * a.vmin_v))
+        src.hi(f"dr{i}", f"dr{i}", _r(bm * a.vmax_v))
     return [f"dr{i}" for i in range(len(cmd))]
 
 
@@ -264,22 +280,21 @@ def _status(src: _Source, params: Params, e: list[str]) -> None:
 
 def _ocv(src: _Source, soc: str, out: str) -> None:
     """out = the pack's open-circuit voltage at soc: the table's segment j = floor(n soc) of its n
-    equal intervals (OCV_B + OCV_S soc), soc held in [0, 1]: the same operations for floats and
-    arrays (a batch member's bits are its float run's), equal to vehicle.battery.make_ocv's to
-    rounding (a soc within rounding of a point may take the neighbouring segment, continuous there)."""
+    equal intervals (OCV_B + OCV_S soc), soc held in [0, 1] (at 1 the last segment): the same
+    operations for floats and arrays (a batch member's bits are its float run's), equal to
+    vehicle.battery.make_ocv's to rounding (a soc within rounding of a point may take the
+    neighbouring segment, continuous there). A NaN soc gives a NaN voltage, as np.interp did."""
     src.lo("soc_c", soc, "0.0")
     src.hi("soc_c", "soc_c", "1.0")
     n = _r(len(battery_model.SOC_POINTS) - 1)
     if src.is_float:
-        src.emit(f"j = int(soc_c * {n})")
-        src.emit("j = OCV_LAST if OCV_LAST < j else j")
+        src.emit(f"j = int(soc_c * {n}) if soc_c < 1.0 else OCV_LAST")
         src.emit(f"{out} = OCV_B[j] + OCV_S[j] * soc_c")
-    else:
+    else:  # the segment clipped to [0, OCV_LAST]: 1 and NaN (cast to an int out of range) included
         src.emit(f"j = (soc_c * {n}).astype(intp)")
-        src.emit("minimum(j, OCV_LAST, out=j)")
-        src.emit(f"{out} = OCV_S.take(j)")
+        src.emit(f"{out} = OCV_S.take(j, mode='clip')")
         src.emit(f"multiply({out}, soc_c, out={out})")
-        src.emit(f"add(OCV_B.take(j), {out}, out={out})")
+        src.emit(f"add(OCV_B.take(j, mode='clip'), {out}, out={out})")
 
 
 def _current(src: _Source, bat, ocv: str, power: str, out: str) -> None:
@@ -382,7 +397,7 @@ def _reads(params: Params) -> set[int]:
 
 def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list[str]) -> None:
     """The substep's body after `_held`: the four stages (each next stage's input s + c k only for
-    the entries the derivative reads), y = s + h/6 (k1 + 2 (k2 + k3) + k4), the charge as
+    the entries the derivative reads; the quaternion's rate without its factor 1/2, in c), y = s + h/6 (k1 + 2 (k2 + k3) + k4), the charge as
     s + h dsoc/dt of the held current, then the constraint (rotor speeds in [0, Wmax], the
     quaternion renormalised). Written per component as float expressions; for arrays `_in_place`
     turns each into operations on its own temporaries."""
@@ -393,17 +408,18 @@ def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list
     reads = _reads(params)
     stage_in: list = e
     for j, c in enumerate((0.5 * h, 0.5 * h, h, None), start=1):
-        _stage(src, params, stage_in, drive, ext, [None if i == soc else f"k{j}_{i}" for i in range(n)])
+        ks = [None if i == soc else f"k{j}_{i}" for i in range(n)]
+        scales = _stage(src, params, stage_in, drive, ext, ks, halved=True)
         if c is not None:
             stage_in = [f"a{j}_{i}" if i in reads else None for i in range(n)]
             for i in sorted(reads):
-                src.emit(f"a{j}_{i} = e{i} + {_r(c)} * k{j}_{i}")
+                src.emit(f"a{j}_{i} = e{i} + {_r(c * scales[i])} * k{j}_{i}")
     y = [f"y{i}" for i in range(n)]
     for i in range(n):
         if i == soc:
             src.emit(f"y{i} = e{i} + {_r(h * battery_model.soc_rate_per_a(params.battery))} * current_a")
         else:
-            src.emit(f"y{i} = e{i} + {_r(h / 6.0)} * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})")
+            src.emit(f"y{i} = e{i} + {_r(h / 6.0 * scales[i])} * (k1_{i} + 2.0 * (k2_{i} + k3_{i}) + k4_{i})")
     for x in y[sl["rotor_radps"]]:
         src.lo(x, x, "0.0")
         src.hi(x, x, _r(params.airframe.wmax_radps))
