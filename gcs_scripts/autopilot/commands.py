@@ -189,7 +189,7 @@ def run_mission(args) -> int:
         ap.set_mode("mission")
         ap.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
         events: dict[int, float] = {}
-        wall0 = time.monotonic()
+        wall0, sim0_ms = time.monotonic(), ap.time_boot_ms
         if args.wind:
             def wind_on_path(m):
                 """The wind on once the path's first waypoint is reached."""
@@ -197,13 +197,15 @@ def run_mission(args) -> int:
                     wind.start(tr.latest_sim_s())
             ap.listeners.append(wind_on_path)
         _follow(ap, len(upload), Progress("mission"), args.timeout, events)
-        print(f"mission flown, landed and disarmed in {time.monotonic() - wall0:.1f} s of wall time", file=sys.stderr)
+        wall_s, autopilot_s = time.monotonic() - wall0, (ap.time_boot_ms - sim0_ms) * 1e-3
+        print(f"mission flown, landed and disarmed in {wall_s:.1f} s of wall time "
+              f"({autopilot_s:.1f} s of the autopilot's time)", file=sys.stderr)
     if tr is None or args.path not in scenarios.REFERENCES:
         return 0
     _, sim_s, pos = tr.samples(_reached(events, nav[0]), _reached(events, nav[-1]))
     e = truth.cross_track_m(pos, paths.path_polyline_enu(args.path))
     result = {"scenario": args.path, "kind": "mission", "wind": args.wind, "autopilot": modes.NAMES[ap.autopilot],
-              "cross_track": truth.summary(e), "samples": len(e)}
+              "cross_track": truth.summary(e), "samples": len(e), "wall_s": wall_s, "autopilot_s": autopilot_s}
     return _report(args, result, Track(sim_s - sim_s[0], pos), None)
 
 
@@ -250,7 +252,8 @@ def run_offboard(args) -> int:
         wind.stop()
         ap.land()
         ap.wait_landed(args.timeout)
-        print(f"trajectory streamed in {wall_s:.1f} s of wall time; landed and disarmed", file=sys.stderr)
+        print(f"the {ref.duration_s:g} s trajectory streamed in {wall_s:.1f} s of wall time; landed and disarmed",
+              file=sys.stderr)
     if tr is None:
         return 0
     shift = float(np.median(pairs)) + t_hold * 1e-3  # truth sim time of the trajectory's t = 0
