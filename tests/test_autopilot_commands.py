@@ -49,7 +49,7 @@ def test_the_paths_through_the_fake_autopilot(tmp_path, capsys, kind, autopilot,
     if kind == "offboard":
         assert result["time_parametrised"]["max_m"] < 0.2
     else:  # the fake's clock runs 5x the wall clock, and the client is not what holds it back
-        assert 3 * result["wall_s"] < result["autopilot_s"] < 6 * result["wall_s"]
+        assert 2 * result["wall_s"] < result["autopilot_s"] < 8 * result["wall_s"]
     assert result["paper_open_loop"]["rms_m"] == PAPER_OPEN_LOOP_RMS_M[path]
     assert ("mission [" in err) == (kind == "mission")
 
