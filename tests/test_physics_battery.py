@@ -1,5 +1,4 @@
 """The LiPo battery against its closed forms, and its MAVLink and Zenoh reports (docs/model.md section 15)."""
-import math
 
 import numpy as np
 import pytest
