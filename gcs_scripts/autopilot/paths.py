@@ -6,9 +6,9 @@ along the path at `spacing_m`, each after a MAV_CMD_DO_CHANGE_SPEED to the refer
 over that segment, then land. Each waypoint carries its own acceptance radius (param2, half the
 spacing: PX4's default of 2 m would count a dozen of them reached at once; ArduCopter ignores it),
 and the DO command is in MAV_FRAME_MISSION, as the mission protocol asks for an item without a
-position (PX4 refuses any other frame with MAV_MISSION_UNSUPPORTED). Positions are the scenario's ENU metres from home, turned to NED
-(vehicle.frames) and to latitude/longitude on a flat earth about home (WGS-84 radius; exact to
-micrometres over these few metres).
+position (PX4 refuses any other frame with MAV_MISSION_UNSUPPORTED). Positions are the scenario's
+ENU metres from home, turned to NED (vehicle.frames) and to latitude/longitude on a flat earth
+about home (WGS-84 radius; exact to micrometres over these few metres).
 
 As an offboard trajectory: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED: the autopilot's
 origin, which both autopilots put at home) with position, velocity and acceleration of p_ref(t)

@@ -28,6 +28,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from sitl.options import MAX_SPEED_FACTOR
+
 from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
 from .load_params import env_lines
 from .params_file import PARAMS_FILE
@@ -152,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.px4_build / "bin" / "px4").exists():
         print(f"error: {args.px4_build}/bin/px4 not found", file=sys.stderr)
         return 2
-    if not 0 < args.speed <= 1000:
-        print(f"error: --speed {args.speed:g}: must lie in (0, 1000]", file=sys.stderr)
+    if not 0 < args.speed <= MAX_SPEED_FACTOR:
+        print(f"error: --speed {args.speed:g}: must lie in (0, {MAX_SPEED_FACTOR:.0f}]", file=sys.stderr)
         return 2
     workdir = args.workdir or Path(f"/tmp/quadsitl-px4-{args.instance}")
     flight = Flight(args.px4_build.resolve(), args.instance, workdir, not args.no_params, args.sensor_seed,
