@@ -50,10 +50,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle import Airframe, frames
 
+from wire import bundle as wire_bundle
+from wire.commands import MAV_CMD_RESET
 from wire.controls import controls_from_volts
 
-MAV_CMD_USER_1 = 31010
-"""Reset to the INIT_* state at t = 0."""
 DEFAULT_ADDRESS = "udp:127.0.0.1:14560"
 
 
@@ -82,8 +82,8 @@ class State:
     vel_enu_mps: tuple[float, float, float]
     quat_wxyz_enu_flu: tuple[float, float, float, float]
     rates_radps_flu: tuple[float, float, float]
-    volts_v: tuple[float, float, float, float]       # the voltages of the last frame, V
-    rotor_radps: tuple[float, float, float, float]
+    volts_v: tuple[float, ...]       # the voltages of the last frame, one per rotor, V
+    rotor_radps: tuple[float, ...]
 
     @property
     def t_s(self) -> float:
@@ -152,11 +152,11 @@ class LockstepClient:
         return self.state
 
     def reset(self) -> State:
-        """MAV_CMD_USER_1: back to the INIT_* state at t = 0, wind reseeded; returns the state of t_0."""
-        cmd = self._mav.command_long_encode(self._target(), 0, MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
+        """MAV_CMD_RESET (MAV_CMD_USER_1): back to the INIT_* state at t = 0, wind reseeded; returns the state of t_0."""
+        cmd = self._mav.command_long_encode(self._target(), 0, MAV_CMD_RESET, 0, 0, 0, 0, 0, 0, 0, 0)
         for _ in range(self.retries):
             self._send(cmd)
-            ack = self._await(lambda m: m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_USER_1)
+            ack = self._await(lambda m: m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_RESET)
             if ack is None:
                 continue
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
@@ -290,12 +290,12 @@ class LockstepClient:
             kind = m.get_type()
             if kind == "STATUSTEXT" and self._last_text.lower().startswith("rejected"):
                 rejection = self._last_text
-            elif kind in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS"):
+            elif kind in wire_bundle.PARTS:
                 parts[kind] = m
-            elif kind == "HIL_STATE_QUATERNION":
+            elif kind == wire_bundle.CLOSING:
                 if rejectable and rejection:
                     raise Rejected(f"the SITL at {self.address} {rejection}")
-                state = _state_from(m, parts) if accept(m.time_usec) else None
+                state = _state_from(parts, m) if accept(m.time_usec) else None
                 if state is not None:
                     return state
                 parts = {}
@@ -350,21 +350,12 @@ def _param_name(m) -> str:
     return (pid.decode(errors="replace") if isinstance(pid, bytes) else pid).rstrip("\x00")
 
 
-def _state_from(hsq, parts: dict) -> State | None:
+def _state_from(parts: dict, hsq) -> State | None:
     """A State from a HIL_STATE_QUATERNION and the three messages before it, if all are of its time."""
-    lpn, att, aos = (parts.get(k) for k in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS"))
-    t_ms = hsq.time_usec // 1000
-    if lpn is None or att is None or aos is None or lpn.time_boot_ms != t_ms or att.time_boot_ms != t_ms \
-            or aos.time_usec != hsq.time_usec:
+    b = wire_bundle.decode(parts, hsq)
+    if b is None:
         return None
-    return State(
-        t_us=hsq.time_usec,
-        pos_enu_m=frames.ned_to_enu((float(lpn.x), float(lpn.y), float(lpn.z))),
-        vel_enu_mps=frames.ned_to_enu((float(lpn.vx), float(lpn.vy), float(lpn.vz))),
-        quat_wxyz_enu_flu=frames.quat_ned_frd_to_enu_flu(tuple(float(q) for q in (att.q1, att.q2, att.q3, att.q4))),
-        rates_radps_flu=frames.frd_to_flu((float(att.rollspeed), float(att.pitchspeed), float(att.yawspeed))),
-        volts_v=tuple(float(v) for v in aos.actuator[0:4]),
-        rotor_radps=tuple(float(w) for w in aos.actuator[4:8]))
+    return State(b.t_us, b.pos_enu_m, b.vel_enu_mps, b.quat_wxyz_enu_flu, b.rates_radps_flu, b.volts_v, b.rotor_radps)
 
 
 class SitlProcess:

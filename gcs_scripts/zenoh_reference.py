@@ -15,13 +15,14 @@ from __future__ import annotations
 import contextlib
 import json
 
+from wire.zenoh import DEFAULT_PREFIX, REFERENCE_TOPIC, SCHEMA_VERSION, local_endpoint
+from wire.zenoh import key as zenoh_key
+
 from . import scenarios
 from .client import SitlProcess
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_ENDPOINT = local_endpoint()
 """The SITL's default Zenoh endpoint (a default `python -m sitl` listens there)."""
-DEFAULT_PREFIX = "quadsitl"
-SCHEMA_VERSION = 1
 REFERENCE_STEP_S = 0.05
 """Spacing of the published points: 20 per second of the plan (a circle of 16 s: 321 points)."""
 
@@ -84,7 +85,7 @@ def published(args, vehicle_id: str):
     for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False),
                        ("connect/endpoints", [args.zenoh_endpoint]), ("listen/endpoints", ["tcp/127.0.0.1:0"])):
         config.insert_json5(key, json.dumps(value))
-    key = f"{args.zenoh_prefix}/{vehicle_id}/reference"
+    key = zenoh_key(args.zenoh_prefix, vehicle_id, REFERENCE_TOPIC)
     payload = reference_sample(vehicle_id, plan.name, plan.params.integration.dt_s, plan.reference_enu_m)
     try:
         session = zenoh.open(config)

@@ -1,8 +1,8 @@
 """MAVLink messages of the vehicle's state (NED/FRD, docs/model.md section 1, via vehicle.frames only).
 
-`state_bundle` is the lock-step bundle of t_k, in the contract's order: LOCAL_POSITION_NED,
-ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION. time_boot_ms fields carry sim
-time (t_k in ms, truncated); time_usec fields t_k in us.
+`state_bundle` is the lock-step bundle of t_k as the wire contract (wire.bundle) lays it out:
+LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION.
+time_boot_ms fields carry sim time (t_k in ms, truncated); time_usec fields t_k in us.
 
 Units on the wire: HIL_STATE_QUATERNION lat/lon degE7, alt mm above mean sea level, velocities
 cm/s, accelerations mG (the body specific force, 1 mG = 9.80665e-3 m/s^2, as the MAVLink message
@@ -15,11 +15,9 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicle import frames
+from wire.bundle import G0_MPS2, actuator_outputs
 
 from .geo import Home
-
-G0_MPS2 = 9.80665
-"""Standard gravity: 1 mG = G0_MPS2 / 1000 m/s^2."""
 
 I16 = (-32768, 32767)
 I32 = (-2 ** 31, 2 ** 31 - 1)
@@ -74,7 +72,7 @@ def state_bundle(s: VehicleState) -> list:
     return [
         local_position_ned(s),
         mavlink2.MAVLink_attitude_quaternion_message(s.time_boot_ms, *q, p, qr, r, [0.0, 0.0, 0.0, 0.0]),
-        mavlink2.MAVLink_actuator_output_status_message(s.t_us, 0xFF, [*s.volts_v, *s.rotor_radps] + [0.0] * 24),
+        mavlink2.MAVLink_actuator_output_status_message(s.t_us, *actuator_outputs(s.volts_v, s.rotor_radps)),
         mavlink2.MAVLink_hil_state_quaternion_message(
             s.t_us, q, p, qr, r,
             saturate(s.lat_deg * 1e7, I32), saturate(s.lon_deg * 1e7, I32), saturate(s.alt_m * 1000.0, I32),

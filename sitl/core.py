@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicle import ParamError, Params, Simulation
 from wire import params as wire_params
+from wire.commands import MAV_CMD_REPORT_DROPS, MAV_CMD_RESET
 from wire.controls import volts_from_controls
 
 from . import bundle
@@ -35,8 +36,6 @@ from .geo import Home
 
 log = logging.getLogger("sitl")
 
-MAV_CMD_USER_1 = mavlink2.MAV_CMD_USER_1  # 31010: reset
-MAV_CMD_USER_2 = mavlink2.MAV_CMD_USER_2  # 31011: report the drop counters as STATUSTEXTs
 _STATUSTEXT_LEN = 50
 SENSORS = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mavlink2.MAV_SYS_STATUS_AHRS | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
@@ -258,10 +257,10 @@ class VehicleCore:
 
     def _command(self, msg, stream: GcsStream, now_s: float) -> list:
         cmd = msg.command
-        if cmd == MAV_CMD_USER_1:
+        if cmd == MAV_CMD_RESET:
             self.reset()
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *self.bundle()]
-        if cmd == MAV_CMD_USER_2:
+        if cmd == MAV_CMD_REPORT_DROPS:
             lines = [f"DROP {reason} {n}" for reason, n in sorted(self.drops.items())]
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED),
                     *(self.statustext(t, mavlink2.MAV_SEVERITY_INFO) for t in lines or ["DROP none 0"])]

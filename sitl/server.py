@@ -19,7 +19,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .core import MAV_CMD_USER_1, VehicleCore
+from wire.commands import MAV_CMD_RESET
+
+from .core import VehicleCore
 from .gcs_stream import GcsStream
 from .lockstep import LockStep, Verdict
 from .mavio import Decoder, Encoder
@@ -175,7 +177,7 @@ class UdpLink:
             accepted, replies = core.set_param(msg)
             for addr in list(self.peers) if accepted else [peer.addr]:
                 self.send(addr, replies)
-        elif mid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_USER_1:
+        elif mid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_RESET:
             self.send(peer.addr, core.handle(msg, peer.stream, now_s))
             notice = [core.statustext(f"reset to t=0 by {peer.addr[0]}:{peer.addr[1]}", mavlink2.MAV_SEVERITY_NOTICE,
                                       kind=None)]

@@ -17,8 +17,10 @@ import logging
 import os
 from typing import Protocol
 
+from wire.zenoh import DEFAULT_PREFIX, local_endpoint
+
 from .options import OptionError
-from .zenoh_session import (DEFAULT_PREFIX, LOCAL_ENDPOINT, PRIORITIES, add_session_arguments, local_endpoint,
+from .zenoh_session import (LOCAL_ENDPOINT, PRIORITIES, add_session_arguments,
                             session_config)
 
 log = logging.getLogger(__name__)

@@ -1,10 +1,10 @@
-"""A telemetry log (.tlog) as MAVProxy writes it: for each MAVLink frame, the wall-clock time in
-microseconds since the Unix epoch as a big-endian uint64, then the frame's bytes. pymavlink
-(`mavutil.mavlink_connection(path)`) and MAVProxy read it back."""
+"""The SITL's --tlog file: every frame it sends and receives, in the tlog format of wire.tlog
+(MAVProxy's), stamped with the wall-clock time."""
 from __future__ import annotations
 
-import struct
 import time
+
+from wire.tlog import record
 
 
 class Tlog:
@@ -13,7 +13,7 @@ class Tlog:
         self._f = open(path, "wb")
 
     def write(self, frame: bytes) -> None:
-        self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+        self._f.write(record(frame, time.time()))
 
     def close(self) -> None:
         self._f.close()

@@ -26,8 +26,9 @@ import time
 
 import zenoh
 
-from .zenoh_publisher import TOPICS
-from .zenoh_session import DEFAULT_PREFIX, add_session_arguments, open_session, session_config
+from wire.zenoh import DEFAULT_PREFIX, TOPICS
+
+from .zenoh_session import add_session_arguments, open_session, session_config
 
 QUERY_TIMEOUT_S = 5.0
 """The table's first query for the vehicles standing still."""

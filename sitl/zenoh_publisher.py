@@ -46,12 +46,11 @@ import orjson
 import zenoh
 
 from vehicle import Simulation
+from wire.zenoh import FRAME_TOPICS, TOPICS, key
 
 from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
 from .zenoh_session import PRIORITIES, add_session_arguments, deepen_tx_queue, describe, open_session, session_config
 
-TOPICS = ("state", "motors", "wind", "events", "params")
-FRAME_TOPICS = ("state", "motors", "wind")
 _BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
 HEADER = struct.Struct("<IB")
 """A record's header: its body's length, its kind's letter."""
@@ -74,7 +73,7 @@ class Publisher:
     """Handles records on an open Zenoh session, which it owns and closes."""
 
     def __init__(self, session: zenoh.Session, prefix: str, vehicle_id: str):
-        self.keys = {topic: f"{prefix}/{vehicle_id}/{topic}" for topic in TOPICS}
+        self.keys = {topic: key(prefix, vehicle_id, topic) for topic in TOPICS}
         self._session = session
         self._id = vehicle_id
         self._model: Simulation | None = None

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from vehicle import frames
 from vehicle.wind import gust_force_enu
+from wire.zenoh import SCHEMA_VERSION
 
-SCHEMA_VERSION = 1
 _ZERO3 = (0.0, 0.0, 0.0)
 
 

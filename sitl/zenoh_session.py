@@ -14,21 +14,13 @@ import json
 import re
 from typing import TYPE_CHECKING
 
+from wire.zenoh import local_endpoint
+
 if TYPE_CHECKING:
     import zenoh
 
-LOCAL_PORT = 7447
-
-
-def local_endpoint(instance: int = 0) -> str:
-    """The loopback endpoint of SITL instance N: tcp/127.0.0.1:7447+N."""
-    return f"tcp/127.0.0.1:{LOCAL_PORT + instance}"
-
-
 LOCAL_ENDPOINT = local_endpoint()
 MODES = ("peer", "client")
-DEFAULT_PREFIX = "quadsitl"
-"""The keys' prefix unless --zenoh-prefix says otherwise."""
 PRIORITIES = ("idle", "normal")
 """The publisher process's CPU priorities (--zenoh-priority): idle (default) publishes on CPU time
 the lock-step loop and everything else on the machine leave over, so publishing never takes CPU

@@ -16,8 +16,9 @@ import select
 import subprocess
 import sys
 
-from .zenoh_publisher import TOPICS, record
-from .zenoh_session import DEFAULT_PREFIX
+from wire.zenoh import DEFAULT_PREFIX, TOPICS
+
+from .zenoh_publisher import record
 
 PIPE_BYTES = 1 << 20
 """The pipe's capacity asked for (Linux): about 2,500 frames, half a second of a fast lock-step run."""

@@ -19,12 +19,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from support.processes import Process, child_pids, free_tcp_port
 from vehicle import frames
+from wire.bundle import MESSAGES as BUNDLE
+from wire.commands import MAV_CMD_RESET
 
 DEADLINE_S = 30.0
 STEPS = 1000
 DT_US = 10000
-MAV_CMD_USER_1 = 31010
-BUNDLE = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS", "HIL_STATE_QUATERNION")
 
 
 @pytest.fixture
@@ -63,7 +63,7 @@ class Driver:
         return got
 
     def reset(self, sysid: int = 1) -> None:
-        self.send(mavlink.MAVLink_command_long_message(sysid, 1, MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0))
+        self.send(mavlink.MAVLink_command_long_message(sysid, 1, MAV_CMD_RESET, 0, 0, 0, 0, 0, 0, 0, 0))
 
     def step(self, t_us: int, controls) -> dict:
         self.send(mavlink.MAVLink_hil_actuator_controls_message(t_us, [*controls] + [0.0] * 12, 0, 0))

@@ -13,7 +13,8 @@ import pytest
 import zenoh
 
 from support.processes import child_pids, free_tcp_port
-from sitl.zenoh_samples import SCHEMA_VERSION, motors_sample, state_sample, wind_sample
+from sitl.zenoh_samples import motors_sample, state_sample, wind_sample
+from wire.zenoh import FRAME_TOPICS, SCHEMA_VERSION
 from sitl.zenoh_session import open_session, session_config
 from sitl import zenoh_publisher
 from sitl.zenoh_publisher import Publisher
@@ -303,7 +304,7 @@ def test_a_bad_endpoint_is_a_one_line_error_and_no_process_is_left():
 def test_frames_nobody_subscribes_to_are_not_built_but_get_answers(monkeypatch):
     built = []
     monkeypatch.setattr(zenoh_publisher, "_BUILDERS", {topic: lambda *a, topic=topic: built.append(topic) or {}
-                                                       for topic in zenoh_publisher.FRAME_TOPICS})
+                                                       for topic in FRAME_TOPICS})
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     options = argparse.Namespace(zenoh_mode=None, zenoh_connect=[], zenoh_listen=[endpoint], zenoh_config=None)
     publisher = Publisher(open_session(session_config(options, serves=True)), "test", "v1")

@@ -8,6 +8,7 @@ shortest decimal that rounds to the same float32 (`from_float32`: 0.468f sets 0.
 0.46799999475...), then checked against the range below and against `params.validate`.
 
 `apply` says when a change acts: 'step' (from the next frame) or 'reset' (at the next reset).
+An enumeration's value is the index of its name in vehicle.params' tuple (FRAMES, ...).
 """
 from __future__ import annotations
 
@@ -17,12 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicle.params import ParamError, Params, validate
-
-FRAME_CODES = ("plus", "x")
-ATTITUDE_CODES = ("quaternion", "euler")
-WIND_MODEL_CODES = ("force", "air")
-WIND_PROFILE_CODES = ("uniform", "power", "log")
+from vehicle.params import ATTITUDE_FORMS, FRAMES, WIND_MODELS, WIND_PROFILES, ParamError, Params, validate
 
 
 @dataclass(frozen=True)
@@ -82,9 +78,9 @@ TABLE: tuple[ParamSpec, ...] = (
     _f("SIM_DT", "integration", "dt_s", "s", 1e-4, 1.0, "reset", "frame dt (one lock-step)"),
     _f("SIM_H", "integration", "h_s", "s", 1e-5, 1.0, "reset", "RK4 step h, at most SIM_DT"),
     ParamSpec("SIM_FRAME", "airframe", "frame", None, "0/1", 0, 1, "enum", "reset",
-              "rotor layout: 0 plus (paper), 1 X (PX4 quad-x)", FRAME_CODES),
+              "rotor layout: 0 plus (paper), 1 X (PX4 quad-x)", FRAMES),
     ParamSpec("SIM_ATT_EULER", "integration", "attitude", None, "0/1", 0, 1, "enum", "reset",
-              "attitude kinematics: 0 quaternion, 1 the paper's Euler rates", ATTITUDE_CODES),
+              "attitude kinematics: 0 quaternion, 1 the paper's Euler rates", ATTITUDE_FORMS),
     _b("SIM_GROUND", "ground", "enabled", "step", "ground contact with z = 0 on"),
     _f("GND_STIFF", "ground", "stiffness_npm", "N/m", 1e-3, 1e7, "step", "ground spring stiffness"),
     _f("GND_DAMP", "ground", "damping_nspm", "N s/m", 0, 1e6, "step", "ground damping"),
@@ -104,12 +100,12 @@ TABLE: tuple[ParamSpec, ...] = (
     _f("WIND_GUST_Z", "wind", "gust_z_n", "N", -1e3, 1e3, "step", "gust peak force z, ENU"),
     ParamSpec("WIND_MODEL", "air", "model", None, "0/1", 0, 1, "enum", "reset",
               "wind model: 0 the paper's force (WIND_ENABLE...), 1 air velocity (WIND_SPD...) with drag",
-              WIND_MODEL_CODES),
+              WIND_MODELS),
     _f("WIND_SPD", "air", "speed_mps", "m/s", 0, 100, "step", "mean wind speed at WIND_REF_ALT (air model)"),
     _f("WIND_DIR", "air", "dir_deg", "deg", -360, 360, "step",
        "where the wind comes from, clockwise from north (air model)"),
     ParamSpec("WIND_PROFILE", "air", "profile", None, "0/1/2", 0, 2, "enum", "step",
-              "mean wind over altitude: 0 uniform, 1 power law, 2 log law", WIND_PROFILE_CODES),
+              "mean wind over altitude: 0 uniform, 1 power law, 2 log law", WIND_PROFILES),
     _f("WIND_REF_ALT", "air", "ref_alt_m", "m", 0.1, 1000, "step", "reference altitude of WIND_SPD for the profiles"),
     _f("WIND_PROF_EXP", "air", "power_exp", "1", 0, 1, "step", "power-law exponent alpha"),
     _f("WIND_Z0", "air", "roughness_m", "m", 1e-4, 10, "step", "log-law roughness length z0"),

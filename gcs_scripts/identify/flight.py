@@ -8,7 +8,6 @@ being identified and stay as the SITL holds them.
 """
 from __future__ import annotations
 
-import struct
 import time
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 from vehicle import Params, frames
 from wire import params as wire_params
 from wire.controls import controls_from_volts
+from wire.tlog import record
 
 from ..client import LockstepClient
 from ..control.interface import checked_volts
@@ -25,15 +25,14 @@ from .log import Log
 
 
 class RecordingClient(LockstepClient):
-    """A LockstepClient writing every MAVLink frame in and out to a tlog (uint64 big-endian Unix us,
-    then the frame)."""
+    """A LockstepClient writing every MAVLink frame in and out to a tlog (wire.tlog's format)."""
 
     def __init__(self, address: str, tlog: Path, **kw):
         super().__init__(address, **kw)
         self._tlog = open(tlog, "wb")
 
     def _record(self, frame: bytes) -> None:
-        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + frame)
+        self._tlog.write(record(frame, time.time()))
 
     def _send(self, msg) -> None:
         self._record(msg.pack(self._mav))

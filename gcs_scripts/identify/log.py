@@ -1,7 +1,7 @@
 """The lock-step bundles of a MAVLink tlog, decoded into frames for the fits (docs/sitl.md section 3).
 
 A bundle of t_k is LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, then
-HIL_STATE_QUATERNION, all of that time. Its ACTUATOR_OUTPUT_STATUS carries the voltages held over
+HIL_STATE_QUATERNION, all of that time (wire.bundle decodes it). Its ACTUATOR_OUTPUT_STATUS carries the voltages held over
 t_(k-1)..t_k and its accelerations the specific force averaged over that frame: both belong to the
 frame that *ends* at t_k. Repeated bundles (re-sent answers: same time, same state) are kept
 once. Time going back, or the same time with another state, is a reset, a step of more than one
@@ -16,14 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicle import frames
+from wire import bundle as wire_bundle
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set first)
 
-MG_MPS2 = 9.80665e-3
-"""1 mG of HIL_STATE_QUATERNION's accelerations, m/s^2."""
-PARTS = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ACTUATOR_OUTPUT_STATUS")
 
 
 class LogError(ValueError):
@@ -60,12 +57,10 @@ class Log:
         return sum(len(s.t_us) - 1 for s in self.segments)
 
 
-def _row(lpn, att, aos, hsq) -> tuple:
-    q = np.array(frames.quat_ned_frd_to_enu_flu(tuple(float(v) for v in (att.q1, att.q2, att.q3, att.q4))))
-    return (hsq.time_usec, frames.ned_to_enu((lpn.x, lpn.y, lpn.z)), frames.ned_to_enu((lpn.vx, lpn.vy, lpn.vz)),
-            q / np.linalg.norm(q), frames.frd_to_flu((att.rollspeed, att.pitchspeed, att.yawspeed)),
-            tuple(aos.actuator[4:8]), tuple(aos.actuator[0:4]),
-            frames.frd_to_flu(tuple(MG_MPS2 * a for a in (hsq.xacc, hsq.yacc, hsq.zacc))))
+def _row(b: wire_bundle.Bundle) -> tuple:
+    q = np.array(b.quat_wxyz_enu_flu)
+    return (b.t_us, b.pos_enu_m, b.vel_enu_mps, q / np.linalg.norm(q), b.rates_radps_flu, b.rotor_radps, b.volts_v,
+            b.accel_flu_mps2)
 
 
 def bundles(path: str) -> tuple[list, dict]:
@@ -76,19 +71,17 @@ def bundles(path: str) -> tuple[list, dict]:
         raise LogError(f"{path}: cannot read: {e.strerror}") from None
     parts: dict = {}
     rows, controls = [], {}
-    types = [*PARTS, "HIL_STATE_QUATERNION", "HIL_ACTUATOR_CONTROLS"]
+    types = [*wire_bundle.MESSAGES, "HIL_ACTUATOR_CONTROLS"]
     while (m := mlog.recv_match(type=types)) is not None:
         kind = m.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
             controls[m.time_usec] = tuple(m.controls[:4])
-        elif kind != "HIL_STATE_QUATERNION":
+        elif kind != wire_bundle.CLOSING:
             parts[kind] = m
         else:
-            lpn, att, aos = (parts.get(k) for k in PARTS)
-            t_ms = m.time_usec // 1000
-            if lpn is not None and att is not None and aos is not None and lpn.time_boot_ms == t_ms \
-                    and att.time_boot_ms == t_ms and aos.time_usec == m.time_usec:
-                rows.append(_row(lpn, att, aos, m))
+            b = wire_bundle.decode(parts, m)
+            if b is not None:
+                rows.append(_row(b))
             parts = {}
     mlog.close()
     return rows, controls

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl.core import MAV_CMD_USER_1
+from wire.commands import MAV_CMD_RESET
 from sitl.server import UdpLink
 
 
@@ -23,8 +23,8 @@ class ObserverLink(UdpLink):
         if msg.id == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
             core.drops[self._drop_key] += 1
             self.send(peer.addr, [core.statustext(f"rejected: {self.driver} drives this vehicle", kind="rejected")])
-        elif msg.id == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_USER_1:
-            self.send(peer.addr, [mavlink2.MAVLink_command_ack_message(MAV_CMD_USER_1, mavlink2.MAV_RESULT_DENIED),
+        elif msg.id == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_RESET:
+            self.send(peer.addr, [mavlink2.MAVLink_command_ack_message(MAV_CMD_RESET, mavlink2.MAV_RESULT_DENIED),
                                   core.statustext(f"rejected: restart {self.driver} to reset", kind="rejected")])
         else:
             super().on_message(msg, peer, now_s)

@@ -16,8 +16,10 @@ import signal
 import sys
 import threading
 
+from wire.zenoh import DEFAULT_PREFIX
+
 from ..zenoh_publisher import lower_priority
-from ..zenoh_session import DEFAULT_PREFIX, PRIORITIES, add_session_arguments, open_session, session_config
+from ..zenoh_session import PRIORITIES, add_session_arguments, open_session, session_config
 from . import feed
 from .fleet import Fleet
 from .server import ViewServer

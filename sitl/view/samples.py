@@ -7,8 +7,9 @@ import math
 
 import orjson
 
-SCHEMA_VERSION = 1
-TOPICS = ("state", "motors", "wind", "reference")
+from wire.zenoh import FRAME_TOPICS, REFERENCE_TOPIC, SCHEMA_VERSION
+
+TOPICS = (*FRAME_TOPICS, REFERENCE_TOPIC)
 """The keys the view subscribes to (events and params it does not show)."""
 _VECTORS = {  # topic: {field: length, or None for any length >= 1}
     "state": {"pos_enu_m": 3, "vel_enu_mps": 3, "quat_wxyz_enu_flu": 4, "euler_rad_enu": 3},
