@@ -52,7 +52,7 @@ from vehicle import Airframe, frames
 
 from wire import bundle as wire_bundle
 from wire.commands import MAV_CMD_RESET
-from wire.controls import controls_from_volts
+from wire.controls import controls_from_volts, padded
 
 DEFAULT_ADDRESS = "udp:127.0.0.1:14560"
 
@@ -168,17 +168,17 @@ class LockstepClient:
         raise self._no_answer("reset (MAV_CMD_USER_1)", targeted=True)
 
     def step_controls(self, controls) -> State:
-        """One frame with four normalised controls in [0, 1] (float32 on the wire); the state of t_(k+1)."""
+        """One frame with one normalised control in [0, 1] per rotor (float32 on the wire); the state
+        of t_(k+1)."""
         if self.state is None:
             self.connect()
         t_k = self.state.t_us
-        c = [float(v) for v in np.asarray(controls, dtype=np.float32)]
-        msg = self._mav.hil_actuator_controls_encode(t_k, c + [0.0] * 12, 0, 0)
+        msg = self._mav.hil_actuator_controls_encode(t_k, padded(np.asarray(controls, dtype=np.float32)), 0, 0)
         self.state = self._exchange(msg, lambda t: t > t_k, f"HIL_ACTUATOR_CONTROLS at t = {t_k} us", rejectable=True)
         return self.state
 
     def step_volts(self, volts_v, airframe: Airframe | None = None) -> State:
-        """One frame with four voltages, sent as controls (V - Vmin) / (Vmax - Vmin) of `airframe`
+        """One frame with one voltage per rotor, sent as controls (V - Vmin) / (Vmax - Vmin) of `airframe`
         (the paper's by default: it must match the SITL's SIM_VMIN, SIM_VMAX)."""
         return self.step_controls(controls_from_volts(volts_v, airframe or Airframe()))
 

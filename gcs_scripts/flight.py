@@ -25,7 +25,7 @@ class Plan:
 
     name: str
     params: Params                       # initial state and wind as they must be flown
-    controls: np.ndarray                 # (K, 4) float32
+    controls: np.ndarray                 # (K, rotors) float32
     reference_enu_m: np.ndarray | None = None   # (K + 1, 3) p_ref(t_k), for tracking scenarios
     clamped_frames: int = 0              # frames of the full plan whose wanted voltage was clamped
     notes: dict = field(default_factory=dict)   # scenario-specific numbers for the verdict
@@ -42,7 +42,7 @@ class Plan:
         return Plan(self.name, self.params, self.controls[:n_frames], ref, self.clamped_frames, self.notes)
 
     def volts_v(self) -> np.ndarray:
-        """(K, 4) the voltages the controls apply, V."""
+        """(K, rotors) the voltages the controls apply, V."""
         return volts_from_controls(self.controls, self.params.airframe)
 
 
@@ -53,23 +53,29 @@ class History:
     vel_enu_mps: np.ndarray       # (K + 1, 3)
     euler_rad: np.ndarray         # (K + 1, 3) roll, pitch, yaw (Z-Y-X)
     rates_radps_flu: np.ndarray   # (K + 1, 3)
-    rotor_radps: np.ndarray       # (K + 1, 4)
-    volts_v: np.ndarray           # (K + 1, 4)
+    rotor_radps: np.ndarray       # (K + 1, rotors)
+    volts_v: np.ndarray           # (K + 1, rotors)
 
-    COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "roll_rad", "pitch_rad", "yaw_rad",
-               "p_radps", "q_radps", "r_radps", "w1_radps", "w2_radps", "w3_radps", "w4_radps",
-               "v1_v", "v2_v", "v3_v", "v4_v")
+    KINEMATIC_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "roll_rad", "pitch_rad", "yaw_rad",
+                         "p_radps", "q_radps", "r_radps")
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The names of table()'s columns: KINEMATIC_COLUMNS, then w1_radps.. and v1_v.., one per rotor."""
+        n = self.rotor_radps.shape[1]
+        return (*self.KINEMATIC_COLUMNS, *(f"w{i + 1}_radps" for i in range(n)), *(f"v{i + 1}_v" for i in range(n)))
 
     def table(self) -> np.ndarray:
-        """(K + 1, 21) in the order of COLUMNS."""
+        """(K + 1, 13 + 2 rotors) in the order of `columns`."""
         return np.column_stack([self.t_s, self.pos_enu_m, self.vel_enu_mps, self.euler_rad, self.rates_radps_flu,
                                 self.rotor_radps, self.volts_v])
 
     @classmethod
     def from_rows(cls, rows) -> "History":
-        """From rows (t, pos 3, vel 3, euler 3, rates 3, rotors 4, volts 4), one per t_k."""
+        """From rows (t, pos 3, vel 3, euler 3, rates 3, rotors n, volts n), one per t_k."""
         a = np.asarray(rows, dtype=float)
-        return cls(a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13], a[:, 13:17], a[:, 17:21])
+        n = (a.shape[1] - 13) // 2
+        return cls(a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13], a[:, 13:13 + n], a[:, 13 + n:13 + 2 * n])
 
 
 def sim_row(sim: Simulation) -> tuple:

@@ -126,14 +126,16 @@ def attitude(path: Path, case: str, h) -> Path:
 
 
 def rotor_speeds(path: Path, case: str, h) -> Path:
-    return _series(path, f"{case}: rotor speeds", h.t_s, h.rotor_radps, ("W1", "W2", "W3", "W4"),
+    return _series(path, f"{case}: rotor speeds", h.t_s, h.rotor_radps,
+                   [f"W{i + 1}" for i in range(h.rotor_radps.shape[1])],
                    "rotor speed [rad/s]")
 
 
 def voltages(path: Path, case: str, h) -> Path:
     """The voltages of each frame, held over it (the zero-order hold); row 0 (Vmin at t_0, before
     any frame) is left out."""
-    return _series(path, f"{case}: motor voltages", h.t_s, h.volts_v[1:], ("V1", "V2", "V3", "V4"),
+    return _series(path, f"{case}: motor voltages", h.t_s, h.volts_v[1:],
+                   [f"V{i + 1}" for i in range(h.volts_v.shape[1])],
                    "motor voltage [V]", held=True)
 
 

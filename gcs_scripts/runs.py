@@ -42,7 +42,7 @@ def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: in
     h = fly(plan, client)
     stem = out / f"{name}_{case_name(wind)}"
     out.mkdir(parents=True, exist_ok=True)
-    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(h.columns), comments="", fmt="%.9g")
     result = {"scenario": name, "wind": wind, "seed": seed, "frames": plan.n_frames, **attitude_maxima_deg(h.euler_rad)}
     if plan.reference_enu_m is not None:
         result.update(tracking_metrics(h.pos_enu_m, plan.reference_enu_m), clamped_frames=plan.clamped_frames)
@@ -155,7 +155,7 @@ def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, control
     stem = out / f"{name}_closed_loop_{case_name(wind)}"
     out.mkdir(parents=True, exist_ok=True)
     h = flown.history
-    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(h.columns), comments="", fmt="%.9g")
     result = {"scenario": name, "closed_loop": True, "wind": wind, "seed": seed, "frames": len(h.t_s) - 1,
               **results.flight_metrics(mission, flown), **attitude_maxima_deg(h.euler_rad), "error": flown.error}
     case = f"{name} closed loop, {case_name(wind).replace('_', ' ')}"

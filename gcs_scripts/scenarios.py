@@ -67,7 +67,7 @@ def _hover(params: Params) -> Params:
     w_h = hover_rotor_speed_radps(params.airframe)
     return params.replace("initial", pos_enu_m=(0.0, 0.0, HOVER_ALTITUDE_M), vel_enu_mps=(0.0, 0.0, 0.0),
                           euler_rad=(0.0, 0.0, 0.0), rates_radps_flu=(0.0, 0.0, 0.0),
-                          rotor_radps=as_param_set((w_h,) * 4))
+                          rotor_radps=as_param_set((w_h,) * params.airframe.rotor_count))
 
 
 def _steady_controls(params: Params, inputs) -> np.ndarray:

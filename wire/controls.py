@@ -1,8 +1,9 @@
 """HIL_ACTUATOR_CONTROLS' controls <-> motor voltages, as the SITL applies them.
 
-controls[0..3] travel as float32; the SITL clamps each to [0, 1] and drives motor i with
+controls[0..n-1] travel as float32, n the airframe's rotor count (`rotor_count`: 4 for both
+frames of vehicle.mixer); the SITL clamps each to [0, 1] and drives motor i with
 V_i = Vmin + c_i (Vmax - Vmin), computed in float64 from the float32 value, with the active
-SIM_VMIN and SIM_VMAX. controls[4..15] are ignored. The offline paths of the clients (feedforward,
+SIM_VMIN and SIM_VMAX. controls[n..15] are ignored. The offline paths of the clients (feedforward,
 Monte Carlo) apply the same round trip, so that they fly exactly the voltages the SITL flies.
 
 `volts_from_controls` is the mapping; for one message it works on Python floats (the SITL's
@@ -11,26 +12,42 @@ float64 operations, so both give the same bits.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from vehicle import Airframe
+from vehicle.mixer import rotor_layout
 
-N_CONTROLS = 4
-"""Controls read from each HIL_ACTUATOR_CONTROLS: one per rotor, in the frame's numbering."""
+MAX_CONTROLS = 16
+"""HIL_ACTUATOR_CONTROLS.controls' length: at most 16 rotors."""
+
+
+@functools.cache
+def rotor_count(frame: str) -> int:
+    """Controls read from each HIL_ACTUATOR_CONTROLS for an airframe of this frame: one per rotor,
+    in the frame's numbering (cached: the SITL asks once a frame)."""
+    return len(rotor_layout(frame, 1.0))
+
+
+def padded(controls) -> list[float]:
+    """The controls as HIL_ACTUATOR_CONTROLS.controls carries them: floats, 0 up to MAX_CONTROLS."""
+    c = [float(v) for v in controls]
+    return c + [0.0] * (MAX_CONTROLS - len(c))
 
 
 def volts_from_controls(controls, airframe: Airframe):
     """Motor voltages [V] for normalised controls: Vmin + clamp(c, 0, 1) (Vmax - Vmin), float64.
 
-    A sequence of floats (one message; only its first four are read) gives a tuple of four floats;
-    a numpy array or scalar (e.g. (K, 4) controls of a whole flight, cast to float32 first as the
-    wire would) gives an array of the same shape."""
+    A sequence of floats (one message; only its first n are read, n the rotor count) gives a tuple
+    of n floats; a numpy array or scalar (e.g. (K, n) controls of a whole flight, cast to float32
+    first as the wire would) gives an array of the same shape."""
     vmin = airframe.vmin_v
     span = airframe.vmax_v - vmin
     if isinstance(controls, (np.ndarray, np.generic)):
         c = np.clip(np.asarray(controls, dtype=np.float32).astype(float), 0.0, 1.0)
         return vmin + c * span
-    return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:N_CONTROLS]])
+    return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:rotor_count(airframe.frame)]])
 
 
 def controls_from_volts(volts_v, airframe: Airframe) -> np.ndarray:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vehicle.mixer import rotor_layout
 from vehicle.params import ATTITUDE_FORMS, FRAMES, WIND_MODELS, WIND_PROFILES, ParamError, Params, validate
 
 
@@ -47,6 +48,9 @@ def _b(name, section, field, apply, doc):
 
 
 _INF = math.inf
+MAX_ROTORS = max(len(rotor_layout(frame, 1.0)) for frame in FRAMES)
+"""INIT_W1.. are one per rotor of the largest frame vehicle.mixer lays out; a smaller frame reads 0
+for the rotors it lacks and refuses a value for them."""
 _INIT = [
     *(_f(f"INIT_{a}", "initial", "pos_enu_m", "m", -1e6, 1e6, "reset", f"initial position {a.lower()}, ENU", i)
       for i, a in enumerate("XYZ")),
@@ -57,7 +61,7 @@ _INIT = [
     *(_f(f"INIT_{a}", "initial", "rates_radps_flu", "rad/s", -100, 100, "reset", f"initial body rate {a.lower()}, FLU", i)
       for i, a in enumerate("PQR")),
     *(_f(f"INIT_W{i + 1}", "initial", "rotor_radps", "rad/s", 0, 1e4, "reset", f"initial speed of rotor {i + 1}", i)
-      for i in range(4)),
+      for i in range(MAX_ROTORS)),
 ]
 
 TABLE: tuple[ParamSpec, ...] = (
@@ -151,7 +155,7 @@ def value_of(params: Params, spec: ParamSpec) -> float:
     """The parameter's MAVLink value (a float; 0/1 for booleans and enumerations)."""
     v = getattr(getattr(params, spec.section), spec.field)
     if spec.index is not None:
-        v = v[spec.index]
+        v = v[spec.index] if spec.index < len(v) else 0.0
     if spec.kind == "enum":
         return float(spec.codes.index(v))
     return float(v)
@@ -193,6 +197,8 @@ def with_value(params: Params, name: str, value: float) -> Params:
         typed = float(value)
     if spec.index is not None:
         old = getattr(getattr(params, spec.section), spec.field)
+        if spec.index >= len(old):
+            raise ParamError(f"{name}: this airframe has {len(old)} rotors, not {spec.index + 1}")
         typed = tuple(typed if i == spec.index else c for i, c in enumerate(old))
     try:
         return params.replace(spec.section, **{spec.field: typed})

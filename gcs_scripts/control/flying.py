@@ -2,7 +2,7 @@
 (one vehicle, or a batch of N for the Monte Carlo), with the same controller object.
 
 Frame k: the controller gets the state of t_k (of t_(k - delay) with `delay_frames`), the
-FlatOutput at t_k, and returns four voltages; they travel as float32 controls (wire.controls),
+FlatOutput at t_k, and returns one voltage per rotor; they travel as float32 controls (wire.controls),
 and the vehicle applies what the SITL would. Offline, `wire_state=True` hands the controller the
 state as it arrives over MAVLink (float32, through NED/FRD and back with vehicle.frames), so a
 batch member flies what the SITL flies. A ControllerError stops the flight; what was flown up to
@@ -30,7 +30,7 @@ class Flown:
     pos_enu_m: np.ndarray      # (K' + 1, 3[, N])
     vel_enu_mps: np.ndarray    # (K' + 1, 3[, N])
     quat_wxyz: np.ndarray      # (K' + 1, 4[, N]) ENU/FLU
-    wanted_v: np.ndarray       # (K', 4[, N]) the voltages the controller asked for
+    wanted_v: np.ndarray       # (K', rotors[, N]) the voltages the controller asked for
     history: History | None    # every field, one vehicle only
     error: str | None = None
 
@@ -58,21 +58,22 @@ class _Driver:
         self.flat = mission.flat_outputs()
         self.off = mission.motors_off_frame
         self.airframe = mission.params.airframe
+        self.rotors = self.airframe.rotor_count
         self.seen: list[State] = []
         controller.reset()
 
     def controls(self, k: int, state: State):
-        """(controls as float32 (4[, N]), wanted voltages) for frame k, the state of t_k given."""
+        """(controls as float32 (rotors[, N]), wanted voltages) for frame k, the state of t_k given."""
         self.seen.append(state)
         if len(self.seen) > self.delay + 1:
             self.seen.pop(0)              # seen[0] is now the state of t_(k - delay), or t_0
         if self.off is not None and k >= self.off:
             off = self.airframe.vmin_v if self.n is None else np.full(self.n, self.airframe.vmin_v)
-            wanted = (off,) * 4
+            wanted = (off,) * self.rotors
         else:
             t_s = k * self.mission.params.integration.dt_s
             raw = self.controller.update(t_s, self.seen[0], self.flat[k])
-            wanted = checked_volts(raw, k, t_s, self.n)
+            wanted = checked_volts(raw, k, t_s, self.n, self.rotors)
         return controls_from_volts(np.array(wanted), self.airframe), wanted
 
 
@@ -99,7 +100,8 @@ def fly_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0,
             rows.append(sim_row(sim))
         if progress:
             progress()
-    return Flown(np.array(pos), np.array(vel), np.array(quat), np.array(wanted).reshape(len(wanted), 4, *(() if n is None else (n,))),
+    shape = (len(wanted), driver.rotors, *(() if n is None else (n,)))
+    return Flown(np.array(pos), np.array(vel), np.array(quat), np.array(wanted).reshape(shape),
                  History.from_rows(rows) if n is None else None, error)
 
 
@@ -120,4 +122,4 @@ def fly_mavlink(mission: Mission, controller, client, delay_frames: int = 0, pro
         if progress:
             progress()
     h = History.from_rows(rows)
-    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, 4), h, error)
+    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, driver.rotors), h, error)

@@ -4,13 +4,14 @@ A controller is an object built as `Class(params)` from the vehicle parameters i
 (vehicle.Params; the truth the SITL flies may differ) with two methods:
 
     reset()                               before a flight
-    update(t_s, state, reference)         once per frame -> four motor voltages, V
+    update(t_s, state, reference)         once per frame -> one motor voltage per rotor, V
 
 `t_s` is the start of the frame to command (t_k = k dt); the voltages are held over it. `state` is a
 gcs_scripts.client.State (world ENU, body FLU, at `state.t_us`: t_k, or earlier when the driver
 lags) whose fields are floats for one vehicle or (N,) numpy arrays for a batch of N. `reference`
-is the FlatOutput at t_s, shared by every vehicle of a batch. The four voltages come back in wire
-order as floats (one vehicle) or (N,) arrays; the vehicle clamps them to [Vmin, Vmax].
+is the FlatOutput at t_s, shared by every vehicle of a batch. The voltages, one per rotor of the
+airframe (`Airframe.rotor_count`: four for the plus and X frames), come back in wire order as
+floats (one vehicle) or (N,) arrays; the vehicle clamps them to [Vmin, Vmax].
 """
 from __future__ import annotations
 
@@ -19,9 +20,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-
-N_ROTORS = 4
-
 
 class ControllerError(ValueError):
     """A controller returned something that cannot be flown; the message names the frame."""
@@ -48,10 +46,10 @@ class Controller(Protocol):
     def update(self, t_s: float, state, reference: FlatOutput): ...
 
 
-def checked_volts(volts, k: int, t_s: float, n: int | None) -> tuple:
-    """The controller's answer for frame k as a tuple of four finite floats (n None) or (n,) arrays;
-    ControllerError naming the frame otherwise."""
-    if n is None and type(volts) in (tuple, list) and len(volts) == N_ROTORS \
+def checked_volts(volts, k: int, t_s: float, n: int | None, rotors: int) -> tuple:
+    """The controller's answer for frame k as a tuple of `rotors` finite floats (n None) or (n,)
+    arrays; ControllerError naming the frame otherwise."""
+    if n is None and type(volts) in (tuple, list) and len(volts) == rotors \
             and all(type(v) is float and math.isfinite(v) for v in volts):
         return tuple(volts)              # one vehicle answering floats: no numpy on scalars
     where = f"at frame {k} (t = {t_s:.2f} s)"
@@ -59,12 +57,12 @@ def checked_volts(volts, k: int, t_s: float, n: int | None) -> tuple:
         parts = [np.asarray(v, dtype=float) for v in volts]
     except (TypeError, ValueError):
         raise ControllerError(f"the controller returned {type(volts).__name__} {where}, "
-                              f"not {N_ROTORS} voltages") from None
+                              f"not {rotors} voltages") from None
     shape = () if n is None else (n,)
-    if len(parts) != N_ROTORS or any(p.shape not in {(), shape} for p in parts):
+    if len(parts) != rotors or any(p.shape not in {(), shape} for p in parts):
         got = [p.shape for p in parts]
         raise ControllerError(f"the controller returned voltages of shapes {got} {where}, expected "
-                              f"{N_ROTORS} of shape {shape or 'scalar'}")
+                              f"{rotors} of shape {shape or 'scalar'}")
     if not all(np.all(np.isfinite(p)) for p in parts):
         raise ControllerError(f"the controller returned a non-finite voltage {where}: {volts}")
     if n is None:

@@ -66,7 +66,7 @@ def fly_excitation(client, believed: Params, excitation: Excitation = Excitation
     tilt, z = [], []
     for k in range(excitation.n_frames):
         t_s = k * excitation.dt_s
-        volts = checked_volts(controller.update(t_s, state), k, t_s, None)
+        volts = checked_volts(controller.update(t_s, state), k, t_s, None, believed.airframe.rotor_count)
         state = client.step_controls(controls_from_volts(volts, believed.airframe))
         w, x, y, _ = state.quat_wxyz_enu_flu
         tilt.append(np.degrees(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1, 1))))

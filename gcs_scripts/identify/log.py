@@ -37,8 +37,8 @@ class Segment:
     vel_enu_mps: np.ndarray     # (K + 1, 3)
     quat_wxyz: np.ndarray       # (K + 1, 4) ENU<-FLU, normalised
     rates_flu: np.ndarray       # (K + 1, 3) rad/s
-    rotor_radps: np.ndarray     # (K + 1, 4)
-    volts_v: np.ndarray         # (K + 1, 4)
+    rotor_radps: np.ndarray     # (K + 1, rotors)
+    volts_v: np.ndarray         # (K + 1, rotors)
     accel_flu_mps2: np.ndarray  # (K + 1, 3) from the int16 mG fields
 
 
@@ -50,7 +50,7 @@ class Log:
     duplicates: int             # repeated bundles dropped
     gaps: int                   # forward jumps of more than one frame
     resets: int                 # times going back
-    controls: dict              # t_us -> the four float32 controls sent with time_usec = t_us (last one)
+    controls: dict              # t_us -> the 16 float32 controls sent with time_usec = t_us (last one)
 
     @property
     def n_frames(self) -> int:
@@ -75,7 +75,7 @@ def bundles(path: str) -> tuple[list, dict]:
     while (m := mlog.recv_match(type=types)) is not None:
         kind = m.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
-            controls[m.time_usec] = tuple(m.controls[:4])
+            controls[m.time_usec] = tuple(m.controls)
         elif kind != wire_bundle.CLOSING:
             parts[kind] = m
         else:
