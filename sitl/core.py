@@ -14,6 +14,7 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core.stream_messages(stream, now_s)  # the ground-station messages due for one peer
     core.heartbeat(active)
     core.reset_listeners.append(f)  # called after every reset (MAV_CMD_USER_1 or core.reset())
+    core.require(vehicle)           # a profile's vehicle: vehicle(params) -> params, now and at every reset
     core.drops                      # Counter of what was dropped and why (links add theirs)
 
 Messages come back unpacked; the link packs them (sitl.mavio.Encoder) for its peer.
@@ -51,10 +52,16 @@ _FTP_NOT_FOUND = (mavlink2.MAV_FTP_OPCODE_LISTDIRECTORY, mavlink2.MAV_FTP_OPCODE
                   mavlink2.MAV_FTP_OPCODE_CALCFILECRC)
 
 
+def _as_given(params: Params) -> Params:
+    return params
+
+
 class VehicleCore:
     def __init__(self, params: Params, home: Home, sysid: int, telemetry, compid: int = 1):
         self.requested = params
         """The parameters as set (what PARAM_VALUE reports); reset-time ones act at the next reset."""
+        self.vehicle = _as_given
+        """What the profile requires of every parameter set (`require`); none by default."""
         self.sim = Simulation(params)
         self.home = home
         self._projection = home.projection
@@ -89,8 +96,21 @@ class VehicleCore:
         self._state = None
         self.telemetry.frame(self.sim)
 
+    def require(self, vehicle) -> None:
+        """The one hook through which a profile asks for the vehicle it needs: `vehicle(params)`
+        returns the parameters made what the profile requires (its frame, ground contact, dt, the
+        rest as given; validated). It applies to the requested parameters now (PARAM_VALUE and
+        the telemetry report them; the simulation takes them at the next reset) and again before
+        every reset, so that reset-time parameters set over a ground-station link cannot undo it.
+        ParamError if it cannot."""
+        self.vehicle = vehicle
+        self.requested = vehicle(self.requested)
+        self.telemetry.params(wire_params.values(self.requested))
+
     def reset(self) -> None:
-        """Back to the INIT_* state at t = 0 with all requested parameters, wind reseeded."""
+        """Back to the INIT_* state at t = 0 with all requested parameters (made what the profile
+        requires), wind reseeded."""
+        self.requested = self.vehicle(self.requested)
         self.sim.reset(self.requested)
         self._state = None
         for listener in self.reset_listeners:

@@ -160,3 +160,19 @@ def test_decoder_never_raises_on_mutated_frames():
             f = f[:rng.randrange(len(f))]
         passed += len(dec.decode(bytes(f)))
     assert sum(dec.drops.values()) > 2500 and passed < 500
+
+
+def test_a_profile_asks_the_core_for_its_vehicle_once_and_keeps_it_over_resets():
+    """VehicleCore.require: the profile's vehicle now (PARAM_VALUE, telemetry) and after every
+    reset, whatever reset-time parameters a ground station set meanwhile."""
+    from sitl.profiles.px4.profile import px4_vehicle
+    tel = RecordingTelemetry()
+    core = VehicleCore(Params(), Home(), 1, tel)
+    tel.calls.clear()
+    core.require(px4_vehicle)
+    assert core.requested == px4_vehicle(Params()) and tel.calls == [("params", 0.468)]
+    plus = mavlink2.MAVLink_param_set_message(1, 1, b"SIM_FRAME", 0.0, mavlink2.MAV_PARAM_TYPE_REAL32)
+    assert core.handle(plus, None)[0].param_value == 0.0          # accepted: it acts at the next reset
+    core.reset()
+    assert core.sim.params.airframe.frame == core.requested.airframe.frame == "x"
+    assert core.sim.params.integration.dt_s == 0.004

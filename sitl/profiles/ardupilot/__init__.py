@@ -10,6 +10,7 @@ ArduPilot's own MAVLink (TCP 5760 + 10 N) is its own business.
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import logging
 import socket
@@ -19,7 +20,6 @@ from sitl.core import VehicleCore
 from sitl.options import OptionError, Options, check_host
 from vehicle import ParamError, Params
 from vehicle.params import validate
-from wire import params as wire_params
 
 from .._observer import ObserverLink
 from .._sockets import bind
@@ -48,7 +48,8 @@ def add_arguments(group) -> None:
 class Plan:
     options: Options
     params: Params
-    """The profile's vehicle at ArduPilot's default rate, until the first packet gives its own."""
+    """The profile's vehicle at ArduPilot's default rate, until the first packet gives its own,
+    checked before any socket opens (the link asks the core for it: VehicleCore.require)."""
     host: str
     port: int
     frame: str
@@ -76,9 +77,8 @@ def run(core: VehicleCore, plan: Plan) -> int:
     except OptionError:
         sock.close()
         raise
-    core.requested = plan.params
+    core.require(functools.partial(ardupilot_vehicle, frame=plan.frame, rate_hz=DEFAULT_RATE_HZ))
     core.reset()
-    core.telemetry.params(wire_params.values(core.requested))
     gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog, driver="ArduPilot")
     link = ArduPilotLink(core, sock, plan.frame, gcs=gcs, spin_s=opts.spin_s)
     print(f"quadsitl: ArduPilot JSON backend on udp:{plan.host}:{sock.getsockname()[1]}, ground stations on "

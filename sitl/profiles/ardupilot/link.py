@@ -9,6 +9,7 @@ time never moves on them. The SITL's ground-station link (`gcs`, optional) is se
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import select
@@ -128,7 +129,7 @@ class ArduPilotLink:
     def _start(self, rate_hz: int, why: str) -> None:
         """The profile's vehicle at dt = 1 / rate_hz, reset to its initial state at t = 0."""
         core = self.core
-        core.requested = ardupilot_vehicle(core.requested, self.frame, rate_hz)
+        core.require(functools.partial(ardupilot_vehicle, frame=self.frame, rate_hz=rate_hz))
         core.reset()
         self.rate_hz = rate_hz
         self.stats["restarts" if self.stats["starts"] else "starts"] += 1

@@ -18,7 +18,6 @@ from sitl.core import VehicleCore
 from sitl.options import OptionError, Options, check_host, speed_factor
 from sitl.sensors import SensorParams
 from vehicle import ParamError, Params
-from wire import params as wire_params
 
 from .._sockets import bind
 from .._observer import ObserverLink
@@ -47,7 +46,8 @@ def add_arguments(group) -> None:
 class Plan:
     options: Options
     params: Params
-    """The profile's vehicle (profile.px4_vehicle of the options' parameters)."""
+    """The profile's vehicle (profile.px4_vehicle of the options' parameters), checked before any
+    socket opens; the core is asked for it (VehicleCore.require) when the link starts."""
     host: str
     port: int
     """The TCP server's address."""
@@ -91,9 +91,8 @@ def run(core: VehicleCore, plan: Plan) -> int:
     except OptionError:
         server.close()
         raise
-    core.requested = plan.params
+    core.require(px4_vehicle)
     server.listen(4)
-    core.telemetry.params(wire_params.values(core.requested))
     gcs = ObserverLink(core, udp, opts.signing_key, opts.tlog, driver="PX4")
     link = Px4Link(core, server, plan.sensors, wait_s=plan.wait_s, speed=plan.speed, gcs=gcs,
                    tlog=opts.tlog)

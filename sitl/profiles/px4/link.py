@@ -27,7 +27,6 @@ from sitl.sensors import SensorParams, SensorSuite
 
 from . import messages
 from .lockstep import Px4LockStep, Verdict
-from .profile import px4_vehicle
 from .tcp import Connection
 
 log = logging.getLogger("sitl.px4")
@@ -214,7 +213,6 @@ class Px4Link:
         """The profile's vehicle (reset-time parameters set over the ground-station link cannot undo
         it), initial state, sensors reseeded, free-run; then one frame with the motors off (t = dt)."""
         core = self.core
-        core.requested = px4_vehicle(core.requested)
         core.reset()
         self.sensors = SensorSuite(self.sensor_params, core.home)
         self.lockstep.reset()
