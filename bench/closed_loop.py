@@ -12,11 +12,12 @@ Printed, not asserted: the machine is shared.  Run: .venv/bin/python bench/close
 import sys
 import time
 
-from gcs_scripts import montecarlo, scenarios
+from gcs_scripts import montecarlo
 from gcs_scripts.client import LockstepClient, SitlProcess
 from gcs_scripts.control import flying, missions, robustness
 from gcs_scripts.control.geometric import GeometricController
-from gcs_scripts.flight import fly_mavlink
+from gcs_scripts.openloop import scenarios
+from gcs_scripts.openloop.schedule import fly_schedule_mavlink
 
 ROUNDS = 5
 """Lock-step rounds, open and closed loop in turn; the best of each is printed (the machine is shared)."""
@@ -59,10 +60,10 @@ def main() -> None:
         rates = {"open loop": [], "closed loop": []}
         for _ in range(ROUNDS):
             t0 = time.perf_counter()
-            fly_mavlink(plan, client)
+            fly_schedule_mavlink(plan, client)
             rates["open loop"].append(plan.n_frames / (time.perf_counter() - t0))
             t0 = time.perf_counter()
-            flying.fly_mavlink(short, GeometricController(short.params), client)
+            flying.fly_mission_mavlink(short, GeometricController(short.params), client)
             rates["closed loop"].append(short.n_frames / (time.perf_counter() - t0))
     open_rate, closed_rate = max(rates["open loop"]), max(rates["closed loop"])
     print(f"lock-step through a SITL: open loop {open_rate:.0f} steps/s, closed loop {closed_rate:.0f} steps/s, "

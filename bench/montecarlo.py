@@ -7,7 +7,8 @@ not asserted: the machine is shared.  Run: .venv/bin/python bench/montecarlo.py 
 import sys
 import time
 
-from gcs_scripts import montecarlo, scenarios
+from gcs_scripts import montecarlo
+from gcs_scripts.openloop import scenarios
 from gcs_scripts.control import missions
 from gcs_scripts.control.geometric import GeometricController
 

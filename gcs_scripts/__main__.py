@@ -34,13 +34,14 @@ from wire import params as wire_params
 
 from vehicle import ParamError, load_params
 
-from . import physics_scenarios, report, runs, scenarios, zenoh_reference
+from . import physics_scenarios, report, runs, zenoh_reference
 from .autopilot import commands as autopilot_commands
 from .autopilot.link import AutopilotError
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader, robustness
-from .flatness import LimitError
 from .identify import cli as identify_cli
+from .openloop import scenarios
+from .openloop.flatness import LimitError
 
 DEFAULT_OUT = Path("out")
 SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME["WIND_SEED"].hi))
@@ -133,23 +134,28 @@ def _parser() -> argparse.ArgumentParser:
                "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
                else "refused: the verdict compares the flight with the model's wind-free prediction")
         zenoh_reference.add_arguments(scenario)
+        scenario.set_defaults(run=cmd_scenario)
         if name in scenarios.REFERENCES:
             _closed_loop_options(scenario, always=False)
     takeoff = sub.add_parser("takeoff", help="closed loop from the ground: up to 1 m in 3 s, hold 5 s, land in 3 s")
     common(takeoff, "fly with the paper's wind (Table 6)")
     _closed_loop_options(takeoff, always=True)
+    takeoff.set_defaults(run=cmd_closed_loop)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, None)
     paper.add_argument("--seeds", **seeds)
+    paper.set_defaults(run=cmd_paper)
     mc = sub.add_parser("montecarlo", help="the wind case over many seeds, on the vectorised core (no MAVLink)")
     mc.add_argument("scenario", choices=tuple(scenarios.REFERENCES))
     mc.add_argument("--seeds", **seeds)
     mc.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default out/)")
     mc.add_argument("--frames", **frames)
     _closed_loop_options(mc, always=False)
+    mc.set_defaults(run=cmd_montecarlo)
     demo = sub.add_parser("demo", help="the line with and without wind through a SITL started here")
     demo.add_argument("--out", type=Path, default=DEFAULT_OUT / "demo", metavar="DIR", help="output folder (default out/demo)")
     demo.add_argument("--frames", **frames)
+    demo.set_defaults(run=cmd_demo)
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
     identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
     autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
@@ -322,20 +328,13 @@ def cmd_demo(args) -> int:
     return 0
 
 
-COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, "takeoff": cmd_closed_loop,
-            **{name: cmd_scenario for name in scenarios.SCENARIOS},
-            "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args),
-            "physics": lambda args: args.run(args), "identify": lambda args: args.run(args),
-            "mission": lambda args: args.run(args), "offboard": lambda args: args.run(args)}
-
-
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     _check(parser, args)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwind: stop a SITL we started, restore parameters
     try:
-        return COMMANDS[args.command](args)
+        return args.run(args)           # every subcommand's parser names its function (set_defaults)
     except KeyboardInterrupt:
         print("gcs_scripts: interrupted", file=sys.stderr)
         return 130

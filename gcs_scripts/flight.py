@@ -1,49 +1,23 @@
-"""A planned flight (open-loop commands) and the time histories it produces.
+"""What a flight produced and what it needs of the SITL, open loop (gcs_scripts.openloop) or
+closed loop (gcs_scripts.control.flying) alike.
 
-`Plan` is what a scenario prescribes; `History` is what was flown, whichever way (offline here
-with vehicle.Simulation, or through the SITL with gcs_scripts.client). Row k of a history is the
-state at t_k = k dt, k = 0..K, in ENU/FLU; `volts_v[k]` are the voltages of the frame that ended
-at t_k (Vmin at t_0), as the SITL's ACTUATOR_OUTPUT_STATUS reports them.
+`History` is what was flown, whichever way (offline with vehicle.Simulation, or through the SITL
+with gcs_scripts.client). Row k of a history is the state at t_k = k dt, k = 0..K, in ENU/FLU;
+`volts_v[k]` are the voltages of the frame that ended at t_k (Vmin at t_0), as the SITL's
+ACTUATOR_OUTPUT_STATUS reports them. `apply_plan_params` sets up the SITL for a flight's
+parameters; `wind_force_enu` is the paper's wind a flight meets.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from vehicle import Params, Simulation
 from wire import params as wire_params
-from wire.controls import volts_from_controls
 from vehicle.wind import WindField
 
 from .client import SitlError
-
-
-@dataclass(frozen=True)
-class Plan:
-    """Open-loop commands: frame k (t_k .. t_k + dt) is driven by controls[k] (float32, wire order)."""
-
-    name: str
-    params: Params                       # initial state and wind as they must be flown
-    controls: np.ndarray                 # (K, rotors) float32
-    reference_enu_m: np.ndarray | None = None   # (K + 1, 3) p_ref(t_k), for tracking scenarios
-    clamped_frames: int = 0              # frames of the full plan whose wanted voltage was clamped
-    notes: dict = field(default_factory=dict)   # scenario-specific numbers for the verdict
-
-    @property
-    def n_frames(self) -> int:
-        return len(self.controls)
-
-    def shortened(self, n_frames: int) -> "Plan":
-        """The same plan flown for its first n_frames >= 1 frames only (all of it if it is shorter)."""
-        if n_frames < 1:
-            raise ValueError(f"a plan needs at least one frame, not {n_frames}")
-        ref = None if self.reference_enu_m is None else self.reference_enu_m[:n_frames + 1]
-        return Plan(self.name, self.params, self.controls[:n_frames], ref, self.clamped_frames, self.notes)
-
-    def volts_v(self) -> np.ndarray:
-        """(K, rotors) the voltages the controls apply, V."""
-        return volts_from_controls(self.controls, self.params.airframe)
 
 
 @dataclass(frozen=True)
@@ -84,18 +58,6 @@ def sim_row(sim: Simulation) -> tuple:
             *sim.rotor_radps, *sim.volts_v)
 
 
-def fly_offline(plan: Plan, progress=None) -> History:
-    """Fly the plan on vehicle.Simulation directly (no SITL); `progress` is called once per frame."""
-    sim = Simulation(plan.params)
-    rows = [sim_row(sim)]
-    for volts in plan.volts_v():
-        sim.step(tuple(float(v) for v in volts))
-        rows.append(sim_row(sim))
-        if progress:
-            progress()
-    return History.from_rows(rows)
-
-
 def wind_force_enu(params: Params, n_frames: int) -> np.ndarray:
     """(K + 1, 3) the wind force at the start of each frame, N, ENU: the realisation the vehicle
     meets (it depends on the seed only, never on the flight), regenerated as vehicle.wind does."""
@@ -111,22 +73,7 @@ def wind_force_enu(params: Params, n_frames: int) -> np.ndarray:
 
 
 SCENARIO_SET = ("WIND_ENABLE", "WIND_SEED", "SIM_GROUND")
-"""Besides INIT_*, the parameters a scenario sets; the others it only checks (see fly_mavlink)."""
-
-
-def fly_mavlink(plan: Plan, client, progress=None) -> History:
-    """Fly the plan through a SITL with a connected gcs_scripts.client.LockstepClient.
-
-    Sets INIT_* (the plan's initial state), WIND_ENABLE and WIND_SEED, checks that every other
-    model and wind parameter the SITL holds equals the plan's (the commands invert that model;
-    a different one raises client.SitlError), resets, then steps once per frame."""
-    apply_plan_params(plan.params, client)
-    rows = [state_row(client.reset())]
-    for controls in plan.controls:
-        rows.append(state_row(client.step_controls(controls)))
-        if progress:
-            progress()
-    return History.from_rows(rows)
+"""Besides INIT_*, the parameters a flight sets; the others it only checks (apply_plan_params)."""
 
 
 def apply_plan_params(params: Params, client) -> None:

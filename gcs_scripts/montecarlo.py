@@ -20,7 +20,7 @@ from vehicle import Simulation, frames
 
 from .control import ControllerError, flying, results
 from .control.missions import Mission
-from .flight import Plan
+from .openloop.schedule import Schedule
 from .metrics import position_error_m
 
 PERCENTILES = (5, 25, 50, 75, 95)
@@ -34,7 +34,7 @@ class MonteCarlo:
     error_m: np.ndarray                  # (K + 1, N) e(t_k) of each seed
 
 
-def run(plan: Plan, seeds) -> MonteCarlo:
+def run(plan: Schedule, seeds) -> MonteCarlo:
     """Fly `plan` (wind enabled in plan.params) once per seed in one batch."""
     seeds = np.asarray(seeds, dtype=np.int64)
     if seeds.size == 0:
@@ -61,7 +61,7 @@ def run_closed_loop(mission: Mission, controller, seeds) -> MonteCarlo:
     seeds = np.asarray(seeds, dtype=np.int64)
     if seeds.size == 0:
         raise ValueError("a Monte Carlo needs at least one seed")
-    flown = flying.fly_offline(mission, controller, seeds=seeds, wire_state=True)
+    flown = flying.fly_mission_offline(mission, controller, seeds=seeds, wire_state=True)
     if flown.error:
         raise ControllerError(flown.error)
     error = position_error_m(np.moveaxis(flown.pos_enu_m, -1, 1), mission.reference_enu_m[:, None, :])

@@ -162,7 +162,7 @@ def _closed_loop_cases(args) -> dict:
 
 def _fly_closed_loop(name: str, wind: bool, edits: dict, seed: int):
     from .control import missions
-    from .control.flying import fly_offline
+    from .control.flying import fly_mission_offline
     from .control.geometric import GeometricController
     from .control.results import flight_metrics
     mission = missions.build(name, wind=wind, seed=seed)
@@ -171,7 +171,7 @@ def _fly_closed_loop(name: str, wind: bool, edits: dict, seed: int):
         truth = truth.replace(section, **values)
     truth = truth.replace("wind", seed=seed)   # the seed of the force wind and of the turbulence
     mission = missions.Mission(mission.name, truth, mission.reference, mission.n_frames, mission.motors_off_frame)
-    flown = fly_offline(mission, GeometricController(missions.build(name).params))
+    flown = fly_mission_offline(mission, GeometricController(missions.build(name).params))
     e = np.linalg.norm(flown.pos_enu_m - mission.reference_enu_m[:len(flown.pos_enu_m)], axis=1)
     return flight_metrics(mission, flown), mission.t_s[:len(e)], e, flown.error
 

@@ -12,28 +12,30 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import montecarlo, plots, report, scenarios
+from . import montecarlo, plots, report
 from .control import missions, results, robustness
 from .control.flying import Flown
-from .control.flying import fly_mavlink as fly_closed
+from .control.flying import fly_mission_mavlink
 from .control.loader import believed_params
-from .flight import History, Plan, fly_mavlink, fly_offline, wind_force_enu
+from .flight import History, wind_force_enu
 from .metrics import attitude_maxima_deg, tracking_metrics
+from .openloop import scenarios
+from .openloop.schedule import Schedule, fly_schedule_mavlink, fly_schedule_offline
 
 
 def case_name(wind: bool) -> str:
     return "wind" if wind else "no_wind"
 
 
-def fly(plan: Plan, client) -> History:
+def fly(plan: Schedule, client) -> History:
     """Fly a plan through the SITL behind `client`, with a progress bar on stderr if it is a terminal."""
     label = f"{plan.name}{' wind' if plan.params.wind.enabled else ''}"
     with tqdm(total=plan.n_frames, desc=label, unit="frame", leave=False, file=sys.stderr, disable=None) as bar:
-        return fly_mavlink(plan, client, progress=bar.update)
+        return fly_schedule_mavlink(plan, client, progress=bar.update)
 
 
 def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None
-                 ) -> tuple[dict, History, Plan]:
+                 ) -> tuple[dict, History, Schedule]:
     """Fly one scenario (its first `frames` frames if given); write its CSV, metrics JSON and
     figures into out; return (metrics, history, plan)."""
     plan = scenarios.build(name, wind=wind, seed=seed)
@@ -82,7 +84,7 @@ def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | Non
         results[case_name(wind)] = _errors_only(result)
         runs[_case_label("open loop", wind)] = h
         if not wind:  # the same trajectory in float64: what the float32 telemetry cannot resolve
-            exact = tracking_metrics(fly_offline(plan).pos_enu_m, plan.reference_enu_m)
+            exact = tracking_metrics(fly_schedule_offline(plan).pos_enu_m, plan.reference_enu_m)
             results["no_wind"].update({f"float64_{k}": v for k, v in exact.items()})
     if controller_cls is not None:
         results["closed_loop"] = {}
@@ -151,7 +153,7 @@ def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, control
     mission.check_limits(believed)
     label = f"{name} closed loop{' wind' if wind else ''}"
     with tqdm(total=mission.n_frames, desc=label, unit="frame", leave=False, file=sys.stderr, disable=None) as bar:
-        flown = fly_closed(mission, controller_cls(believed), client, progress=bar.update)
+        flown = fly_mission_mavlink(mission, controller_cls(believed), client, progress=bar.update)
     stem = out / f"{name}_closed_loop_{case_name(wind)}"
     out.mkdir(parents=True, exist_ok=True)
     h = flown.history

@@ -18,7 +18,7 @@ import json
 from wire.zenoh import DEFAULT_PREFIX, REFERENCE_TOPIC, SCHEMA_VERSION, local_endpoint
 from wire.zenoh import key as zenoh_key
 
-from . import scenarios
+from .openloop import scenarios
 from .client import SitlProcess
 
 DEFAULT_ENDPOINT = local_endpoint()

@@ -66,7 +66,7 @@ def test_the_closed_loop_converges_from_an_initial_offset():
     mission = missions.build("line")
     start = mission.params.replace("initial", pos_enu_m=(0.05, -0.04, 1.03))
     mission = missions.Mission("line", start, mission.reference, 300, None)
-    flown = flying.fly_offline(mission, GeometricController(mission.params))
+    flown = flying.fly_mission_offline(mission, GeometricController(mission.params))
     e = np.linalg.norm(flown.pos_enu_m - mission.reference_enu_m, axis=1)
     assert e[0] > 0.07 and e[100] < e[0] / 10 and e[-1] < 1e-4
 
@@ -74,8 +74,8 @@ def test_the_closed_loop_converges_from_an_initial_offset():
 def test_a_batch_member_flies_the_single_vehicle_bit_for_bit():
     mission = missions.build("circle", wind=True, seed=7).shortened(150)
     controller = GeometricController(mission.params)
-    single = flying.fly_offline(mission, controller, wire_state=True)
-    batch = flying.fly_offline(mission, controller, seeds=[5, 7, 9], wire_state=True)
+    single = flying.fly_mission_offline(mission, controller, wire_state=True)
+    batch = flying.fly_mission_offline(mission, controller, seeds=[5, 7, 9], wire_state=True)
     assert np.array_equal(single.pos_enu_m, batch.pos_enu_m[..., 1])
     assert np.array_equal(single.wanted_v, batch.wanted_v[..., 1])
     assert not np.array_equal(batch.pos_enu_m[..., 0], batch.pos_enu_m[..., 1])
@@ -83,5 +83,5 @@ def test_a_batch_member_flies_the_single_vehicle_bit_for_bit():
 
 def test_takeoff_holds_and_lands_softly_with_wind():
     mission = missions.build("takeoff", wind=True, seed=2)
-    r = results.flight_metrics(mission, flying.fly_offline(mission, GeometricController(mission.params)))
+    r = results.flight_metrics(mission, flying.fly_mission_offline(mission, GeometricController(mission.params)))
     assert r["hold_rms_m"] < 0.01 and r["touchdown_mps"] < 0.1 and r["bounce_m"] < 0.02 and r["clamped_frames"] == 0

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from gcs_scripts import scenarios
-from gcs_scripts.feedforward import feedforward
-from gcs_scripts.flatness import LimitError, flat_state
-from gcs_scripts.flight import fly_offline
+from gcs_scripts.openloop import scenarios
+from gcs_scripts.openloop.feedforward import feedforward
+from gcs_scripts.openloop.flatness import LimitError, flat_state
+from gcs_scripts.openloop.schedule import fly_schedule_offline
 from gcs_scripts.metrics import tracking_metrics
 from gcs_scripts.references import Circle, Line, smoothstep7
 from vehicle import Params, Simulation, frames
@@ -66,7 +66,7 @@ def test_flat_inputs_give_the_reference_acceleration_and_angular_acceleration_in
 @pytest.mark.parametrize("name", ["line", "circle"])
 def test_feedforward_flies_the_reference_within_a_micrometre_offline(name):
     plan = scenarios.build(name)
-    h = fly_offline(plan)
+    h = fly_schedule_offline(plan)
     m = tracking_metrics(h.pos_enu_m, plan.reference_enu_m)
     assert m["rms_m"] <= 1e-6 and m["max_m"] <= 2e-6  # the issue asks <= 1 mm; we measure 10 nm / 0.2 um
     assert plan.clamped_frames == 0
@@ -126,7 +126,7 @@ def test_voltages_beyond_vmax_are_clamped_and_counted():
 @pytest.mark.parametrize("name", scenarios.NATURAL)
 def test_a_verdict_fails_on_a_response_the_model_does_not_predict(name):
     plan = scenarios.build(name)
-    h = fly_offline(plan)
+    h = fly_schedule_offline(plan)
     assert scenarios.verdict(plan, h)[0]
     backwards = type(h)(h.t_s, h.pos_enu_m, h.vel_enu_mps, -h.euler_rad, -h.rates_radps_flu,
                         h.rotor_radps * 1.05, h.volts_v)

@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs_scripts import montecarlo, scenarios
+from gcs_scripts import montecarlo
+from gcs_scripts.openloop import scenarios
 from gcs_scripts.metrics import attitude_maxima_deg, batch_metrics, position_error_m, tracking_metrics
 from wire.controls import controls_from_volts, volts_from_controls, wire_volts
 from wire.params import as_param_set

@@ -6,11 +6,12 @@ import threading
 import numpy as np
 import pytest
 
-from gcs_scripts import montecarlo, scenarios
+from gcs_scripts import montecarlo
+from gcs_scripts.openloop import scenarios
 from gcs_scripts.client import (LockstepClient, NoAnswer, Rejected, SitlError, SitlProcess, TargetMismatch,
                                 parse_address)
 from pymavlink.dialects.v20 import common as mavlink
-from gcs_scripts.flight import fly_mavlink, fly_offline
+from gcs_scripts.openloop.schedule import fly_schedule_mavlink, fly_schedule_offline
 from gcs_scripts.metrics import tracking_metrics
 
 
@@ -192,12 +193,12 @@ def test_lost_datagrams_neither_stall_nor_double_a_step(sitl):
     try:
         with LockstepClient(relay.address, timeout_s=0.03, retries=40) as c:
             c.connect()
-            flown = fly_mavlink(plan, c)
+            flown = fly_schedule_mavlink(plan, c)
     finally:
         relay.close()
     assert lose.count > 400  # 20 % of them dropped: resends happened
     assert np.allclose(flown.t_s, np.arange(121) * 0.01, rtol=0, atol=1e-9)  # 120 steps, none doubled
-    _same_on_the_wire(fly_offline(plan), flown)
+    _same_on_the_wire(fly_schedule_offline(plan), flown)
 
 
 def test_extra_param_values_and_statustexts_pass_by(sitl):
@@ -217,20 +218,20 @@ def test_extra_param_values_and_statustexts_pass_by(sitl):
     try:
         with LockstepClient(relay.address, timeout_s=1.0, retries=5) as c:
             c.connect()
-            flown = fly_mavlink(plan, c)
+            flown = fly_schedule_mavlink(plan, c)
             seed = c.get_param("WIND_SEED")
             assert c.set_param("WIND_SEED", seed + 1) == seed + 1
             c.restore_params()
             assert c.get_param("WIND_SEED") == seed
     finally:
         relay.close()
-    _same_on_the_wire(fly_offline(plan), flown)
+    _same_on_the_wire(fly_schedule_offline(plan), flown)
 
 
 @pytest.mark.parametrize("name", scenarios.NATURAL)
 def test_natural_response_scenarios_fly_as_the_model_predicts(client, name):
     plan = scenarios.build(name)
-    flown = fly_mavlink(plan, client)
+    flown = fly_schedule_mavlink(plan, client)
     ok, text = scenarios.verdict(plan, flown)
     assert ok, text
 
@@ -238,7 +239,7 @@ def test_natural_response_scenarios_fly_as_the_model_predicts(client, name):
 @pytest.mark.parametrize("name", ["line", "circle"])
 def test_reference_scenarios_track_within_a_millimetre_without_wind(client, name):
     plan = scenarios.build(name)
-    flown = fly_mavlink(plan, client)
+    flown = fly_schedule_mavlink(plan, client)
     m = tracking_metrics(flown.pos_enu_m, plan.reference_enu_m)
     assert m["rms_m"] <= 1e-3
     assert m["rms_m"] <= 1e-6  # what we measure: float32 telemetry resolution, a few 1e-7 m
@@ -249,10 +250,10 @@ def test_montecarlo_flies_the_mavlink_trajectory(client):
     what the SITL flies with WIND_SEED = i, to every bit the wire carries (float32)."""
     plan = scenarios.build("circle", wind=True, seed=3)
     mc = montecarlo.run(plan, [5, 3])
-    offline = fly_offline(plan)
+    offline = fly_schedule_offline(plan)
     error = np.linalg.norm(offline.pos_enu_m - plan.reference_enu_m, axis=1)
     assert np.array_equal(mc.error_m[:, 1], error)
-    flown = fly_mavlink(plan, client)
+    flown = fly_schedule_mavlink(plan, client)
     _same_on_the_wire(offline, flown)
     assert abs(tracking_metrics(flown.pos_enu_m, plan.reference_enu_m)["rms_m"] - mc.metrics["rms_m"][1]) < 1e-6
     assert mc.metrics["rms_m"][1] > 0.5  # the wind did act: metres, not millimetres
@@ -268,4 +269,4 @@ def test_a_sitl_with_another_model_is_refused():
     with SitlProcess(extra_args=("--param", "SIM_MASS=0.5")) as s, LockstepClient(s.address) as c:
         c.connect()
         with pytest.raises(SitlError, match="SIM_MASS"):
-            fly_mavlink(scenarios.build("yaw"), c)
+            fly_schedule_mavlink(scenarios.build("yaw"), c)

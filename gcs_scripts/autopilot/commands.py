@@ -26,9 +26,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle import Params
 
-from .. import metrics, plots, report, runs, scenarios
+from .. import metrics, plots, report, runs
 from ..client import LockstepClient
-from ..flight import fly_offline
+from ..openloop import scenarios
+from ..openloop.schedule import fly_schedule_offline
 from . import link, mission, modes, paths, plan_files, truth
 
 SETPOINT_HZ = 50.0
@@ -272,7 +273,7 @@ def _report(args, result: dict, flown: Track, p_ref) -> int:
     """The result next to the paper's and our open-loop figures; JSON and figures under --out."""
     name, case = args.path, runs.case_name(args.wind)
     plan = scenarios.build(name, wind=args.wind)
-    open_loop = fly_offline(plan)
+    open_loop = fly_schedule_offline(plan)
     result["open_loop"] = metrics.tracking_metrics(open_loop.pos_enu_m, plan.reference_enu_m)
     result["paper_open_loop"] = report.PAPER[name][case]
     out = Path(args.out)

@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle import frames
 
-from ..scenarios import REFERENCES
+from ..openloop.scenarios import REFERENCES
 from .mission import Item
 
 EARTH_RADIUS_M = 6378137.0

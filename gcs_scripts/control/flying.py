@@ -77,7 +77,7 @@ class _Driver:
         return controls_from_volts(np.array(wanted), self.airframe), wanted
 
 
-def fly_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0, wire_state: bool = False,
+def fly_mission_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0, wire_state: bool = False,
                 progress=None) -> Flown:
     """Fly on vehicle.Simulation: one vehicle (seeds None; wind seed of mission.params) or one per seed."""
     n = None if seeds is None else len(seeds)
@@ -105,7 +105,7 @@ def fly_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0,
                  History.from_rows(rows) if n is None else None, error)
 
 
-def fly_mavlink(mission: Mission, controller, client, delay_frames: int = 0, progress=None) -> Flown:
+def fly_mission_mavlink(mission: Mission, controller, client, delay_frames: int = 0, progress=None) -> Flown:
     """Fly through the SITL behind a connected gcs_scripts.client.LockstepClient, in lock step."""
     apply_plan_params(mission.params, client)
     state = client.reset()

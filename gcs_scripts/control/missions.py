@@ -1,6 +1,6 @@
 """Closed-loop missions: a reference to track, the truth the vehicle flies, and how long.
 
-- line, circle: the paper's references (gcs_scripts.scenarios), started on the reference as the
+- line, circle: the paper's references (gcs_scripts.openloop.scenarios), started on the reference as the
   open-loop flights are (initial state, rotor speeds, ground off);
 - takeoff: from rest on the ground with the rotors stopped, ground contact on: climb to 1 m in
   3 s, hold 5 s, land in 3 s, then the motors are off (the controller is no longer asked) for 1 s.
@@ -13,8 +13,8 @@ import numpy as np
 
 from vehicle import Params
 
-from .. import scenarios
-from ..flatness import flat_state
+from ..openloop import scenarios
+from ..openloop.flatness import flat_state
 from ..references import ORDERS, Takeoff
 from .interface import FlatOutput
 

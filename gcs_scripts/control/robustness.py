@@ -41,6 +41,6 @@ def worst(mission: Mission, case: str, seeds=SEEDS, controller_cls=GeometricCont
     flown by controller_cls in `case`; wire_state None takes the case's own."""
     o = CASES[case]
     believed = mismatched(mission.params, o["sign"]) if o["sign"] else mission.params
-    flown = flying.fly_offline(mission, controller_cls(believed), seeds=seeds, delay_frames=o["delay_frames"],
+    flown = flying.fly_mission_offline(mission, controller_cls(believed), seeds=seeds, delay_frames=o["delay_frames"],
                                wire_state=o["wire_state"] if wire_state is None else wire_state)
     return {k: float(np.max(v)) for k, v in results.flight_metrics(mission, flown).items()}

@@ -1,4 +1,4 @@
-"""The paper's experiments as plans: natural responses from hover and open-loop reference flights.
+"""The paper's experiments as schedules: natural responses from hover and open-loop reference flights.
 
 - thrust: from hover at 1 m, all four voltages step up 10 % at 0.5 s (3 s);
 - roll, pitch, yaw: from hover, a torque pulse of 0.2 s about x_B, y_B or z_B at 0.5 s, made from
@@ -21,8 +21,9 @@ from vehicle import Params, hover_rotor_speed_radps
 from vehicle.mixer import mixer_matrix, rotor_layout, rotor_speeds_sq_from_inputs
 
 from .feedforward import feedforward
-from .flight import History, Plan
-from .references import Circle, Line
+from ..flight import History
+from ..references import Circle, Line
+from .schedule import Schedule
 from wire.controls import controls_from_volts, volts_from_controls
 from wire.params import as_param_set
 
@@ -47,7 +48,7 @@ DESCRIPTIONS = {
 }
 
 
-def build(name: str, params: Params | None = None, wind: bool = False, seed: int = 0) -> Plan:
+def build(name: str, params: Params | None = None, wind: bool = False, seed: int = 0) -> Schedule:
     """The plan of scenario `name` (one of SCENARIOS) on `params` (the paper's by default)."""
     params = (params or Params()).replace("wind", enabled=wind, seed=seed)
     if name in REFERENCES:
@@ -55,7 +56,7 @@ def build(name: str, params: Params | None = None, wind: bool = False, seed: int
         params = params.replace("ground", enabled=False)
         n = round(ref.duration_s / params.integration.dt_s)
         ff = feedforward(ref, params, n)
-        return Plan(name, ff.params, ff.controls, ff.reference_enu_m, ff.clamped_frames)
+        return Schedule(name, ff.params, ff.controls, ff.reference_enu_m, ff.clamped_frames)
     if name == "thrust":
         return _thrust_step(params)
     if name in _AXIS:
@@ -82,17 +83,17 @@ def _frames(params: Params, t_s: float) -> int:
     return round(t_s / params.integration.dt_s)
 
 
-def _thrust_step(params: Params) -> Plan:
+def _thrust_step(params: Params) -> Schedule:
     p = _hover(params)
     a = p.airframe
     hover = _steady_controls(p, (a.mass_kg * a.gravity_mps2, 0.0, 0.0, 0.0))
     stepped = controls_from_volts(volts_from_controls(hover, a) * (1.0 + THRUST_STEP), a)
     n, k0 = _frames(p, 3.0), _frames(p, STEP_START_S)
     controls = np.array([hover if k < k0 else stepped for k in range(n)])
-    return Plan("thrust", p, controls)
+    return Schedule("thrust", p, controls)
 
 
-def _torque_pulse(name: str, params: Params) -> Plan:
+def _torque_pulse(name: str, params: Params) -> Schedule:
     p = _hover(params)
     a = p.airframe
     weight = a.mass_kg * a.gravity_mps2
@@ -101,10 +102,10 @@ def _torque_pulse(name: str, params: Params) -> Plan:
     hover, pulse = _steady_controls(p, (weight, 0.0, 0.0, 0.0)), _steady_controls(p, pulse_inputs)
     n, k0, k1 = _frames(p, 2.0), _frames(p, STEP_START_S), _frames(p, STEP_START_S + PULSE_S)
     controls = np.array([pulse if k0 <= k < k1 else hover for k in range(n)])
-    return Plan(name, p, controls)
+    return Schedule(name, p, controls)
 
 
-def verdict(plan: Plan, h: History) -> tuple[bool, str]:
+def verdict(plan: Schedule, h: History) -> tuple[bool, str]:
     """(as predicted?, one sentence) for a natural-response scenario flown into history h."""
     a = plan.params.airframe
     if plan.name == "thrust":
