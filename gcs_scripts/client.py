@@ -117,10 +117,12 @@ class LockstepClient:
     """Drives one SITL vehicle frame by frame. Not thread-safe; one driver per vehicle.
 
     target_system: the SITL's MAVLink system id (1..255); None takes the one of the first
-    HEARTBEAT the SITL sends. Each request is sent up to `retries` times, `timeout_s` apart."""
+    HEARTBEAT the SITL sends. Each request is sent up to `retries` times, `timeout_s` apart.
+    on_frame, if given, is called with the bytes of every MAVLink frame sent and of every one
+    received, in that order (e.g. to write them to a tlog)."""
 
     def __init__(self, address: str = DEFAULT_ADDRESS, timeout_s: float = 0.5, retries: int = 10,
-                 target_system: int | None = None, source_system: int = 255):
+                 target_system: int | None = None, source_system: int = 255, on_frame=None):
         if target_system is not None and not 1 <= target_system <= 255:
             raise ValueError(f"target_system {target_system}: a MAVLink system id is 1..255")
         if not timeout_s > 0 or retries < 1:
@@ -128,6 +130,7 @@ class LockstepClient:
         self.address = address
         self.timeout_s, self.retries = timeout_s, retries
         self.target_system = target_system
+        self.on_frame = on_frame
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.connect(parse_address(address))
         self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=mavlink.MAV_COMP_ID_MISSIONPLANNER)
@@ -231,8 +234,11 @@ class LockstepClient:
         return self.target_system
 
     def _send(self, msg) -> None:
+        frame = msg.pack(self._mav)
+        if self.on_frame is not None:
+            self.on_frame(frame)
         try:
-            self._sock.send(msg.pack(self._mav))
+            self._sock.send(frame)
         except ConnectionRefusedError:
             pass  # an ICMP error from an earlier datagram: nothing listens (yet); the retries decide
 
@@ -253,6 +259,8 @@ class LockstepClient:
             self._pending.extend(m for m in (self._mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA")
 
     def _note(self, m) -> None:
+        if self.on_frame is not None:
+            self.on_frame(bytes(m.get_msgbuf()))
         self._heard_from = m.get_srcSystem()
         kind = m.get_type()
         if kind == "STATUSTEXT":

@@ -9,7 +9,7 @@ import pytest
 
 from sitl.options import OptionError, build_parser, parse
 from sitl.profiles import ardupilot
-from sitl.profiles._vehicle import hover_command, motor_time_constant_s
+from sitl.profiles.common.autopilot_vehicle import hover_command, motor_time_constant_s
 from sitl.profiles.ardupilot import answer, packets, tuning
 from sitl.profiles.ardupilot.lockstep import FrameRule, Verdict
 from sitl.profiles.ardupilot.motors import PWM_INDEX, controls_from_pwm

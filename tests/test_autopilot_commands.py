@@ -73,5 +73,5 @@ def test_refusals_are_one_line(capsys):
 
 def test_an_item_reached_late_or_by_a_later_seq():
     events = {1: 1.0, 3: 2.0, 5: 3.0, 26: 4.0}  # ArduCopter: a waypoint before a DO command reports the DO's seq
-    assert commands._reached(events, 2) == 2.0 and commands._reached(events, 26) == 4.0
-    assert commands._reached(events, 27) == float("inf")
+    assert commands.reached_s(events, 2) == 2.0 and commands.reached_s(events, 26) == 4.0
+    assert commands.reached_s(events, 27) == float("inf")

@@ -1,14 +1,12 @@
 """The closed-loop pieces against physics: the motor inversion, the force observer, convergence,
 batch against single, the take-off with ground contact."""
-import math
-
 import numpy as np
 import pytest
 
 from gcs_scripts.control import flying, missions, motor, results
 from gcs_scripts.control.geometric import GeometricController
 from gcs_scripts.control.observer import ForceObserver
-from vehicle import Params, Simulation
+from vehicle import Simulation
 from vehicle.integrator import rk4_step
 
 AM2, T = 0.005, 0.01
@@ -53,10 +51,10 @@ def test_the_observer_recovers_a_constant_external_force():
     sim = Simulation(params)
     sim.wind = ConstantForce((0.05, -0.03, 0.02))
     observer = ForceObserver(params, 100.0)
-    before = flying._exact_state(sim)
+    before = flying.exact_state(sim)
     for _ in range(50):  # open loop at the initial voltages: the force is the only unknown
         sim.step((2.14,) * 4)
-        after = flying._exact_state(sim)
+        after = flying.exact_state(sim)
         estimate = observer.update(before, after)
         before = after
     assert estimate == pytest.approx((0.05, -0.03, 0.02), abs=1e-6)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from vehicle import Params, Simulation
+from vehicle import Params, Simulation, frames
 from vehicle.air import AirField, dryden_psd, dryden_scales, second_order_discrete
 
 H = 0.1          # coarse step: the discretisation is exact at any step
@@ -24,7 +24,7 @@ def record():
     """(STEPS, 3, N) turbulence in the wind's axes u (along), v (left of it), w (up)."""
     p = _air()
     field = AirField(p, H, [np.random.default_rng(s) for s in range(N)])
-    ex, ey = field._e
+    ex, ey, _ = frames.wind_from_bearing_to_enu(1.0, p.dir_deg)     # unit vector the wind blows along, ENU
     out = np.empty((STEPS, 3, N))
     for k in range(STEPS):
         tx, ty, tz = field.turb_enu

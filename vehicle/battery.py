@@ -28,7 +28,7 @@ OCV_CELL_V = (3.27, 3.61, 3.70, 3.74, 3.78, 3.82, 3.87, 3.92, 3.99, 4.08, 4.20)
 docs/model.md section 15 gives the source)."""
 
 
-def _segments(soc_points, volts):
+def segments(soc_points, volts):
     slopes = tuple((v1 - v0) / (s1 - s0) for s0, s1, v0, v1 in zip(soc_points, soc_points[1:], volts, volts[1:]))
     return slopes
 
@@ -40,7 +40,7 @@ def make_ocv(p: Battery, batch: bool):
     member equals its single run bit for bit; tests/test_physics_fast.py)."""
     xs, n = SOC_POINTS, float(p.cells)
     ys = tuple(n * v for v in OCV_CELL_V)
-    slopes = _segments(xs, ys)
+    slopes = segments(xs, ys)
     last = len(xs) - 2
     if not batch:
         def ocv(soc):

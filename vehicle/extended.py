@@ -317,7 +317,7 @@ def _namespace(params: Params, is_float: bool) -> dict:
     xs, n = battery_model.SOC_POINTS, float(params.battery.cells)
     assert xs == tuple(j / (len(xs) - 1) for j in range(len(xs))), "the OCV table's points are equally spaced"
     ys = tuple(n * v for v in battery_model.OCV_CELL_V)
-    slopes = battery_model._segments(xs, ys)
+    slopes = battery_model.segments(xs, ys)
     intercepts = tuple(y - s * x for x, y, s in zip(xs, ys, slopes))
     ns = {"OCV_LAST": len(xs) - 2}
     if is_float:

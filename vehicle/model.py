@@ -49,7 +49,7 @@ def extensions(params: Params) -> tuple[bool, bool, bool, bool]:
     return (params.air.model == "air", params.drag.enabled, params.battery.enabled, params.ground_effect.enabled)
 
 
-def _quat_rotation(att, be):
+def quat_rotation(att, be):
     """R (body FLU to world ENU) of a unit quaternion, its nine entries row by row."""
     w, x, y, z = att
     return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
@@ -223,7 +223,7 @@ def make_reference_derivative(params: Params, be: Backend = FLOAT):
     i_yz, i_zx, i_xy = (iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz
     quat = layout.attitude == "quaternion"
     kinematics = _quat_kinematics if quat else _euler_kinematics
-    rotation = _quat_rotation if quat else _euler_rotation
+    rotation = quat_rotation if quat else _euler_rotation
     ground = g.enabled
     k_g, c_g, mu, c_slide, c_rot = (g.stiffness_npm, g.damping_nspm, g.friction_mu,
                                     g.friction_viscous_nspm, g.rot_damping_nms)

@@ -198,14 +198,14 @@ class Simulation:
         velocity is zero under the paper's force model (the relative air is then -v); the force is
         zero with drag off. Floats or (N,) arrays."""
         from .drag import make_drag
-        from .model import _quat_rotation
+        from .model import quat_rotation
         zero = self._broadcast((0.0, 0.0, 0.0))
         air = self.air.update(self.t_s, self.pos_enu_m) if self.air is not None else zero
         if not self.params.drag.enabled:
             return self._broadcast(air), zero
         vx, vy, vz = self.vel_enu_mps
         ax, ay, az = air
-        rot = _quat_rotation(self.quat_wxyz_enu_flu, self._be)
+        rot = quat_rotation(self.quat_wxyz_enu_flu, self._be)
         force = make_drag(self.params, self._be)(rot, (ax - vx, ay - vy, az - vz), sum(self.rotor_radps))
         return self._broadcast(air), self._broadcast(force)
 

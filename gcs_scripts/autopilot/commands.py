@@ -104,7 +104,7 @@ def home_position(ap: link.Autopilot, timeout_s: float = 60.0) -> tuple[float, f
             m = ap.wait(lambda m: m.get_type() == "HOME_POSITION", 3.0, "HOME_POSITION")
             return m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3
         if time.monotonic() > deadline:
-            raise link.NoAnswer(f"no HOME_POSITION from {ap.address} within {timeout_s:g} s{ap._words()}")
+            raise link.NoAnswer(f"no HOME_POSITION from {ap.address} within {timeout_s:g} s{ap.last_words()}")
 
 
 def _prepare(ap: link.Autopilot) -> None:
@@ -168,7 +168,7 @@ def _follow(ap: link.Autopilot, n_items: int, progress, timeout_s: float, events
     progress(n_items, n_items)
 
 
-def _reached(events: dict[int, float], seq: int) -> float:
+def reached_s(events: dict[int, float], seq: int) -> float:
     """The wall time item `seq` was reached: the first MISSION_ITEM_REACHED of `seq` or later
     (ArduCopter reports a waypoint followed by a DO command with the DO command's seq)."""
     return min((t for s, t in events.items() if s >= seq), default=np.inf)
@@ -203,7 +203,7 @@ def run_mission(args) -> int:
               f"({autopilot_s:.1f} s of the autopilot's time)", file=sys.stderr)
     if tr is None or args.path not in scenarios.REFERENCES:
         return 0
-    _, sim_s, pos = tr.samples(_reached(events, nav[0]), _reached(events, nav[-1]))
+    _, sim_s, pos = tr.samples(reached_s(events, nav[0]), reached_s(events, nav[-1]))
     e = truth.cross_track_m(pos, paths.path_polyline_enu(args.path))
     result = {"scenario": args.path, "kind": "mission", "wind": args.wind, "autopilot": modes.NAMES[ap.autopilot],
               "cross_track": truth.summary(e), "samples": len(e), "wall_s": wall_s, "autopilot_s": autopilot_s}

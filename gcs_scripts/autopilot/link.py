@@ -115,9 +115,10 @@ class Autopilot:
             m = self.recv(min(left, 0.2))
             if m is not None and match(m):
                 return m
-        raise NoAnswer(f"no {what} from the autopilot at {self.address} within {timeout_s:g} s{self._words()}")
+        raise NoAnswer(f"no {what} from the autopilot at {self.address} within {timeout_s:g} s{self.last_words()}")
 
-    def _words(self) -> str:
+    def last_words(self) -> str:
+        """' (it said: TEXT)' with the autopilot's last STATUSTEXT, to end an error message; '' if none came."""
         return f" (it said: {self.texts[-1]!r})" if self.texts else ""
 
     # --- requests -------------------------------------------------------------------------------
@@ -147,9 +148,9 @@ class Autopilot:
             except NoAnswer:
                 continue
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-                raise Refused(f"{what} refused: {result_name(ack.result)}{self._words()}")
+                raise Refused(f"{what} refused: {result_name(ack.result)}{self.last_words()}")
             return
-        raise NoAnswer(f"no COMMAND_ACK for {what} from {self.address} after {self.retries} tries{self._words()}")
+        raise NoAnswer(f"no COMMAND_ACK for {what} from {self.address} after {self.retries} tries{self.last_words()}")
 
     def set_mode(self, role: str, timeout_s: float = 5.0) -> None:
         """MAV_CMD_DO_SET_MODE to the autopilot's mode for `role` (modes.MODES), then wait for a

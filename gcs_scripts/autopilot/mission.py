@@ -84,7 +84,7 @@ def upload(ap: Autopilot, items: list[Item], progress=None) -> None:
         tries = 0
         if m.get_type() == "MISSION_ACK":
             if m.type != mavlink.MAV_MISSION_ACCEPTED:
-                raise Refused(f"mission upload refused: {_ack_name(m.type)}{ap._words()}")
+                raise Refused(f"mission upload refused: {_ack_name(m.type)}{ap.last_words()}")
             if len(sent) < len(items):
                 raise Refused(f"mission upload: the autopilot accepted after {len(sent)} of {len(items)} items")
             return
@@ -125,9 +125,9 @@ def _exchange(ap: Autopilot, msg, match, what: str):
         except NoAnswer:
             continue
         if not match(m):
-            raise Refused(f"{what}: refused with {_ack_name(m.type)}{ap._words()}")
+            raise Refused(f"{what}: refused with {_ack_name(m.type)}{ap.last_words()}")
         return m
-    raise NoAnswer(f"no {what} from {ap.address} after {ap.retries} tries{ap._words()}")
+    raise NoAnswer(f"no {what} from {ap.address} after {ap.retries} tries{ap.last_words()}")
 
 
 def _acked(ap: Autopilot, msg, what: str) -> None:

@@ -45,7 +45,8 @@ def _wire_state(sim: Simulation) -> State:
                  f32(sim.volts_v), f32(sim.rotor_radps))
 
 
-def _exact_state(sim: Simulation) -> State:
+def exact_state(sim: Simulation) -> State:
+    """The simulation's state as a client State, exactly (float64, ENU/FLU)."""
     return State(sim.t_us, sim.pos_enu_m, sim.vel_enu_mps, sim.quat_wxyz_enu_flu, sim.rates_radps_flu,
                  sim.volts_v, sim.rotor_radps)
 
@@ -82,7 +83,7 @@ def fly_mission_offline(mission: Mission, controller, seeds=None, delay_frames: 
     """Fly on vehicle.Simulation: one vehicle (seeds None; wind seed of mission.params) or one per seed."""
     n = None if seeds is None else len(seeds)
     sim = Simulation(mission.params) if n is None else Simulation(mission.params, n=n, seeds=[int(s) for s in seeds])
-    observe = _wire_state if wire_state else _exact_state
+    observe = _wire_state if wire_state else exact_state
     driver = _Driver(mission, controller, n, delay_frames)
     pos, vel, quat, wanted, rows, error = [sim.pos_enu_m], [sim.vel_enu_mps], [sim.quat_wxyz_enu_flu], [], [], None
     if n is None:

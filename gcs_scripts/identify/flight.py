@@ -25,22 +25,15 @@ from .log import Log
 
 
 class RecordingClient(LockstepClient):
-    """A LockstepClient writing every MAVLink frame in and out to a tlog (wire.tlog's format)."""
+    """A LockstepClient writing every MAVLink frame in and out to a tlog (wire.tlog's format),
+    through the client's on_frame hook."""
 
     def __init__(self, address: str, tlog: Path, **kw):
-        super().__init__(address, **kw)
+        super().__init__(address, on_frame=self._record, **kw)
         self._tlog = open(tlog, "wb")
 
     def _record(self, frame: bytes) -> None:
         self._tlog.write(record(frame, time.time()))
-
-    def _send(self, msg) -> None:
-        self._record(msg.pack(self._mav))
-        super()._send(msg)
-
-    def _note(self, m) -> None:
-        self._record(bytes(m.get_msgbuf()))
-        super()._note(m)
 
     def close(self) -> None:
         self._tlog.close()

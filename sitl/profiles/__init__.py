@@ -10,10 +10,10 @@ siblings like ArduPilot's SITL backends. Every profile offers:
                           opens no socket and starts no process
     run(core, plan)       serves the sitl.core.VehicleCore until sitl.server.Stop; the exit
                           status. Setting up, it may raise OptionError (a port it cannot bind:
-                          _sockets.bind)
+                          common.sockets.bind)
 
-The profiles are the modules of this package (found with pkgutil; `_`-prefixed ones are their helpers):
-adding one touches no other. At most one selector may be given.
+The profiles are the modules and packages of this package that define NAME (found with pkgutil;
+`common` holds what several share): adding one touches no other. At most one selector may be given.
 """
 from __future__ import annotations
 
@@ -27,8 +27,8 @@ from types import ModuleType
 @functools.cache
 def found() -> tuple[ModuleType, ...]:
     """Every profile, the default one first, then by name."""
-    modules = [importlib.import_module(f"{__name__}.{m.name}") for m in pkgutil.iter_modules(__path__)
-               if not m.name.startswith("_")]
+    modules = [module for m in pkgutil.iter_modules(__path__)
+               if hasattr(module := importlib.import_module(f"{__name__}.{m.name}"), "NAME")]
     defaults = [m for m in modules if m.SELECTOR is None]
     assert len(defaults) == 1, f"exactly one profile without a SELECTOR, not {[m.NAME for m in defaults]}"
     return tuple(sorted(modules, key=lambda m: (m.SELECTOR is not None, m.NAME)))

@@ -10,7 +10,7 @@ from sitl.core import VehicleCore
 from sitl.options import Options
 from sitl.server import UdpLink
 
-from ._sockets import bind
+from .common.sockets import bind
 
 NAME = "udp"
 HELP = "a driver steps the vehicle with HIL_ACTUATOR_CONTROLS over MAVLink 2 / UDP on --listen"

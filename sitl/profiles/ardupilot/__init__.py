@@ -21,8 +21,8 @@ from sitl.options import OptionError, Options, check_host
 from vehicle import ParamError, Params
 from vehicle.params import validate
 
-from .._observer import ObserverLink
-from .._sockets import bind
+from ..common.observer import ObserverLink
+from ..common.sockets import bind
 from .link import ArduPilotLink
 from .motors import PWM_INDEX
 from .profile import DEFAULT_RATE_HZ, ardupilot_vehicle

@@ -6,7 +6,7 @@ this repo):
 starts our SITL (`--ardupilot --instance N`) and ArduCopter (`--model JSON:127.0.0.1 -I N`,
 ArduPilot's copter.parm then this vehicle's quadsitl_x.parm, our home, `--speedup`) in a fresh
 working folder, waits until it arms in GUIDED (pre-arm checks passed), takes off to 2.5 m, holds,
-lands and waits for the disarm, and judges the flight (sitl/profiles/_flight.py) on ArduPilot's
+lands and waits for the disarm, and judges the flight (sitl/profiles/common/acceptance.py) on ArduPilot's
 LOCAL_POSITION_NED (its estimate, over its MAVLink on TCP 5760+10N) and on our truth (the SITL's
 ground-station link on UDP 14560+N), both stamped in sim time. Exit status 0 when every check passes.
 """
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
+from ..common.acceptance import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
 from .params_file import PARM_FILE
 
 ROOT = Path(__file__).resolve().parents[3]

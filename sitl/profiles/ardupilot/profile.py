@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from vehicle import Params
 
-from .._vehicle import at_rest_on_ground
+from ..common.autopilot_vehicle import at_rest_on_ground
 
 DEFAULT_RATE_HZ = 1200
 """ArduPilot's SIM_RATE_HZ default: one physics step per 833.3 us."""

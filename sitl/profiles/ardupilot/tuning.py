@@ -1,6 +1,6 @@
 """ArduCopter parameters for this vehicle, derived from its own numbers (vehicle.Params).
 
-Thrust (sitl/profiles/_vehicle.py): steady-state thrust is linear in the motor command c, so
+Thrust (sitl/profiles/common/autopilot_vehicle.py): steady-state thrust is linear in the motor command c, so
 MOT_THST_EXPO 0. ArduPilot maps its thrust demand t in [0, 1] to c = SPIN_MIN + (SPIN_MAX -
 SPIN_MIN) t, and PWM = 1000 + 1000 c (motors.py):
 - MOT_SPIN_MAX: the command at which the rotors reach Wmax (0.559): no thrust beyond it;
@@ -32,7 +32,7 @@ from vehicle import Params
 from vehicle.mixer import rotor_layout
 from vehicle.params import Airframe
 
-from .._vehicle import hover_command, motor_time_constant_s, saturation_command, thrust_at_full_command_n
+from ..common.autopilot_vehicle import hover_command, motor_time_constant_s, saturation_command, thrust_at_full_command_n
 from .motors import FRAME_TYPE, PWM_MAX_US, PWM_MIN_US
 
 SPIN_MIN_OF_HOVER = 0.2

@@ -19,8 +19,8 @@ from sitl.options import OptionError, Options, check_host, speed_factor
 from sitl.sensors import SensorParams
 from vehicle import ParamError, Params
 
-from .._sockets import bind
-from .._observer import ObserverLink
+from ..common.sockets import bind
+from ..common.observer import ObserverLink
 from .link import DEFAULT_WAIT_S, Px4Link
 from .profile import px4_vehicle
 

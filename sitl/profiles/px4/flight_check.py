@@ -30,7 +30,7 @@ from pymavlink import mavutil
 
 from sitl.options import MAX_SPEED_FACTOR
 
-from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
+from ..common.acceptance import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
 from .load_params import env_lines
 from .params_file import PARAMS_FILE
 from .qgc_params import parse_params

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from vehicle import Params
 
-from .._vehicle import at_rest_on_ground
+from ..common.autopilot_vehicle import at_rest_on_ground
 
 DT_S = 0.004
 """PX4 integrates its IMU at 250 Hz in SITL: one HIL_SENSOR every 4,000 us."""

@@ -34,7 +34,7 @@ from vehicle import Params, frames
 from vehicle.mixer import mixer_matrix, rotor_layout
 from vehicle.params import Airframe
 
-from .._vehicle import hover_command, motor_time_constant_s, saturation_command, thrust_at_full_command_n
+from ..common.autopilot_vehicle import hover_command, motor_time_constant_s, saturation_command, thrust_at_full_command_n
 
 RATE_LOOP_DAMPING = 0.7
 LOOP_SEPARATION = 4.0
