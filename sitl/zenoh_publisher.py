@@ -51,7 +51,7 @@ from wire.zenoh import FRAME_TOPICS, TOPICS, key
 from .zenoh_samples import event_sample, motors_sample, params_sample, state_sample, wind_sample
 from .zenoh_session import PRIORITIES, add_session_arguments, deepen_tx_queue, describe, open_session, session_config
 
-_BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
+BUILDERS = {"state": state_sample, "motors": motors_sample, "wind": wind_sample}
 HEADER = struct.Struct("<IB")
 """A record's header: its body's length, its kind's letter."""
 _LETTERS = {"model": ord("m"), "frame": ord("f"), "event": ord("e"), "params": ord("p")}
@@ -118,7 +118,7 @@ class Publisher:
         if topics:
             view = self._model.showing(pickle.loads(body))
             for topic in topics:
-                self._put(topic, _BUILDERS[topic](view, self._id))
+                self._put(topic, BUILDERS[topic](view, self._id))
 
     def _put(self, topic: str, sample: dict) -> bytes:
         payload = encode(sample)

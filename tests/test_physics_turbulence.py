@@ -105,7 +105,7 @@ def test_a_batch_drawing_smaller_blocks_in_chunks_equals_its_single_runs(monkeyp
     """A large batch draws its deviates in blocks of fewer steps than one vehicle does, a chunk of
     vehicles at a time: each member still gets its generator's stream in order."""
     import vehicle.air
-    monkeypatch.setattr(vehicle.air, "_BLOCK_VALUES", 5 * 70 * 17)     # 70 vehicles: blocks of 17 steps
+    monkeypatch.setattr(vehicle.air, "BLOCK_VALUES", 5 * 70 * 17)     # 70 vehicles: blocks of 17 steps
     p = (Params().replace("ground", enabled=False).replace("initial", pos_enu_m=(0.0, 0.0, 10.0))
          .replace("air", model="air", speed_mps=4.0, turb_sigma_mps=1.0))
     batch = Simulation(p, n=70)

@@ -303,7 +303,7 @@ def test_a_bad_endpoint_is_a_one_line_error_and_no_process_is_left():
 
 def test_frames_nobody_subscribes_to_are_not_built_but_get_answers(monkeypatch):
     built = []
-    monkeypatch.setattr(zenoh_publisher, "_BUILDERS", {topic: lambda *a, topic=topic: built.append(topic) or {}
+    monkeypatch.setattr(zenoh_publisher, "BUILDERS", {topic: lambda *a, topic=topic: built.append(topic) or {}
                                                        for topic in FRAME_TOPICS})
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     options = argparse.Namespace(zenoh_mode=None, zenoh_connect=[], zenoh_listen=[endpoint], zenoh_config=None)

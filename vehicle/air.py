@@ -34,8 +34,8 @@ from . import frames
 from .params import Air
 
 _BLOCK = 1024
-"""Steps of deviates drawn at once, at most; a batch draws fewer, _BLOCK_VALUES in all."""
-_BLOCK_VALUES = 1 << 23
+"""Steps of deviates drawn at once, at most; a batch draws fewer, BLOCK_VALUES in all."""
+BLOCK_VALUES = 1 << 23
 """Deviates held at once by a batch, all vehicles together (64 MiB)."""
 _CHUNK = 64
 """Vehicles whose deviates are drawn, then transposed into the block, together."""
@@ -116,7 +116,7 @@ class AirField:
     def __init__(self, p: Air, h_s: float, rngs):
         self.batch = isinstance(rngs, (list, tuple))
         self._rngs = list(rngs) if self.batch else [rngs]
-        self.block_steps = max(16, min(_BLOCK, _BLOCK_VALUES // (5 * len(self._rngs))))
+        self.block_steps = max(16, min(_BLOCK, BLOCK_VALUES // (5 * len(self._rngs))))
         """Steps of turbulence deviates drawn at once (each vehicle's stream is the same whatever it is)."""
         self._k = self.block_steps
         self._noise = None
