@@ -1,7 +1,9 @@
 """MAVLink messages of the vehicle's state (NED/FRD, docs/model.md section 1, via vehicle.frames only).
 
-`state_bundle` is the lock-step bundle of t_k as the wire contract (wire.bundle) lays it out:
-LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION.
+`packed_bundle` (the links' hot path) and `state_bundle` (the same as pymavlink messages) are the
+lock-step bundle of t_k as the wire contract (wire.bundle) lays it out: LOCAL_POSITION_NED,
+ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION, from one statement of their
+fields (`bundle_values`).
 time_boot_ms fields carry sim time (t_k in ms, truncated); time_usec fields t_k in us.
 
 Units on the wire: HIL_STATE_QUATERNION lat/lon degE7, alt mm above mean sea level, velocities
@@ -15,9 +17,11 @@ import math
 from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicle import frames
+from wire import bundle as wire_bundle
 from wire.bundle import G0_MPS2, actuator_outputs
 
 from .geo import Home
+from .mavio import Packed
 
 I16 = (-32768, 32767)
 I32 = (-2 ** 31, 2 ** 31 - 1)
@@ -62,24 +66,50 @@ class VehicleState:
         return self._euler
 
 
-def state_bundle(s: VehicleState) -> list:
-    """The four messages of the lock-step bundle of t_k, in order."""
+BUNDLE_CLASSES = (mavlink2.MAVLink_local_position_ned_message, mavlink2.MAVLink_attitude_quaternion_message,
+                  mavlink2.MAVLink_actuator_output_status_message, mavlink2.MAVLink_hil_state_quaternion_message)
+"""The bundle's messages in wire.bundle's order; their constructors take the fields in wire order."""
+assert tuple(c.msgname for c in BUNDLE_CLASSES) == wire_bundle.MESSAGES
+assert all(list(c.fieldnames) == list(c.ordered_fieldnames) for c in BUNDLE_CLASSES)
+_PACKERS = tuple((c.id, c.crc_extra, c.unpacker.pack) for c in BUNDLE_CLASSES)
+
+
+def bundle_values(s: VehicleState) -> tuple[tuple, tuple, tuple, tuple]:
+    """The fields of the four messages of the bundle of t_k, each message's in wire order with its
+    arrays spread (as its struct packs them)."""
     vx, vy, vz = s.vel_ned_mps
-    q = list(s.quat_ned_frd)
+    q0, q1, q2, q3 = s.quat_ned_frd
     p, qr, r = s.rates_frd_radps
     ax, ay, az = (a / G0_MPS2 * 1000.0 for a in s.accel_frd_mps2)
-    speed_cms = math.sqrt(vx * vx + vy * vy + vz * vz) * 100.0
-    return [
-        local_position_ned(s),
-        mavlink2.MAVLink_attitude_quaternion_message(s.time_boot_ms, *q, p, qr, r, [0.0, 0.0, 0.0, 0.0]),
-        mavlink2.MAVLink_actuator_output_status_message(s.t_us, *actuator_outputs(s.volts_v, s.rotor_radps)),
-        mavlink2.MAVLink_hil_state_quaternion_message(
-            s.t_us, q, p, qr, r,
-            saturate(s.lat_deg * 1e7, I32), saturate(s.lon_deg * 1e7, I32), saturate(s.alt_m * 1000.0, I32),
-            saturate(vx * 100.0, I16), saturate(vy * 100.0, I16), saturate(vz * 100.0, I16),
-            saturate(speed_cms, U16), saturate(speed_cms, U16),
-            saturate(ax, I16), saturate(ay, I16), saturate(az, I16)),
-    ]
+    speed_cms = saturate(math.sqrt(vx * vx + vy * vy + vz * vz) * 100.0, U16)
+    active, actuator = actuator_outputs(s.volts_v, s.rotor_radps)
+    t_ms = s.time_boot_ms
+    return ((t_ms, *s.pos_ned_m, vx, vy, vz),
+            (t_ms, q0, q1, q2, q3, p, qr, r, 0.0, 0.0, 0.0, 0.0),
+            (s.t_us, active, *actuator),
+            (s.t_us, q0, q1, q2, q3, p, qr, r,
+             saturate(s.lat_deg * 1e7, I32), saturate(s.lon_deg * 1e7, I32), saturate(s.alt_m * 1000.0, I32),
+             saturate(vx * 100.0, I16), saturate(vy * 100.0, I16), saturate(vz * 100.0, I16), speed_cms, speed_cms,
+             saturate(ax, I16), saturate(ay, I16), saturate(az, I16)))
+
+
+def packed_bundle(s: VehicleState) -> list[Packed]:
+    """The lock-step bundle of t_k, packed: what the links send every frame (sitl.mavio.Encoder
+    frames it byte for byte as pymavlink frames state_bundle's messages)."""
+    return [Packed(msg_id, crc_extra, pack(*values)) for (msg_id, crc_extra, pack), values
+            in zip(_PACKERS, bundle_values(s))]
+
+
+def state_bundle(s: VehicleState) -> list:
+    """The four messages of the lock-step bundle of t_k, in order, as pymavlink messages."""
+    out = []
+    for cls, values in zip(BUNDLE_CLASSES, bundle_values(s)):
+        args, i = [], 0
+        for n in cls.array_lengths:
+            args.append(list(values[i:i + n]) if n else values[i])
+            i += n or 1
+        out.append(cls(*args))
+    return out
 
 
 def attitude(s: VehicleState):

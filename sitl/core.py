@@ -7,7 +7,7 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core.accepts(msg)              # False (and counted) for messages addressed to another system
     core.step(volts_v)             # one frame; telemetry.frame(sim) is called
     core.volts_from_controls(c)    # controls[0..3] in [0, 1] -> volts, float64
-    core.bundle()                  # the state bundle of t_k (list of pymavlink messages)
+    core.bundle()                  # the state bundle of t_k, packed (sitl.mavio.Packed), cached until the next step
     core.state()                   # the state of t_k in NED/FRD and MAVLink units (bundle.VehicleState)
     core.handle(msg, stream, now_s)  # parameters, commands, streams, FTP -> replies to the sender
     core.set_param(msg)            # PARAM_SET -> (accepted, replies): a link sends an accepted one to all
@@ -71,6 +71,8 @@ class VehicleCore:
         self.reset_listeners: list = []
         self.drops: Counter[str] = Counter()
         self._state = None
+        self._bundle: tuple = (None, [])
+        """(the VehicleState it was packed from, the packed bundle): valid while that state is."""
         telemetry.params(wire_params.values(self.requested))
         telemetry.frame(self.sim)
 
@@ -127,7 +129,11 @@ class VehicleCore:
         return self._state
 
     def bundle(self) -> list:
-        return bundle.state_bundle(self.state())
+        """The bundle of t_k, packed (cached with the state: a resend packs nothing)."""
+        state = self.state()
+        if self._bundle[0] is not state:
+            self._bundle = (state, bundle.packed_bundle(state))
+        return self._bundle[1]
 
     def heartbeat(self, active: bool):
         status = mavlink2.MAV_STATE_ACTIVE if active else mavlink2.MAV_STATE_STANDBY

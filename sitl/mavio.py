@@ -11,6 +11,7 @@ import hashlib
 import struct
 import time
 from collections import Counter
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -71,13 +72,17 @@ class Decoder:
         self._mav = _Parser(None)
         self._mav.robust_parsing = True
         _setup_signing(self._mav, signing_key, sign_outgoing=False)
+        self._unsigned = signing_key is None
+        """Without signing, a datagram that is exactly one HIL_ACTUATOR_CONTROLS is read directly."""
         self.drops: Counter[str] = Counter() if drops is None else drops
 
     def decode(self, data: bytes, datagram: bool = True) -> list:
         """The valid messages in `data`. datagram=True: a frame left incomplete at the end is
         dropped as 'truncated' (UDP); False: it waits for the next chunk (TCP)."""
-        out = []
         mav = self._mav
+        if datagram and self._unsigned and (controls := _controls_frame(data)) is not None:
+            return [controls]
+        out = []
         try:
             msgs = mav.parse_buffer(data) or []
         except Exception:  # pymavlink raising on hostile input must not stop the link
@@ -104,6 +109,33 @@ class Decoder:
         mav.have_prefix_error = False
 
 
+_CONTROLS = mavlink2.MAVLink_hil_actuator_controls_message
+_CONTROLS_SIZE = _CONTROLS.unpacker.size
+_CONTROLS_EXTRA = bytes((_CONTROLS.crc_extra,))
+_CONTROLS_ID = bytes((_CONTROLS.id & 0xFF, _CONTROLS.id >> 8 & 0xFF, _CONTROLS.id >> 16))
+
+
+def _controls_frame(data: bytes):
+    """The lock-step hot path: a datagram that is exactly one unsigned MAVLink 2
+    HIL_ACTUATOR_CONTROLS frame with a good CRC, decoded into the message pymavlink's parser would
+    give (fields, header, frame bytes); None for anything else, which that parser then reads."""
+    n = len(data)
+    if n < 13 or data[0] != mavlink2.PROTOCOL_MARKER_V2 or data[2] or n != data[1] + 12 \
+            or data[1] > _CONTROLS_SIZE or data[7:10] != _CONTROLS_ID:
+        return None
+    if _crc(data[1:-2] + _CONTROLS_EXTRA) != data[-2] | data[-1] << 8:
+        return None
+    payload = data[10:-2]
+    t = _CONTROLS.unpacker.unpack(payload + bytes(_CONTROLS_SIZE - len(payload)))
+    m = _CONTROLS(time_usec=t[0], flags=t[1], controls=list(t[2:18]), mode=t[18])   # wire order: time, flags, controls, mode
+    m._signed = False
+    m._msgbuf = bytearray(data)
+    m._payload = m._msgbuf[6:-2]
+    m._crc = data[-2] | data[-1] << 8
+    m._header = mavlink2.MAVLink_header(_CONTROLS.id, 0, data[3], data[1], data[4], data[5], data[6])
+    return m
+
+
 def _payload_packer(cls):
     """payload(msg) -> bytes for a pymavlink message class: its wire fields in wire order through
     its own struct, arrays spread, char arrays from pymavlink's `_<name>_raw` bytes (as its own
@@ -119,12 +151,26 @@ def _payload_packer(cls):
     return ns["payload"]
 
 
+class Packed(NamedTuple):
+    """A message whose payload is already packed (its fields in wire order, untrimmed), for
+    Encoder.encode beside pymavlink's messages: the state bundle is packed so (sitl.bundle)."""
+
+    id: int
+    crc_extra: int
+    payload: bytes
+
+    def get_type(self) -> str:
+        """The message's name, as pymavlink's get_type() gives it."""
+        return mavlink2.mavlink_map[self.id].msgname
+
+
 class Encoder:
     """Messages out as MAVLink 2 frames from (sysid, compid), signed when a key is given.
 
     Byte for byte what pymavlink's `msg.pack(mav)` writes (trailing zeros of the payload cut,
     CRC with the message's crc_extra, signature of SHA-256 over secret + frame), assembled without
-    pymavlink's per-frame objects: the state bundle is the SITL's hot path."""
+    pymavlink's per-frame objects: the state bundle is the SITL's hot path. A message is a
+    pymavlink message or a Packed one."""
 
     _HEADER = struct.Struct("<BBBBBBBHB")
 
@@ -141,14 +187,18 @@ class Encoder:
 
     def encode(self, msg) -> bytes:
         cls = type(msg)
-        packer = self._packers.get(cls)
-        if packer is None:
-            packer = self._packers[cls] = _payload_packer(cls)
-        payload = packer(msg).rstrip(b"\0") or b"\0"
+        if cls is Packed:
+            msg_id, crc_extra, payload = msg
+        else:
+            packer = self._packers.get(cls)
+            if packer is None:
+                packer = self._packers[cls] = _payload_packer(cls)
+            msg_id, crc_extra, payload = cls.id, cls.crc_extra, packer(msg)
+        payload = payload.rstrip(b"\0") or b"\0"
         signed = self._key is not None
         frame = self._HEADER.pack(0xFD, len(payload), 1 if signed else 0, 0, self.seq, self.sysid, self.compid,
-                                  cls.id & 0xFFFF, cls.id >> 16) + payload
-        crc = _crc(frame[1:] + _CRC_EXTRA[cls.crc_extra])
+                                  msg_id & 0xFFFF, msg_id >> 16) + payload
+        crc = _crc(frame[1:] + _CRC_EXTRA[crc_extra])
         frame += struct.pack("<H", crc)
         if signed:
             sig = self.signing

@@ -7,6 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from sitl import bundle
 from sitl.core import HEALTH, SENSORS, VehicleCore
 from sitl.gcs_stream import GcsStream
 from sitl.geo import EARTH_RADIUS_M, Home, MapProjection
@@ -22,7 +23,7 @@ def _messages():
     core.step((3.0, 3.0, 3.0, 3.0))
     read = mavlink2.MAVLink_param_request_read_message(1, 1, b"SIM_MASS", -1)
     interval = mavlink2.MAVLink_command_long_message(1, 1, 511, 0, 30, 1e5, 0, 0, 0, 0, 0)
-    return [*core.bundle(), *(core.message(i) for i in (0, 1, 30, 33, 148)), core.statustext("hello"),
+    return [*bundle.state_bundle(core.state()), *(core.message(i) for i in (0, 1, 30, 33, 148)), core.statustext("hello"),
             *core.handle(read, GcsStream(0.0)), *core.handle(interval, GcsStream(0.0))]
 
 
@@ -36,6 +37,65 @@ def test_encoder_writes_what_pymavlink_writes(key):
         for m in _messages():
             assert enc.encode(m) == m.pack(mav), m.get_type()
             mav.seq = (mav.seq + 1) & 0xFF
+
+
+@pytest.mark.parametrize("key", [None, bytes(range(32))])
+def test_the_packed_bundle_is_framed_as_pymavlink_frames_its_messages(key):
+    """The hot path (bundle.packed_bundle, Encoder) gives pymavlink's bytes for any state: random
+    ones over ranges that saturate the integer fields, NaN included, signed and unsigned."""
+    import random
+    from types import SimpleNamespace
+    rng = random.Random(5)
+    enc = Encoder(7, 1, key)
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    setup_signing(mav, key, sign_outgoing=True)
+    mav.signing.timestamp = enc.signing.timestamp
+    home = Home()
+    vec = lambda n, r: tuple(rng.uniform(-r, r) for _ in range(n))
+    for i in range(300):
+        sim = SimpleNamespace(t_us=rng.randrange(2 ** 40), pos_enu_m=vec(3, 10 ** rng.uniform(-3, 6)),
+                              vel_enu_mps=vec(3, 10 ** rng.uniform(-3, 3)), quat_wxyz_enu_flu=vec(4, 1.0),
+                              rates_radps_flu=vec(3, 30.0), specific_force_flu=vec(3, 10 ** rng.uniform(-2, 3)),
+                              volts_v=vec(4, 20.0), rotor_radps=vec(4, 1500.0), euler_rad=vec(3, 3.0))
+        if i % 50 == 0:
+            sim.vel_enu_mps = (math.nan, 1.0, 2.0)
+        state = bundle.VehicleState(sim, home, home.projection)
+        for packed, message in zip(bundle.packed_bundle(state), bundle.state_bundle(state)):
+            assert enc.encode(packed) == message.pack(mav), message.get_type()
+            mav.seq = (mav.seq + 1) & 0xFF
+
+
+def test_the_core_sends_the_bundle_of_its_state_packed_once_a_frame():
+    core = VehicleCore(Params(), Home(), 1, NullTelemetry())
+    first = core.bundle()
+    assert core.bundle() is first                       # a resend packs nothing
+    core.step((3.0,) * 4)
+    assert [p.id for p in core.bundle()] == [m.id for m in bundle.state_bundle(core.state())]
+    assert core.bundle() is not first
+
+
+def test_the_controls_are_decoded_as_pymavlink_decodes_them():
+    """Decoder's direct path for one unsigned HIL_ACTUATOR_CONTROLS per datagram gives pymavlink's
+    message (fields, header, bytes); every other datagram goes through pymavlink's parser."""
+    import random
+    rng = random.Random(9)
+    ours, theirs = Decoder(), mavlink2.MAVLink(None)
+    for i in range(400):
+        mav = mavlink2.MAVLink(None, srcSystem=rng.randrange(1, 256), srcComponent=rng.randrange(256))
+        mav.seq = rng.randrange(256)
+        controls = [rng.choice((0.0, rng.uniform(-2, 2), float("nan"))) for _ in range(16)]
+        msg = mavlink2.MAVLink_hil_actuator_controls_message(
+            time_usec=rng.randrange(2 ** 64), controls=controls, mode=rng.randrange(256) * (i % 3 == 0),
+            flags=rng.randrange(2 ** 64) * (i % 2))
+        frame = msg.pack(mav)
+        got, = ours.decode(frame)
+        want, = theirs.parse_buffer(frame)
+        assert str(got.to_dict()) == str(want.to_dict())           # NaN == NaN as text
+        assert (got.get_header().__dict__, got.get_msgbuf(), got.get_payload(), got.get_crc(), got.get_signed()) == \
+            (want.get_header().__dict__, want.get_msgbuf(), want.get_payload(), want.get_crc(), want.get_signed())
+    frame = bytearray(frame)
+    frame[-1] ^= 1                                                  # a bad CRC is pymavlink's to drop
+    assert ours.decode(bytes(frame)) == [] and ours.drops["bad_crc"] == 1
 
 
 def test_types_of_the_encoded_messages():
