@@ -72,6 +72,8 @@ BUNDLE_CLASSES = (mavlink2.MAVLink_local_position_ned_message, mavlink2.MAVLink_
 assert tuple(c.msgname for c in BUNDLE_CLASSES) == wire_bundle.MESSAGES
 assert all(list(c.fieldnames) == list(c.ordered_fieldnames) for c in BUNDLE_CLASSES)
 _PACKERS = tuple((c.id, c.crc_extra, c.unpacker.pack) for c in BUNDLE_CLASSES)
+_new = tuple.__new__
+"""Packed(...) without the named tuple's Python-level __new__ (a third of packing a message)."""
 
 
 def bundle_values(s: VehicleState) -> tuple[tuple, tuple, tuple, tuple]:
@@ -96,7 +98,7 @@ def bundle_values(s: VehicleState) -> tuple[tuple, tuple, tuple, tuple]:
 def packed_bundle(s: VehicleState) -> list[Packed]:
     """The lock-step bundle of t_k, packed: what the links send every frame (sitl.mavio.Encoder
     frames it byte for byte as pymavlink frames state_bundle's messages)."""
-    return [Packed(msg_id, crc_extra, pack(*values)) for (msg_id, crc_extra, pack), values
+    return [_new(Packed, (msg_id, crc_extra, pack(*values))) for (msg_id, crc_extra, pack), values
             in zip(_PACKERS, bundle_values(s))]
 
 

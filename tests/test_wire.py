@@ -66,3 +66,12 @@ def test_the_actuator_layout_carries_its_rotor_count():
         aos = mavlink2.MAVLink_actuator_output_status_message(0, active, values)
         assert wire_bundle.split_actuators(aos) == (volts, speeds)
     assert wire_bundle.actuator_outputs((1.0,) * 4, (2.0,) * 4)[0] == 0xFF
+
+
+def test_one_message_clamps_as_min_max_would_bit_for_bit():
+    a = Airframe(vmin_v=0.7, vmax_v=12.3)
+    specials = [float("nan"), float("inf"), -float("inf"), -0.0, 0.0, 1.0, 1.0 + 1e-16, 5e-324, 1 - 1e-16, -1e-300]
+    controls = specials + list(np.random.default_rng(4).uniform(-0.5, 1.5, 200))
+    for c in controls:
+        want = a.vmin_v + min(1.0, max(0.0, float(c))) * (a.vmax_v - a.vmin_v)
+        assert volts_from_controls([c] * 4, a)[0].hex() == want.hex()

@@ -47,7 +47,9 @@ def volts_from_controls(controls, airframe: Airframe):
     if isinstance(controls, (np.ndarray, np.generic)):
         c = np.clip(np.asarray(controls, dtype=np.float32).astype(float), 0.0, 1.0)
         return vmin + c * span
-    return tuple([vmin + min(1.0, max(0.0, float(c))) * span for c in controls[:rotor_count(airframe.frame)]])
+    # clamp(c, 0, 1) inline (NaN -> 0, as min(1, max(0, c)) gives it): the SITL's per-frame path
+    return tuple([vmin + (c if 0.0 < c < 1.0 else 1.0 if c >= 1.0 else 0.0) * span
+                  for c in map(float, controls[:rotor_count(airframe.frame)])])
 
 
 def controls_from_volts(volts_v, airframe: Airframe) -> np.ndarray:
