@@ -43,6 +43,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.zenoh_publisher import lower_priority
 from sitl.zenoh_session import PRIORITIES
+from wire.commands import MAV_CMD_RESET
+from wire.zenoh import DEFAULT_PREFIX
+from wire.zenoh import key as zenoh_key
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DT_US = 10_000
@@ -135,7 +138,7 @@ def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False,
     os.sched_setaffinity(sitl.pid, {cpu % (os.cpu_count() or 1)})
     subscriber = None
     if topic:
-        key = f"quadsitl/*/{topic}"  # with topic '*', every sample of every topic is counted
+        key = zenoh_key(DEFAULT_PREFIX, "*", topic)  # with topic '*', every sample of every topic is counted
         subscriber = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--count", key,
                                        "--zenoh-connect", zenoh[1], "--priority", subscriber_priority],
                                       cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
@@ -183,7 +186,7 @@ def _await_subscriber(sitl_port: int, subscriber: subprocess.Popen, timeout_s: f
     then, once that reset's samples are in, has it count afresh: from then on each sample it
     counts is a frame a Driver stepped."""
     mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-    reset = mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0)
+    reset = mavlink2.MAVLink_command_long_message(1, 1, MAV_CMD_RESET, 0, 0, 0, 0, 0, 0, 0, 0)
     deadline = time.monotonic() + timeout_s
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         while not select.select([subscriber.stdout], [], [], 0.2)[0]:
