@@ -16,6 +16,8 @@ import logging
 import signal
 import sys
 
+from wire import params as wire_params
+
 from . import telemetry as telemetry_mod
 from .core import VehicleCore
 from .options import OptionError, build_parser, parse
@@ -28,6 +30,23 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 def _fail(message: str) -> int:
     print(f"quadsitl: error: {message}", file=sys.stderr)
     return 2
+
+
+def _dump_params(opts) -> int:
+    """--dump-params FILE: the parameters as a file of its suffix's form (wire.params), then exit."""
+    if opts.tlog:
+        opts.tlog.close()
+    target = opts.args.dump_params
+    text = wire_params.dump_text(opts.params, "-.toml" if target == "-" else target)
+    if target == "-":
+        sys.stdout.write(text)
+        return 0
+    try:
+        with open(target, "w", encoding="utf-8") as f:
+            f.write(text)
+    except OSError as e:
+        return _fail(f"--dump-params {target}: cannot write: {e.strerror}")
+    return 0
 
 
 def _ignore_signals() -> None:
@@ -47,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         opts = parse(parser, argv)
     except OptionError as e:
         return _fail(str(e))
+    if opts.args.dump_params:
+        return _dump_params(opts)
     logging.basicConfig(level=opts.log_level.upper(), format="quadsitl %(levelname)s: %(message)s")
     for signum in SIGNALS:
         signal.signal(signum, _on_signal)

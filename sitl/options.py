@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass
 from types import ModuleType
 
-from vehicle import ParamError, Params, load_params
+from vehicle import ParamError, Params
 from wire import params as wire_params
 
 from . import profiles
@@ -72,7 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", default=None, metavar="udp:HOST:PORT",
                    help=f"where to bind, as given (default udp:{DEFAULT_HOST}:{DEFAULT_PORT}+N for "
                         f"--instance N; port 0 picks a free one)")
-    p.add_argument("--params", metavar="FILE.toml", help="parameter file (see vehicle/params/paper.toml)")
+    p.add_argument("--params", metavar="FILE.toml|FILE.parm",
+                   help="parameter file: TOML (see vehicle/params/paper.toml) or .parm/.param, "
+                        "ArduPilot/MAVProxy's NAME VALUE lines of MAVLink names")
+    p.add_argument("--dump-params", metavar="FILE.toml|FILE.parm|-",
+                   help="write the parameters (after --params and --param) to FILE, TOML or .parm by "
+                        "its suffix ('-': TOML on stdout), and exit")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a MAVLink parameter (repeatable, applied after --params)")
     p.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
@@ -170,7 +175,7 @@ def _signing_key(path: str) -> bytes:
 
 def _params(args) -> Params:
     try:
-        params = load_params(args.params) if args.params else Params()
+        params = wire_params.load_file(args.params) if args.params else Params()
         for text in args.param:
             name, value = wire_params.parse_assignment(text)
             params = wire_params.with_value(params, name, value)

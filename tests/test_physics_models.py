@@ -57,14 +57,14 @@ def test_quaternion_and_euler_forms_agree_with_every_model_on():
 @pytest.mark.parametrize("data, words", [
     ({"air": {"model": "wind"}}, ["air.model"]),
     ({"air": {"profile": "cubic"}}, ["air.profile"]),
-    ({"air": {"speed_mps": -1.0}}, ["air.speed_mps", ">= 0"]),
+    ({"air": {"speed_mps": -1.0}}, ["air.speed_mps", "[0, 100]"]),
     ({"air": {"turb_alt_m": 1000.0}}, ["air.turb_alt_m"]),
     ({"air": {"profile": "log", "roughness_m": 20.0}}, ["air.roughness_m"]),
     ({"drag": {"cda_x_m2": -0.1}}, ["drag.cda_x_m2"]),
     ({"battery": {"cells": 0}}, ["battery.cells"]),
     ({"battery": {"cells": 2.5}}, ["battery.cells", "integer"]),
     ({"battery": {"efficiency": 1.5}}, ["battery.efficiency"]),
-    ({"battery": {"capacity_mah": 0.0}}, ["battery.capacity_mah", "> 0"]),
+    ({"battery": {"capacity_mah": 0.0}}, ["battery.capacity_mah", "[1, 1e+06]"]),
     ({"ground_effect": {"max_gain": 1.0}}, ["ground_effect.max_gain"]),
     ({"ground_effect": {"rotor_radius_m": 0.0}}, ["ground_effect.rotor_radius_m"]),
 ])

@@ -150,3 +150,18 @@ def test_params_file_and_cli_param(tmp_path):
             assert _read(c, "SIM_IXX").param_value == pytest.approx(0.005)
         finally:
             c.close()
+
+
+def test_param_set_refused_where_a_frame_would_take_too_many_substeps(client):
+    """SIM_H = 2e-5 s alone is 500 RK4 substeps of the 10 ms frame (taken); then SIM_DT = 1 s would
+    be 50,000 a frame (refused: at most vehicle.params.MAX_SUBSTEPS), and the step goes on."""
+    client.param_set("SIM_H", 2e-5)
+    assert client.wait("PARAM_VALUE", pred=lambda m: m.param_id == "SIM_H").param_value == pytest.approx(2e-5)
+    client.param_set("SIM_DT", 1.0)
+    msgs = client.wait_datagram("PARAM_VALUE", pred=lambda m: m.param_id == "SIM_DT")
+    assert [m.param_value for m in msgs if m.get_type() == "PARAM_VALUE"][0] == pytest.approx(0.01)
+    texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+    assert texts and texts[0].startswith("refused") and "substeps" in texts[0]
+    client.param_set("SIM_H", 0.01)
+    assert client.wait("PARAM_VALUE", pred=lambda m: m.param_id == "SIM_H").param_value == pytest.approx(0.01)
+    assert client.step(0, [C_H] * 4)[3].time_usec == DT_US

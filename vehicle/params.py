@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -234,34 +235,74 @@ def hover_voltage_v(a: Airframe) -> float:
 
 # --- validation -------------------------------------------------------------------------------
 
-_POSITIVE = {
-    "airframe": ("mass_kg", "gravity_mps2", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "arm_length_m",
-                 "thrust_coeff_b", "wmax_radps"),
-    "ground": ("stiffness_npm",),
-    "wind": ("tau_s",),
-    "air": ("ref_alt_m", "roughness_m", "gust_rise_s"),
-    "battery": ("capacity_mah", "efficiency"),
-    "ground_effect": ("rotor_radius_m",),
-    "integration": ("dt_s", "h_s"),
-}
-_NON_NEGATIVE = {
-    "airframe": ("drag_coeff_d", "rotor_inertia_kgm2", "vmin_v", "motor_am2_per_rad", "motor_bm_radps2_per_v"),
-    "ground": ("damping_nspm", "friction_mu", "friction_viscous_nspm", "rot_damping_nms"),
-    "wind": ("sigma_n", "gust_t0_s"),
-    "air": ("density_kgpm3", "speed_mps", "power_exp", "turb_sigma_mps", "gust_t0_s", "gust_hold_s"),
-    "drag": ("cda_x_m2", "cda_y_m2", "cda_z_m2", "rotor_coeff"),
-    "battery": ("r_int_ohm", "soc_init", "cutoff_cell_v"),
-    "ground_effect": ("rotor_height_m",),
-}
-_RANGES = {  # (section, key): (lo, hi), inclusive
+RANGES: dict[tuple[str, str], tuple[float, float]] = {
+    # (section, field): (lo, hi), inclusive, the one range of each numeric parameter: the file
+    # loaders and the wire (wire/params.py) check against it. Units as the field's name says.
+    ("airframe", "mass_kg"): (1e-3, 1e3),
+    ("airframe", "gravity_mps2"): (1e-3, 100.0),
+    ("airframe", "ixx_kgm2"): (1e-7, 1e3),
+    ("airframe", "iyy_kgm2"): (1e-7, 1e3),
+    ("airframe", "izz_kgm2"): (1e-7, 1e3),
+    ("airframe", "arm_length_m"): (1e-3, 10.0),
+    ("airframe", "thrust_coeff_b"): (1e-12, 1.0),
+    ("airframe", "drag_coeff_d"): (0.0, 1.0),
+    ("airframe", "rotor_inertia_kgm2"): (0.0, 1.0),
+    ("airframe", "motor_am2_per_rad"): (1e-9, 10.0),
+    ("airframe", "motor_bm_radps2_per_v"): (1e-6, 1e6),
+    ("airframe", "vmin_v"): (0.0, 1e3),
+    ("airframe", "vmax_v"): (0.0, 1e3),
+    ("airframe", "wmax_radps"): (1.0, 1e5),
+    ("ground", "stiffness_npm"): (1e-3, 1e7),
+    ("ground", "damping_nspm"): (0.0, 1e6),
+    ("ground", "friction_mu"): (0.0, 10.0),
+    ("ground", "friction_viscous_nspm"): (1e-6, 1e6),
+    ("ground", "rot_damping_nms"): (0.0, 10.0),
+    ("wind", "seed"): (0, 2 ** 24),
+    ("wind", "sigma_n"): (0.0, 1e3),
+    ("wind", "tau_s"): (1e-3, 1e4),
+    ("wind", "gust_t0_s"): (0.0, 1e6),
+    ("wind", "gust_t1_s"): (0.0, 1e6),
+    ("wind", "gust_x_n"): (-1e3, 1e3),
+    ("wind", "gust_y_n"): (-1e3, 1e3),
+    ("wind", "gust_z_n"): (-1e3, 1e3),
+    ("air", "density_kgpm3"): (0.0, 10.0),
+    ("air", "speed_mps"): (0.0, 100.0),
     ("air", "dir_deg"): (-360.0, 360.0),
+    ("air", "ref_alt_m"): (0.1, 1e3),
     ("air", "power_exp"): (0.0, 1.0),
+    ("air", "roughness_m"): (1e-4, 10.0),
+    ("air", "turb_sigma_mps"): (0.0, 20.0),
     ("air", "turb_alt_m"): (3.048, 304.8),
+    ("air", "gust_t0_s"): (0.0, 1e6),
+    ("air", "gust_rise_s"): (1e-3, 1e4),
+    ("air", "gust_hold_s"): (0.0, 1e6),
+    ("air", "gust_x_mps"): (-100.0, 100.0),
+    ("air", "gust_y_mps"): (-100.0, 100.0),
+    ("air", "gust_z_mps"): (-100.0, 100.0),
+    ("drag", "cda_x_m2"): (0.0, 10.0),
+    ("drag", "cda_y_m2"): (0.0, 10.0),
+    ("drag", "cda_z_m2"): (0.0, 10.0),
+    ("drag", "rotor_coeff"): (0.0, 1.0),
     ("battery", "cells"): (1, 14),
-    ("battery", "efficiency"): (0.0, 1.0),
+    ("battery", "capacity_mah"): (1.0, 1e6),
+    ("battery", "r_int_ohm"): (0.0, 10.0),
+    ("battery", "efficiency"): (0.01, 1.0),
     ("battery", "soc_init"): (0.0, 1.0),
+    ("battery", "cutoff_cell_v"): (0.0, 5.0),
+    ("ground_effect", "rotor_radius_m"): (1e-3, 5.0),
     ("ground_effect", "max_gain"): (1.01, 3.0),
+    ("ground_effect", "rotor_height_m"): (0.0, 10.0),
+    ("integration", "dt_s"): (1e-4, 1.0),
+    ("integration", "h_s"): (1e-5, 1.0),
+    ("initial", "pos_enu_m"): (-1e6, 1e6),          # each component
+    ("initial", "vel_enu_mps"): (-1e3, 1e3),
+    ("initial", "euler_rad"): (-2 * math.pi, 2 * math.pi),
+    ("initial", "rates_radps_flu"): (-100.0, 100.0),
+    ("initial", "rotor_radps"): (0.0, 1e4),
 }
+MAX_SUBSTEPS = 1000
+"""The most RK4 substeps of a frame (integration.dt_s / h_s): about 30 ms of a frame at 30 us per
+substep, so that no parameter makes one frame cost seconds."""
 
 
 def validate(p: Params, source: str = "<params>") -> None:
@@ -273,18 +314,11 @@ def validate(p: Params, source: str = "<params>") -> None:
             for v in (value if isinstance(value, tuple) else (value,)):
                 if isinstance(v, float) and not math.isfinite(v):
                     raise ParamError(f"{source}: {section.name}.{f.name} must be finite, got {v}")
-    for sec_name, names in _POSITIVE.items():
-        for n in names:
-            if not getattr(getattr(p, sec_name), n) > 0:
-                raise ParamError(f"{source}: {sec_name}.{n} must be > 0, got {getattr(getattr(p, sec_name), n)}")
-    for sec_name, names in _NON_NEGATIVE.items():
-        for n in names:
-            if not getattr(getattr(p, sec_name), n) >= 0:
-                raise ParamError(f"{source}: {sec_name}.{n} must be >= 0, got {getattr(getattr(p, sec_name), n)}")
-    for (sec_name, n), (lo, hi) in _RANGES.items():
-        v = getattr(getattr(p, sec_name), n)
-        if not lo <= v <= hi:
-            raise ParamError(f"{source}: {sec_name}.{n} must be in [{lo}, {hi}], got {v}")
+    for (sec_name, n), (lo, hi) in RANGES.items():
+        value = getattr(getattr(p, sec_name), n)
+        for v in (value if isinstance(value, tuple) else (value,)):
+            if not lo <= v <= hi:
+                raise ParamError(f"{source}: {sec_name}.{n} must be in [{lo:g}, {hi:g}], got {v!r}")
     if p.air.model not in WIND_MODELS:
         raise ParamError(f"{source}: air.model must be one of {WIND_MODELS}, got {p.air.model!r}")
     if p.air.profile not in WIND_PROFILES:
@@ -301,35 +335,44 @@ def validate(p: Params, source: str = "<params>") -> None:
         raise ParamError(f"{source}: integration.attitude must be one of {ATTITUDE_FORMS}, got {i.attitude!r}")
     if not w.gust_t0_s < w.gust_t1_s:
         raise ParamError(f"{source}: wind.gust_t0_s ({w.gust_t0_s}) must be < wind.gust_t1_s ({w.gust_t1_s})")
-    if not 0 <= w.seed < 2**32:
-        raise ParamError(f"{source}: wind.seed must be in [0, 2^32), got {w.seed}")
+    if i.substeps > MAX_SUBSTEPS:
+        raise ParamError(f"{source}: {i.substeps} RK4 substeps a frame, at most {MAX_SUBSTEPS} "
+                         f"(integration.dt_s / integration.h_s = {i.dt_s:g} / {i.h_s:g})")
     if len(p.initial.rotor_radps) != a.rotor_count:
         raise ParamError(f"{source}: initial.rotor_radps must have {a.rotor_count} entries (one per rotor)")
     if any(r < 0 or r > a.wmax_radps for r in p.initial.rotor_radps):
         raise ParamError(f"{source}: initial.rotor_radps must lie in [0, airframe.wmax_radps]")
 
 
+def shown(value) -> str:
+    """A file's value or key for a one-line message: a plain name as it is, anything else as a repr
+    cut to a few dozen characters (a key may hold newlines, a value be nested thousands deep)."""
+    if isinstance(value, str) and value.isidentifier() and len(value) <= 40:
+        return value
+    return reprlib.repr(value)
+
+
 def _coerce(value, default, where: str):
     """Value of a TOML entry, checked against the type of the field's default."""
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ParamError(f"{where} must be true or false, got {value!r}")
+            raise ParamError(f"{where} must be true or false, got {shown(value)}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ParamError(f"{where} must be an integer, got {value!r}")
+            raise ParamError(f"{where} must be an integer, got {shown(value)}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParamError(f"{where} must be a number, got {value!r}")
+            raise ParamError(f"{where} must be a number, got {shown(value)}")
         return float(value)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise ParamError(f"{where} must be a string, got {value!r}")
+            raise ParamError(f"{where} must be a string, got {shown(value)}")
         return value
     if isinstance(default, tuple):
         if not isinstance(value, list) or len(value) != len(default):
-            raise ParamError(f"{where} must be a list of {len(default)} numbers, got {value!r}")
+            raise ParamError(f"{where} must be a list of {len(default)} numbers, got {shown(value)}")
         return tuple(_coerce(v, d, f"{where}[{k}]") for k, (v, d) in enumerate(zip(value, default)))
     raise AssertionError(f"unhandled field type at {where}")
 
@@ -340,7 +383,7 @@ def params_from_dict(data: dict, source: str = "<dict>", base: Params | None = N
     sections = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
     for sec_name, entries in data.items():
         if sec_name not in sections:
-            raise ParamError(f"{source}: unknown section [{sec_name}] (known: {', '.join(sections)})")
+            raise ParamError(f"{source}: unknown section [{shown(sec_name)}] (known: {', '.join(sections)})")
         if not isinstance(entries, dict):
             raise ParamError(f"{source}: [{sec_name}] must be a table")
         sec = sections[sec_name]
@@ -348,7 +391,7 @@ def params_from_dict(data: dict, source: str = "<dict>", base: Params | None = N
         changes = {}
         for key, value in entries.items():
             if key not in known:
-                raise ParamError(f"{source}: unknown key {sec_name}.{key} (known: {', '.join(known)})")
+                raise ParamError(f"{source}: unknown key {sec_name}.{shown(key)} (known: {', '.join(known)})")
             changes[key] = _coerce(value, known[key], f"{source}: {sec_name}.{key}")
         sections[sec_name] = dataclasses.replace(sec, **changes)
     p = Params(**sections)
@@ -356,16 +399,58 @@ def params_from_dict(data: dict, source: str = "<dict>", base: Params | None = N
     return p
 
 
-def load_params(path: str | Path) -> Params:
-    """Read and validate a TOML parameter file (see vehicle/params/paper.toml)."""
-    path = Path(path)
+MAX_FILE_BYTES = 1 << 20
+"""The largest parameter file read (the paper's is 4 kB): /dev/zero is refused, not read forever."""
+
+
+def read_text_file(path: Path) -> str:
+    """A parameter file's text, UTF-8, at most MAX_FILE_BYTES; ParamError of one line otherwise."""
     try:
-        data = tomllib.loads(path.read_text())
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as e:
         raise ParamError(f"{path}: cannot read: {e.strerror}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ParamError(f"{path}: larger than {MAX_FILE_BYTES} bytes: not a parameter file")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ParamError(f"{path}: not UTF-8 text (byte {e.start}): a parameter file is UTF-8 text") from None
+
+
+def load_params(path: str | Path) -> Params:
+    """Read and validate a TOML parameter file (see vehicle/params/paper.toml). Whatever the file
+    holds (binary, UTF-16, nesting thousands deep, unknown keys, wrong types), a ParamError of one
+    line naming the file is the only error."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(read_text_file(path))
     except tomllib.TOMLDecodeError as e:
         raise ParamError(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise ParamError(f"{path}: not a parameter file: nested too deeply") from None
     return params_from_dict(data, str(path))
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v + '"'   # the string fields are enumeration names: no quote or backslash
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_toml_value(c) for c in v) + "]"
+    return repr(v)             # an int, or a float's shortest round-trip form (TOML reads it back)
+
+
+def params_to_toml(p: Params) -> str:
+    """Every parameter as a TOML file that `load_params` reads back to `p`, one section a table."""
+    lines = []
+    for section in dataclasses.fields(p):
+        sec = getattr(p, section.name)
+        lines.append(f"[{section.name}]")
+        lines.extend(f"{f.name} = {_toml_value(getattr(sec, f.name))}" for f in dataclasses.fields(sec))
+        lines.append("")
+    return "\n".join(lines)
 
 
 PAPER_TOML = Path(__file__).with_name("params") / "paper.toml"
