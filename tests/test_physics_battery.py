@@ -84,9 +84,9 @@ def test_the_held_terminal_voltage_stays_within_its_bound_of_a_stagewise_battery
     """The pack's terminal voltage held over each step (docs/model.md section 15) against RK4 with
     the battery evaluated at every stage: rotor speeds [rad/s], height (of the distance climbed) and
     charge drawn (of itself) within the documented figures."""
-    from vehicle.model import make_constraint, make_reference_derivative
+    from vehicle.model import make_constraint, make_derivative
     p = _battery_hover()
-    sim, f, constrain = Simulation(p), make_reference_derivative(p), make_constraint(p)
+    sim, f, constrain = Simulation(p), make_derivative(p), make_constraint(p)
     s, worst_w, currents = sim.state, 0.0, []
     for k in range(100 * seconds):
         sim.step((duty(k) * p.airframe.vmax_v,) * 4)

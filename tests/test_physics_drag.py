@@ -132,7 +132,7 @@ def test_zenoh_wind_sample_reports_the_air_and_its_drag():
     force the derivative adds to the thrust (physics: m dv/dt - R e3 U1 + m g e3)."""
     from sitl.zenoh_samples import wind_sample
     from vehicle import frames
-    from vehicle.model import make_reference_derivative
+    from vehicle.model import make_derivative
     p = (Params().replace("ground", enabled=False)
          .replace("air", model="air", speed_mps=6.0, dir_deg=250.0, turb_sigma_mps=0.7)
          .replace("drag", cda_x_m2=0.02, cda_y_m2=0.03, cda_z_m2=0.05, rotor_coeff=1e-5)
@@ -144,7 +144,7 @@ def test_zenoh_wind_sample_reports_the_air_and_its_drag():
     assert sample["wind_model"] == "air" and sample["random_enu_n"] == [0.0, 0.0, 0.0]
     air = sim.air.update(sim.t_s, sim.pos_enu_m)
     assert sample["air_vel_enu_mps"] == list(air)
-    acc = make_reference_derivative(p)(sim.state, (0.0,) * 4, air)[3:6]
+    acc = make_derivative(p)(sim.state, (0.0,) * 4, air)[3:6]
     thrust = frames.quat_rotate(sim.quat_wxyz_enu_flu, (0.0, 0.0, sim.rotor_inputs()[0]))
     m, g = p.airframe.mass_kg, p.airframe.gravity_mps2
     expected = [m * a - t + (m * g if i == 2 else 0.0) for i, (a, t) in enumerate(zip(acc, thrust))]

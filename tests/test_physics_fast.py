@@ -1,8 +1,8 @@
-"""The generated derivative, RK4 substep and battery status of the models beyond the paper
-(vehicle/extended.py) against their plain reference (vehicle.model.make_reference_derivative,
-vehicle.integrator.rk4_step, vehicle.model.make_constraint; with the battery its terminal voltage
-and current held over the substep, docs/model.md section 15): equal to float rounding, for floats
-and for batches, in every combination of the models."""
+"""The generated RK4 substep and battery status the simulation runs (vehicle/extended.py) against
+the one statement of the model (vehicle.model.make_derivative under vehicle.integrator.rk4_step,
+then vehicle.model.make_constraint; with the battery its terminal voltage and current held over
+the substep, docs/model.md section 15): equal to float rounding, for floats and for batches, in
+every combination of the models, the paper's alone included."""
 import itertools
 
 import numpy as np
@@ -12,8 +12,7 @@ from vehicle import Params, hover_rotor_speed_radps
 from vehicle.battery import soc_rate_per_a
 from vehicle.extended import build
 from vehicle.integrator import rk4_step
-from vehicle.model import (FLOAT, NUMPY, make_constraint, make_derivative, make_reference_battery_status,
-                           make_reference_derivative)
+from vehicle.model import FLOAT, NUMPY, make_battery_status, make_constraint, make_derivative
 from vehicle.state import initial_state, state_layout
 
 
@@ -29,7 +28,7 @@ def _params(attitude, air, drag, battery, ge, ground, frame="plus", r_int=0.012)
 
 
 CASES = [c for c in itertools.product(("quaternion", "euler"), (False, True), (False, True), (False, True),
-                                      (False, True), (False, True)) if any(c[1:5])]
+                                      (False, True), (False, True))]
 
 
 def _random_states(p, rng, n):
@@ -58,11 +57,11 @@ def _reference_substep(p):
     Bm clamp(c_i V_terminal), and the charge soc + h dsoc/dt of that current."""
     h = p.integration.dt_s / p.integration.substeps
     if not p.battery.enabled:
-        f, constrain = make_reference_derivative(p, FLOAT), make_constraint(p, FLOAT)
+        f, constrain = make_derivative(p, FLOAT), make_constraint(p, FLOAT)
         return lambda s, command, ext: constrain(rk4_step(f, s, h, command, ext))
     q = p.replace("battery", enabled=False)
-    f, constrain = make_reference_derivative(q, FLOAT), make_constraint(q, FLOAT)
-    status, a, rate = make_reference_battery_status(p, FLOAT), p.airframe, soc_rate_per_a(p.battery)
+    f, constrain = make_derivative(q, FLOAT), make_constraint(q, FLOAT)
+    status, a, rate = make_battery_status(p, FLOAT), p.airframe, soc_rate_per_a(p.battery)
 
     def substep(s, command, ext):
         vt, amps, soc = status(s)
@@ -73,7 +72,7 @@ def _reference_substep(p):
 
 def _substep(p, is_float):
     """The generated substep as substep(s, command, ext), with the battery given status(s)."""
-    _, substep, status, _ = build(p, is_float)
+    substep, status, _ = build(p, is_float)
     return (lambda s, command, ext: substep(s, command, ext, status(s))) if p.battery.enabled else substep
 
 
@@ -84,24 +83,24 @@ def _close(a, b):
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(
     str(x) if i == 0 else ("on" if x else "off") for i, x in enumerate(c)))
-def test_generated_derivative_and_substep_equal_the_reference(case):
+def test_generated_substep_equals_the_model(case):
     p = _params(*case)
     rng = np.random.default_rng(len(CASES) + CASES.index(case))
     states = _random_states(p, rng, 24)
     nr = p.airframe.rotor_count
-    ref_f, fast_f = make_reference_derivative(p, FLOAT), make_derivative(p, FLOAT)
     ref_substep, substep = _reference_substep(p), _substep(p, True)
     for s in states:
         command = tuple(rng.uniform(0.1, 0.3, nr)) if p.battery.enabled else tuple(rng.uniform(1500.0, 2500.0, nr))
         ext = tuple(rng.normal(0.0, 3.0, 3))
-        assert _close(fast_f(s, command, ext), ref_f(s, command, ext))
         assert _close(substep(s, command, ext), ref_substep(s, command, ext))
     # a batch of the same states: each member equals its float evaluation bit for bit
     cols = tuple(np.array(c) for c in zip(*states))
     command = tuple(np.full(len(states), 0.2 if p.battery.enabled else 2000.0) for _ in range(nr))
     ext = (np.linspace(-3.0, 3.0, len(states)), np.full(len(states), 1.0), np.zeros(len(states)))
     batch = _substep(p, False)(cols, command, ext)
-    assert _close(make_derivative(p, NUMPY)(cols, command, ext), make_reference_derivative(p, NUMPY)(cols, command, ext))
+    assert _close(make_derivative(p, NUMPY)(cols, command, ext),
+                  tuple(zip(*(make_derivative(p, FLOAT)(s, tuple(float(c[i]) for c in command),
+                                                        tuple(float(x[i]) for x in ext)) for i, s in enumerate(states)))))
     for i, s in enumerate(states):
         single = substep(s, tuple(float(c[i]) for c in command), tuple(float(x[i]) for x in ext))
         assert single == tuple(float(c[i]) for c in batch)
@@ -111,7 +110,7 @@ def test_generated_derivative_and_substep_equal_the_reference(case):
 def test_generated_battery_status_equals_the_reference(r_int):
     p = _params("quaternion", True, True, True, True, True, r_int=r_int)
     rng = np.random.default_rng(3)
-    ref, fast = make_reference_battery_status(p, FLOAT), build(p, True)[2]
+    ref, fast = make_battery_status(p, FLOAT), build(p, True)[1]
     for s in _random_states(p, rng, 30):
         assert _close(fast(s), ref(s))
 

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from vehicle import ParamError, Params, Simulation, hover_rotor_speed_radps, params_from_dict
-from vehicle.model import make_derivative
 from wire import params as wire_params
 
 
@@ -20,9 +19,22 @@ def _all_on(p: Params) -> Params:
             .replace("battery", enabled=True).replace("ground_effect", enabled=True))
 
 
-def test_models_off_build_the_papers_derivative():
-    assert make_derivative(Params()).__qualname__ == "make_derivative.<locals>.derivative"
-    assert make_derivative(_all_on(Params())).__code__.co_filename == "<string>"   # vehicle/extended.py's
+@pytest.mark.parametrize("is_float", [True, False])
+def test_a_change_of_values_compiles_nothing(is_float):
+    """A PARAM_SET of values (mass, drag, pack) reuses the generated substep's code with new
+    constants, and they act; a change of structure (a drag term from zero) compiles anew."""
+    from vehicle.extended import build
+    base = _all_on(_hover(Params()))
+    heavier = (base.replace("airframe", mass_kg=0.6).replace("drag", cda_x_m2=0.03, cda_y_m2=0.04)
+               .replace("battery", r_int_ohm=0.05, cells=6))
+    (a, *_), (b, *_) = build(base, is_float), build(heavier, is_float)
+    assert a is not b and a.__code__ is b.__code__
+    state = Simulation(base).state if is_float else Simulation(base, n=2).state
+    pack = build(base, is_float)[1](state)
+    assert a(state, (0.2,) * 4, (1.0, 0.0, 0.0), pack)[5] != b(state, (0.2,) * 4, (1.0, 0.0, 0.0), pack)[5] \
+        if is_float else (a(state, (0.2,) * 4, (1.0, 0.0, 0.0), pack)[5] != b(state, (0.2,) * 4, (1.0, 0.0, 0.0), pack)[5]).all()
+    other = build(base.replace("drag", rotor_coeff=0.0), is_float)[0]
+    assert other.__code__ is not a.__code__
 
 
 def test_models_off_fly_bit_identical_whatever_their_other_parameters():

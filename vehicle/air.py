@@ -73,6 +73,10 @@ def dryden_psd(sigma: float, length_m: float, v_mps: float, omega, axis: str):
     return sigma * sigma * length_m / (math.pi * v_mps) * (1.0 + 3.0 * x * x) / (1.0 + x * x) ** 2
 
 
+_GAUSS_24 = tuple(zip(*np.polynomial.legendre.leggauss(24)))
+"""24-point Gauss-Legendre nodes and weights on [-1, 1] (computed once: a PARAM_SET reuses them)."""
+
+
 def second_order_discrete(t_s: float, sigma: float, h_s: float):
     """Exact discretisation of y = g (c0 x1 + c1 x2), x'' + (2/T) x' + x / T^2 = white noise (unit
     intensity), i.e. the Dryden v/w filter (1 + sqrt3 T s) / (1 + T s)^2 scaled to variance sigma^2.
@@ -82,9 +86,8 @@ def second_order_discrete(t_s: float, sigma: float, h_s: float):
     def expm(tau):
         e = math.exp(-tau / T)
         return np.array([[e * (1 + tau / T), e * tau], [-e * tau / T ** 2, e * (1 - tau / T)]])
-    nodes, weights = np.polynomial.legendre.leggauss(24)
     q = np.zeros((2, 2))
-    for x, w in zip(nodes, weights):
+    for x, w in _GAUSS_24:
         tau = 0.5 * h_s * (x + 1.0)
         gcol = expm(tau)[:, 1]
         q += 0.5 * h_s * w * np.outer(gcol, gcol)

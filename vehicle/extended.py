@@ -242,11 +242,10 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
     return scales
 
 
-def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[str], sampled: bool) -> list[str]:
-    """Emit the inputs held over a substep, at its start e, and return the rotors' drive names:
-    the force model's wind force per unit mass (ext, rebound), and with the battery the pack's
-    status at e (sampled: read from the argument `pack`, status(e) of the caller; else `_status`)
-    and the drives dr_i = Bm clamp(c_i V_terminal, Vmin, Vmax) [rad/s^2] (the terminal voltage
+def _held(src: _Source, params: Params, cmd: list[str], ext: list[str]) -> list[str]:
+    """Emit the inputs held over a substep and return the rotors' drive names: the force model's
+    wind force per unit mass (ext, rebound), and with the battery the pack's status at the
+    substep's start (read from the argument `pack`, status(s) of the caller) and the drives dr_i = Bm clamp(c_i V_terminal, Vmin, Vmax) [rad/s^2] (the terminal voltage
     held over the substep, as an ESC samples it: docs/model.md section 15); without the battery the
     commands are the drives."""
     a = params.airframe
@@ -254,10 +253,7 @@ def _held(src: _Source, params: Params, e: list[str], cmd: list[str], ext: list[
         src.emit(f"{', '.join(ext)} = " + ", ".join(f"{x} * {_r(1.0 / a.mass_kg)}" for x in ext))
     if not params.battery.enabled:
         return list(cmd)
-    if sampled:
-        src.emit("vt, current_a, _ = pack")
-    else:
-        _status(src, params, e)
+    src.emit("vt, current_a, _ = pack")
     bm = a.motor_bm_radps2_per_v
     src.emit(f"bvt = {_r(bm)} * vt")
     for i, c in enumerate(cmd):
@@ -330,7 +326,7 @@ def _namespace(params: Params, is_float: bool) -> dict:
 
 
 _UFUNCS = {ast.Add: ("add", "+"), ast.Sub: ("subtract", "-"), ast.Mult: ("multiply", "*"), ast.Div: ("divide", "/")}
-_MAYBE_SCALAR = re.compile(r"[cx]\d+")
+_MAYBE_SCALAR = re.compile(r"[cxK]\d+")
 
 
 def _in_place(line: str) -> list[str]:
@@ -339,6 +335,7 @@ def _in_place(line: str) -> list[str]:
     allocates one array, not one per operation (for arrays of ~1e4 vehicles, a third of an
     operation's time). Operands that may be scalars (constants, the command c*, the air x*) never
     take a result; any other name is an array (the state e*, a* and what follows from them).
+    The constants of the build (K*) are names here, bound when the code is run.
     Other lines are kept."""
     indent = line[:len(line) - len(line.lstrip())]
     try:
@@ -433,13 +430,14 @@ def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list
 
 @functools.lru_cache(maxsize=32)
 def build(params: Params, is_float: bool):
-    """(derivative(s, command, ext) -> ds/dt, substep(s, command, ext[, pack]) -> the state after
-    one RK4 step of h = dt_s / substeps and the constraint, status(s) -> pack = (terminal voltage
-    [V], current [A], soc), applied(volts, pack) -> the voltages c_i V_terminal applied at a state of
-    that status, clamped, for the voltages asked (read as duty cycles); with the battery the
-    substep takes status(s) as pack, and the last two are None without it), for floats
-    (is_float) or (N,) arrays. command: the duty cycles c_i (battery on) or the drives Bm V_i [rad/s^2]; ext: the
-    air's velocity [m/s, ENU] (air model) or the wind force [N, ENU]."""
+    """(substep(s, command, ext[, pack]) -> the state after one RK4 step of h = dt_s / substeps and
+    the constraint, status(s) -> pack = (terminal voltage [V], current [A], soc), applied(volts,
+    pack) -> the voltages c_i V_terminal applied at a state of that status, clamped, for the
+    voltages asked (read as duty cycles); with the battery the substep takes status(s) as pack,
+    and the last two are None without it), for floats (is_float) or (N,) arrays. command: the duty
+    cycles c_i (battery on) or the drives Bm V_i [rad/s^2]; ext: the air's velocity [m/s, ENU]
+    (air model) or the wind force [N, ENU]. The code is compiled once per structure (`_compiled`);
+    a build of new values binds new constants to it."""
     layout = state_layout(params)
     n = layout.size
     e = [f"e{i}" for i in range(n)]
@@ -448,18 +446,11 @@ def build(params: Params, is_float: bool):
     src = _Source(is_float)
     em = src.emit
     battery_on = params.battery.enabled
-    for name in ("derivative", "substep"):
-        sampled = battery_on and name == "substep"
-        em(f"def {name}(s, command, ext{', pack' if sampled else ''}):", 0)
-        em(f"{', '.join(e)}, = s")
-        em(f"{', '.join(cmd)}, = command")
-        em(f"{', '.join(ext)}, = ext")
-        drive = _held(src, params, e, cmd, ext, sampled)
-        if name == "derivative":
-            _stage(src, params, e, drive, ext, [f"k{i}" for i in range(n)])
-            em(f"return ({', '.join(f'k{i}' for i in range(n))},)")
-        else:
-            _rk4(src, params, e, drive, ext)
+    em(f"def substep(s, command, ext{', pack' if battery_on else ''}):", 0)
+    em(f"{', '.join(e)}, = s")
+    em(f"{', '.join(cmd)}, = command")
+    em(f"{', '.join(ext)}, = ext")
+    _rk4(src, params, e, _held(src, params, cmd, ext), ext)
     if battery_on:
         a = params.airframe
         em("def status(s):", 0)
@@ -476,7 +467,32 @@ def build(params: Params, is_float: bool):
             src.lo(c, c, _r(a.vmin_v))
             src.hi(c, c, _r(a.vmax_v))
         em(f"return ({', '.join(cmd)},)")
+    text, constants = _named_constants("\n".join(src.lines))
+    code = _compiled(text, is_float)
     ns = _namespace(params, is_float)
-    lines = src.lines if is_float else [y for x in src.lines for y in _in_place(x)]
-    exec("\n".join(lines) + "\n", ns)  # generated from the templates above only
-    return ns["derivative"], ns["substep"], ns.get("status"), ns.get("applied")
+    ns.update(zip(constants[0::2], constants[1::2]))
+    exec(code, ns)  # only defines the functions, bound to this build's constants
+    return ns["substep"], ns.get("status"), ns.get("applied")
+
+
+_CONSTANT = re.compile(r"\((-?\d+\.?\d*(?:e[-+]?\d+)?)\)")
+"""A constant of the build as `_r` writes it: a float literal in parentheses."""
+
+
+def _named_constants(text: str) -> tuple[str, list]:
+    """The source with each constant of the build (`_r`'s) replaced by a name K0, K1, ... in order,
+    and [name, value, name, value, ...]: the source then depends only on the structure of the
+    build (which models, which terms are zero or alike), not on the parameters' values."""
+    parts = _CONSTANT.split(text)   # text, constant, text, constant, ..., text
+    names = [f"K{i}" for i in range(len(parts) // 2)]
+    parts[1::2] = names
+    return "".join(parts), [x for pair in zip(names, map(float, _CONSTANT.findall(text))) for x in pair]
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(text: str, is_float: bool):
+    """The module code of a build's source (for arrays with each line `_in_place`), compiled once
+    per structure: a PARAM_SET that changes only values reuses it (binding new constants costs
+    microseconds; compiling, milliseconds)."""
+    lines = text.split("\n") if is_float else [y for x in text.split("\n") for y in _in_place(x)]
+    return compile("\n".join(lines) + "\n", "<vehicle.extended>", "exec")

@@ -1,19 +1,21 @@
-"""The quadrotor's equations of motion (docs/model.md sections 2-4), written once over state components.
+"""The quadrotor's equations of motion (docs/model.md sections 2-4, 9 and 13-16): the one
+statement of the model, written plainly over state components and the models' modules.
 
 The state is a tuple laid out by `vehicle.state.state_layout` (world frame ENU, body frame FLU):
 position [m], velocity [m/s], attitude (unit quaternion or the paper's Z-Y-X Euler angles [rad]),
-body rates [rad/s] and one speed per rotor [rad/s]; the model reads and writes it by component
-name. Each entry is a float (one vehicle) or an (N,) numpy array (N vehicles); the same code
-serves both through a small `Backend` of the elementwise functions the equations need.
+body rates [rad/s], one speed per rotor [rad/s] and, with the battery, its state of charge; the
+model reads and writes it by component name. Each entry is a float (one vehicle) or an (N,) numpy
+array (N vehicles); the same code serves both through a small `Backend` of elementwise functions.
 
-Inputs: the motor drive Bm V_i [rad/s^2] of each rotor (V_i the voltage, already clamped to
-[Vmin, Vmax]; `motor_drive` computes it once per frame) and the wind force F_w [N], ENU, which the
-air applies to the vehicle.
+`make_derivative` is what the tests and the identification (gcs_scripts/identify) evaluate. The
+simulation runs the same equations generated as unrolled code, one whole RK4 substep per call
+(vehicle/extended.py: equal to this derivative under vehicle.integrator.rk4_step to float
+rounding, tests/test_physics_fast.py), because in CPython each call, tuple and unpacking costs as
+much as its arithmetic; bench/core.py measures what that buys.
 
-The models beyond the paper (docs/model.md sections 13-16: air velocity and drag, battery, ground
-effect) are chosen when the derivative is built: with all of them off `make_derivative` returns
-the paper's derivative, unchanged; with any on, an extended one whose inputs are the duty cycles
-c_i (battery on) or the drives, and the air's velocity [m/s, ENU] (`air.model` "air") or the force.
+Inputs: the commands (the drives Bm V_i [rad/s^2] of the clamped voltages V_i, or the duty cycles
+c_i of the pack's terminal voltage with the battery on) and `ext`, the wind force [N, ENU] (the
+paper's force model) or the air's velocity [m/s, ENU] (`air.model` "air").
 """
 from __future__ import annotations
 
@@ -49,16 +51,57 @@ def extensions(params: Params) -> tuple[bool, bool, bool, bool]:
     return (params.air.model == "air", params.drag.enabled, params.battery.enabled, params.ground_effect.enabled)
 
 
-def _quat_rotation(att, be):
-    """R (body FLU to world ENU) of a unit quaternion, its nine entries row by row."""
+@dataclass(frozen=True)
+class RigidBody:
+    """What the equations of motion see of the airframe, per unit mass and inertia (body FLU).
+
+    `rigid_body(params)` computes it from the airframe; the identification builds one from the
+    groups it fits (gcs_scripts/identify/dynamics.py), which is why the model reads these and not
+    the airframe's masses and lengths."""
+
+    thrust_per_mass: float
+    """b / m: thrust acceleration per sum of squared rotor speeds, m/s^2 per (rad/s)^2."""
+    torque_rows: tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
+    """Rows 2-4 of the mixer (vehicle/mixer.py) over Ixx, Iyy, Izz: each rotor's angular
+    acceleration about x, y, z per W_i^2, rad/s^2 per (rad/s)^2."""
+    spins: tuple[int, ...]
+    """Each rotor's spin, +1 counter-clockwise seen from above: Wr = sum_i spin_i W_i."""
+    gyro: tuple[float, float]
+    """Jr / Ixx, Jr / Iyy: the gyroscopic terms' coefficients."""
+    inertia_ratios: tuple[float, float, float]
+    """(Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz."""
+    inv_mass_per_kg: float
+    inv_inertia: tuple[float, float, float]
+    """1 / Ixx, 1 / Iyy, 1 / Izz [1/(kg m^2)], for external torques (the ground's)."""
+    gravity_mps2: float
+    motor_am2_per_rad: float
+    """Am2 of dW/dt = -Am2 W^2 + Bm V."""
+
+
+def rigid_body(params: Params) -> RigidBody:
+    a = params.airframe
+    rotors = rotor_layout(a.frame, a.arm_length_m)
+    mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d)
+    ixx, iyy, izz = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2
+    return RigidBody(
+        a.thrust_coeff_b / a.mass_kg,
+        tuple(tuple((row / i).tolist()) for row, i in zip(mix[1:], (ixx, iyy, izz))),
+        tuple(r.spin for r in rotors),
+        (a.rotor_inertia_kgm2 / ixx, a.rotor_inertia_kgm2 / iyy),
+        ((iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz),
+        1.0 / a.mass_kg, (1.0 / ixx, 1.0 / iyy, 1.0 / izz), a.gravity_mps2, a.motor_am2_per_rad)
+
+
+def quat_rotation(att, be):
+    """R (body FLU to world ENU) of a unit quaternion (w, x, y, z), its nine entries row by row."""
     w, x, y, z = att
     return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
             2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
             2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
-def _euler_rotation(att, be):
-    """R = Rz(psi) Ry(theta) Rx(phi), its nine entries row by row."""
+def euler_rotation(att, be):
+    """R = Rz(psi) Ry(theta) Rx(phi) of Z-Y-X Euler angles (roll, pitch, yaw), its nine entries row by row."""
     phi, theta, psi = att
     cph, sph = be.cos(phi), be.sin(phi)
     cth, sth = be.cos(theta), be.sin(theta)
@@ -91,151 +134,37 @@ def _euler_kinematics(att, p, q, r, be):
     return col, rate
 
 
-def motor_drive(params: Params, volts_v):
-    """Bm V_i [rad/s^2] for the clamped voltages: the input term of dW_i/dt = -Am2 W_i^2 + Bm V_i."""
-    bm = params.airframe.motor_bm_radps2_per_v
-    return tuple(bm * v for v in volts_v)
+def make_derivative(params: Params, be: Backend = FLOAT, body: RigidBody | None = None):
+    """f(state, command, ext) -> d(state)/dt: the paper's equations with the models beyond it that
+    `params` switches on (each branch below is on a constant of the build).
 
-
-def _rotor_functions(params: Params, be: Backend):
-    """terms(w, drive) -> (U1 [N], U2, U3, U4 [N m], Wr [rad/s], (dW_i/dt [rad/s^2], ...)) and
-    clamp(w) -> each W_i kept in [0, Wmax], for the rotor speeds w and the drives Bm V_i. Generated
-    unrolled for the airframe's rotors, the torques (rows 2-4 of the mixer matrix) without their
-    zero terms (the plus frame has two per row: a third of the batch cost of the mixer)."""
-    a = params.airframe
-    rotors = rotor_layout(a.frame, a.arm_length_m)
-    mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d).tolist()
-    n = range(len(rotors))
-
-    def each(template):
-        return ", ".join(template.format(i=i) for i in n) + ","
-
-    u1 = f"{a.thrust_coeff_b!r} * ({' + '.join(f'sq{i}' for i in n)})"
-    u234 = [" + ".join(f"{c!r} * sq{i}" for i, c in enumerate(row) if c != 0.0) or "0.0 * sq0" for row in mix[1:]]
-    wr = " ".join(f"{'+' if r.spin > 0 else '-'} w{i}" for i, r in zip(n, rotors)).removeprefix("+ ")
-    rates = each(f"d{{i}} - {a.motor_am2_per_rad!r} * sq{{i}}")
-    src = "\n".join([
-        "def terms(w, drive):",
-        f"    {each('w{i}')} = w",
-        f"    {each('d{i}')} = drive",
-        f"    {each('sq{i}')} = {each('w{i} * w{i}')}",
-        f"    return ({u1}, {', '.join(u234)}, {wr}, ({rates}))",
-        "def clamp(w):",
-        f"    {each('w{i}')} = w",
-        f"    return ({each(f'hi(lo(w{{i}}, 0.0), {a.wmax_radps!r})')})\n"])
-    ns: dict = {"lo": be.maximum, "hi": be.minimum}
-    exec(src, ns)  # generated from the templates above only
-    return ns["terms"], ns["clamp"]
-
-
-def _battery_functions(params: Params, be: Backend):
-    """sums(w) -> (sum_i W_i, sum_i W_i^3) and drives(duty, v_term) -> each Bm clamp(c_i V_term,
-    Vmin, Vmax), generated unrolled for the airframe's rotors."""
-    a = params.airframe
-    n = range(a.rotor_count)
-
-    def each(template):
-        return ", ".join(template.format(i=i) for i in n) + ","
-    src = "\n".join([
-        "def sums(w):",
-        f"    {each('w{i}')} = w",
-        f"    return ({' + '.join(f'w{i}' for i in n)}, {' + '.join(f'w{i} * w{i} * w{i}' for i in n)})",
-        "def drives(duty, vt):",
-        f"    {each('c{i}')} = duty",
-        f"    return ({each(f'{a.motor_bm_radps2_per_v!r} * hi(lo(c{{i}} * vt, {a.vmin_v!r}), {a.vmax_v!r})')})\n"])
-    ns: dict = {"lo": be.maximum, "hi": be.minimum}
-    exec(src, ns)  # generated from the templates above only
-    return ns["sums"], ns["drives"]
-
-
-def make_derivative(params: Params, be: Backend = FLOAT):
-    """f(state, drive, force_enu) -> d(state)/dt for the airframe, ground and attitude form of params.
-
-    With a model beyond the paper's on (`extensions`), f(state, command, ext): command the duty
-    cycles c_i (battery on) or the drives Bm V_i, ext the air's velocity [m/s, ENU] (air model) or
-    the wind force [N, ENU]."""
-    if any(extensions(params)):
-        from .extended import build
-        return build(params, be is FLOAT)[0]
-    a, g = params.airframe, params.ground
-    layout = state_layout(params)
-    rotor_terms, _ = _rotor_functions(params, be)
-    inv_m, grav = 1.0 / a.mass_kg, a.gravity_mps2
-    ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
-    i_yz, i_zx, i_xy = (iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz
-    kinematics = _quat_kinematics if layout.attitude == "quaternion" else _euler_kinematics
-    ground = g.enabled
-    k_g, c_g, mu, c_slide, c_rot = (g.stiffness_npm, g.damping_nspm, g.friction_mu,
-                                    g.friction_viscous_nspm, g.rot_damping_nms)
-    maximum, minimum, sqrt = be.maximum, be.minimum, be.sqrt
-    sl = layout.slices
-    i_z = sl["pos_enu_m"].start + 2  # of the position, only the height enters (ground contact)
-    vel, att, rates, rotors = sl["vel_enu_mps"], sl["attitude"], sl["rates_radps_flu"], sl["rotor_radps"]
-    pack = layout.pack
-
-    def derivative(s, drive, force_enu):
-        z = s[i_z]
-        v = s[vel]
-        vx, vy, vz = v
-        p, q, r = s[rates]
-        fx, fy, fz = force_enu
-        u1, u2, u3, u4, wr, rotor_rate = rotor_terms(s[rotors], drive)
-        (c13, c23, c33), att_rate = kinematics(s[att], p, q, r, be)
-        if ground:
-            pen = maximum(-z, 0.0)
-            touching = pen > 0.0
-            fn = maximum(k_g * pen - c_g * vz * touching, 0.0)
-            # friction per unit slip speed: viscous c_slide below the slip speed mu fn / c_slide,
-            # Coulomb mu fn above it (bounded by c_slide, so that RK4 stays stable)
-            fr = minimum(c_slide * touching, mu * fn / sqrt(vx * vx + vy * vy + 1e-12))
-            fx = fx - fr * vx
-            fy = fy - fr * vy
-            fz = fz + fn
-            damp = c_rot * touching
-            u2 = u2 - damp * p
-            u3 = u3 - damp * q
-            u4 = u4 - damp * r
-        return pack(pos_enu_m=v,
-                    vel_enu_mps=((c13 * u1 + fx) * inv_m, (c23 * u1 + fy) * inv_m, (c33 * u1 + fz) * inv_m - grav),
-                    attitude=att_rate,
-                    rates_radps_flu=(i_yz * q * r + (u2 - jr * q * wr) / ixx,
-                                     i_zx * p * r + (u3 + jr * p * wr) / iyy,
-                                     i_xy * p * q + u4 / izz),
-                    rotor_radps=rotor_rate)
-
-    return derivative
-
-
-def make_reference_derivative(params: Params, be: Backend = FLOAT):
-    """The paper's derivative with the chosen models beyond it, written plainly over the models'
-    modules; each branch below is on a constant of the build. The reference of the generated
-    derivative and stepper that the simulation runs (vehicle/extended.py: equal to float rounding)."""
+    command: the drives Bm V_i [rad/s^2] (battery off) or the duty cycles c_i (battery on); ext:
+    the wind force [N, ENU] (force model) or the air's velocity [m/s, ENU] (air model). `body`:
+    the rigid body's coefficients, `rigid_body(params)` unless given."""
     from . import battery as battery_model
     from .drag import make_drag
+    from .ground import make_contact
     from .ground_effect import make_gain
 
-    a, g = params.airframe, params.ground
+    a = params.airframe
+    body = body or rigid_body(params)
     air_model, drag_on, battery_on, ge_on = extensions(params)
     layout = state_layout(params)
-    rotor_terms, _ = _rotor_functions(params, be)
-    inv_m, grav = 1.0 / a.mass_kg, a.gravity_mps2
-    ixx, iyy, izz, jr = a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2, a.rotor_inertia_kgm2
-    i_yz, i_zx, i_xy = (iyy - izz) / ixx, (izz - ixx) / iyy, (ixx - iyy) / izz
     quat = layout.attitude == "quaternion"
     kinematics = _quat_kinematics if quat else _euler_kinematics
-    rotation = _quat_rotation if quat else _euler_rotation
-    ground = g.enabled
-    k_g, c_g, mu, c_slide, c_rot = (g.stiffness_npm, g.damping_nspm, g.friction_mu,
-                                    g.friction_viscous_nspm, g.rot_damping_nms)
-    maximum, minimum, sqrt = be.maximum, be.minimum, be.sqrt
+    rotation = quat_rotation if quat else euler_rotation
+    thrust, (row_x, row_y, row_z), spins = body.thrust_per_mass, body.torque_rows, body.spins
+    (j_x, j_y), (i_yz, i_zx, i_xy) = body.gyro, body.inertia_ratios
+    inv_m, (inv_ixx, inv_iyy, inv_izz), grav, am2 = (body.inv_mass_per_kg, body.inv_inertia, body.gravity_mps2,
+                                                     body.motor_am2_per_rad)
+    maximum, minimum = be.maximum, be.minimum
     sl = layout.slices
-    i_z = sl["pos_enu_m"].start + 2
-    vel, att, rates, rotors = sl["vel_enu_mps"], sl["attitude"], sl["rotor_radps"], sl["rotor_radps"]
-    rates = sl["rates_radps_flu"]
+    i_z = sl["pos_enu_m"].start + 2   # of the position, only the height enters (ground, ground effect)
+    vel, att, rates, rotors = sl["vel_enu_mps"], sl["attitude"], sl["rates_radps_flu"], sl["rotor_radps"]
     pack = layout.pack
     drag = make_drag(params, be) if drag_on else None
     gain = make_gain(params, be) if ge_on else None
-    sums, drives = _battery_functions(params, be)
+    contact = make_contact(params, be) if params.ground.enabled else None
     if battery_on:
         bat = params.battery
         i_soc = sl["battery_soc"].start
@@ -243,6 +172,7 @@ def make_reference_derivative(params: Params, be: Backend = FLOAT):
         current = battery_model.make_current(bat, be)
         r_int, inv_eta, d_coeff = bat.r_int_ohm, 1.0 / bat.efficiency, a.drag_coeff_d
         soc_per_a = battery_model.soc_rate_per_a(bat)
+        bm, vmin, vmax = a.motor_bm_radps2_per_v, a.vmin_v, a.vmax_v
 
     def derivative(s, command, ext):
         z = s[i_z]
@@ -250,18 +180,23 @@ def make_reference_derivative(params: Params, be: Backend = FLOAT):
         vx, vy, vz = v
         p, q, r = s[rates]
         w = s[rotors]
-        if battery_on or drag_on:
-            w_sum, w_cubes = sums(w)
-        if battery_on:
+        sq = tuple(x * x for x in w)
+        extra = {}
+        if battery_on:   # the pack's terminal voltage at this state drives the motors (section 15)
             ocv_v = ocv(s[i_soc])
-            current_a = current(ocv_v, d_coeff * w_cubes * inv_eta)
-            drive = drives(command, ocv_v - current_a * r_int)
+            current_a = current(ocv_v, d_coeff * sum(x * x * x for x in w) * inv_eta)
+            v_terminal = ocv_v - current_a * r_int
+            drive = tuple(bm * minimum(maximum(c * v_terminal, vmin), vmax) for c in command)
+            extra["battery_soc"] = (soc_per_a * current_a,)
         else:
             drive = command
-        u1, u2, u3, u4, wr, rotor_rate = rotor_terms(w, drive)
-        if ge_on:
+        # rotors: thrust acceleration, angular accelerations of the rotor torques, Wr (section 2)
+        acc_thrust = thrust * sum(sq)
+        u_x, u_y, u_z = (sum(c * x for c, x in zip(row, sq)) for row in (row_x, row_y, row_z))
+        wr = sum(spin * x for spin, x in zip(spins, w))
+        if ge_on:   # section 16: the thrust, and so its torques, gain near the ground
             k = gain(z)
-            u1, u2, u3 = u1 * k, u2 * k, u3 * k
+            acc_thrust, u_x, u_y = acc_thrust * k, u_x * k, u_y * k
         (c13, c23, c33), att_rate = kinematics(s[att], p, q, r, be)
         if air_model:
             fx = fy = fz = 0.0
@@ -269,47 +204,31 @@ def make_reference_derivative(params: Params, be: Backend = FLOAT):
         else:
             fx, fy, fz = ext
             ax = ay = az = 0.0
-        if drag_on:
-            dx, dy, dz = drag(rotation(s[att], be), (ax - vx, ay - vy, az - vz), w_sum)
+        if drag_on:     # section 14: body and rotor drag of the relative air
+            dx, dy, dz = drag(rotation(s[att], be), (ax - vx, ay - vy, az - vz), sum(w))
             fx, fy, fz = fx + dx, fy + dy, fz + dz
-        if ground:
-            pen = maximum(-z, 0.0)
-            touching = pen > 0.0
-            fn = maximum(k_g * pen - c_g * vz * touching, 0.0)
-            fr = minimum(c_slide * touching, mu * fn / sqrt(vx * vx + vy * vy + 1e-12))
-            fx = fx - fr * vx
-            fy = fy - fr * vy
-            fz = fz + fn
-            damp = c_rot * touching
-            u2 = u2 - damp * p
-            u3 = u3 - damp * q
-            u4 = u4 - damp * r
-        extra = {"battery_soc": (soc_per_a * current_a,)} if battery_on else {}
+        if contact:     # section 9
+            (gx, gy, gz), (tx, ty, tz) = contact(z, v, (p, q, r))
+            fx, fy, fz = fx + gx, fy + gy, fz + gz
+            u_x, u_y, u_z = u_x + tx * inv_ixx, u_y + ty * inv_iyy, u_z + tz * inv_izz
         return pack(pos_enu_m=v,
-                    vel_enu_mps=((c13 * u1 + fx) * inv_m, (c23 * u1 + fy) * inv_m, (c33 * u1 + fz) * inv_m - grav),
+                    vel_enu_mps=(c13 * acc_thrust + fx * inv_m, c23 * acc_thrust + fy * inv_m,
+                                 c33 * acc_thrust + fz * inv_m - grav),
                     attitude=att_rate,
-                    rates_radps_flu=(i_yz * q * r + (u2 - jr * q * wr) / ixx,
-                                     i_zx * p * r + (u3 + jr * p * wr) / iyy,
-                                     i_xy * p * q + u4 / izz),
-                    rotor_radps=rotor_rate, **extra)
+                    rates_radps_flu=(i_yz * q * r - j_x * q * wr + u_x,
+                                     i_zx * p * r + j_y * p * wr + u_y,
+                                     i_xy * p * q + u_z),
+                    rotor_radps=tuple(d - am2 * x for d, x in zip(drive, sq)), **extra)
 
     return derivative
 
 
 def make_battery_status(params: Params, be: Backend = FLOAT):
     """status(state) -> (terminal voltage [V], current [A], state of charge) of a state with the
-    battery on: the same expressions the derivative uses, at that state (generated unrolled,
-    vehicle/extended.py)."""
-    from .extended import build
-    return build(params, be is FLOAT)[2]
-
-
-def make_reference_battery_status(params: Params, be: Backend = FLOAT):
-    """make_battery_status written plainly over vehicle/battery.py (the generated one's reference)."""
+    battery on, over vehicle/battery.py (the expressions the derivative uses, at that state)."""
     from . import battery as battery_model
     layout = state_layout(params)
     bat, a = params.battery, params.airframe
-    sums, _ = _battery_functions(params, be)
     ocv = battery_model.make_ocv(bat, be is not FLOAT)
     current = battery_model.make_current(bat, be)
     i_soc, rotors = layout.slices["battery_soc"].start, layout.slices["rotor_radps"]
@@ -318,7 +237,7 @@ def make_reference_battery_status(params: Params, be: Backend = FLOAT):
     def status(s):
         soc = s[i_soc]
         ocv_v = ocv(soc)
-        current_a = current(ocv_v, d_coeff * sums(s[rotors])[1] * inv_eta)
+        current_a = current(ocv_v, d_coeff * sum(x * x * x for x in s[rotors]) * inv_eta)
         return ocv_v - current_a * r_int, current_a, soc
 
     return status
@@ -328,9 +247,11 @@ def make_constraint(params: Params, be: Backend = FLOAT):
     """constrain(state) -> the state kept admissible after a step: each rotor speed in [0, Wmax] and,
     in the quaternion form, the attitude renormalised to a unit quaternion."""
     layout = state_layout(params)
-    _, clamp = _rotor_functions(params, be)
     att, rotors = layout.slices["attitude"], layout.slices["rotor_radps"]
-    sqrt = be.sqrt
+    maximum, minimum, sqrt, wmax = be.maximum, be.minimum, be.sqrt, params.airframe.wmax_radps
+
+    def clamp(w):
+        return tuple(minimum(maximum(x, 0.0), wmax) for x in w)
     if layout.attitude == "euler":
         replace = layout.replacer("rotor_radps")
         return lambda s: replace(s, clamp(s[rotors]))

@@ -239,7 +239,7 @@ RANGES: dict[tuple[str, str], tuple[float, float]] = {
     # (section, field): (lo, hi), inclusive, the one range of each numeric parameter: the file
     # loaders and the wire (wire/params.py) check against it. Units as the field's name says.
     ("airframe", "mass_kg"): (1e-3, 1e3),
-    ("airframe", "gravity_mps2"): (1e-3, 100.0),
+    ("airframe", "gravity_mps2"): (1e-6, 100.0),
     ("airframe", "ixx_kgm2"): (1e-7, 1e3),
     ("airframe", "iyy_kgm2"): (1e-7, 1e3),
     ("airframe", "izz_kgm2"): (1e-7, 1e3),
@@ -247,8 +247,8 @@ RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("airframe", "thrust_coeff_b"): (1e-12, 1.0),
     ("airframe", "drag_coeff_d"): (0.0, 1.0),
     ("airframe", "rotor_inertia_kgm2"): (0.0, 1.0),
-    ("airframe", "motor_am2_per_rad"): (1e-9, 10.0),
-    ("airframe", "motor_bm_radps2_per_v"): (1e-6, 1e6),
+    ("airframe", "motor_am2_per_rad"): (0.0, 10.0),
+    ("airframe", "motor_bm_radps2_per_v"): (0.0, 1e6),
     ("airframe", "vmin_v"): (0.0, 1e3),
     ("airframe", "vmax_v"): (0.0, 1e3),
     ("airframe", "wmax_radps"): (1.0, 1e5),

@@ -17,7 +17,7 @@ from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
 from .air import AirField
 from .extended import build as build_extended
-from .model import FLOAT, NUMPY, make_battery_status
+from .model import FLOAT, NUMPY, quat_rotation
 from .params import Params, validate
 from .state import initial_state, state_layout
 from .wind import WindField
@@ -83,8 +83,7 @@ class Simulation:
     def _build(self, p: Params) -> None:
         a = p.airframe
         self._stepper = make_frame_stepper(p, self._be)
-        self._battery = make_battery_status(p, self._be) if p.battery.enabled else None
-        self._applied = build_extended(p, self._be is FLOAT)[3] if p.battery.enabled else None
+        _, self._battery, self._applied = build_extended(p, self._be is FLOAT)   # None, None: battery off
         self._pack = (None, None)  # (a state, the battery's status at it)
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
@@ -198,14 +197,13 @@ class Simulation:
         velocity is zero under the paper's force model (the relative air is then -v); the force is
         zero with drag off. Floats or (N,) arrays."""
         from .drag import make_drag
-        from .model import _quat_rotation
         zero = self._broadcast((0.0, 0.0, 0.0))
         air = self.air.update(self.t_s, self.pos_enu_m) if self.air is not None else zero
         if not self.params.drag.enabled:
             return self._broadcast(air), zero
         vx, vy, vz = self.vel_enu_mps
         ax, ay, az = air
-        rot = _quat_rotation(self.quat_wxyz_enu_flu, self._be)
+        rot = quat_rotation(self.quat_wxyz_enu_flu, self._be)
         force = make_drag(self.params, self._be)(rot, (ax - vx, ay - vy, az - vz), sum(self.rotor_radps))
         return self._broadcast(air), self._broadcast(force)
 
