@@ -10,6 +10,10 @@
    and rotor drag, the battery, ground effect) next to all of them off, single vehicle and batch,
    in alternating rounds that each span whole blocks of the turbulence's random draws.
    With them off the step is the paper's, built without them: the first two tables are unchanged.
+4. What the generated code buys (vehicle/extended.py): one frame of the model's one statement
+   (vehicle.model.make_derivative under vehicle.integrator.rk4_step, then the constraint) next to
+   the generated substep the simulation runs, single vehicle; and what a PARAM_SET of a value
+   costs (Simulation.set_params: the generated code is compiled once per structure, then reused).
 The baselines inline the paper's numbers and equations on purpose: they are the yardstick.
 """
 from __future__ import annotations
@@ -167,8 +171,41 @@ def models_on_off() -> None:
               f"   on/off time {t_on / t_off:5.2f}x")
 
 
+def generation() -> None:
+    """The statement and the generated substep on the same state and inputs (the air's velocity
+    held, the battery off: the statement's derivative reads it at every stage), best of 7."""
+    from vehicle.extended import build
+    from vehicle.integrator import rk4_step
+    from vehicle.model import make_constraint, make_derivative
+    print("\nthe model's statement vs its generated substep, one RK4 frame, single vehicle, best of 7 x 2000:")
+    cases = (("paper's, ground on", paper_params("quaternion", True), (0.0, 0.0, 0.0)),
+             ("air, drag, ground effect, ground", all_models_on(paper_params("quaternion", True))
+              .replace("battery", enabled=False), (0.0, -5.0, 0.0)))
+    for name, p, ext in cases:
+        s = Simulation(p).state
+        drives = tuple(p.airframe.motor_bm_radps2_per_v * v for v in VOLTS)
+        f, constrain, substep = make_derivative(p), make_constraint(p), build(p, True)[0]
+        assert np.allclose(constrain(rk4_step(f, s, H, drives, ext)), substep(s, drives, ext), rtol=1e-12, atol=1e-12)
+        t_plain = best_of(lambda: constrain(rk4_step(f, s, H, drives, ext)), 7, 2000)
+        t_gen = best_of(lambda: substep(s, drives, ext), 7, 2000)
+        print(f"  {name:<34s} statement {t_plain * 1e6:7.2f} us   generated {t_gen * 1e6:6.2f} us"
+              f"   {t_plain / t_gen:4.1f}x faster")
+    from wire.params import with_value
+    print("\na PARAM_SET of a value (SIM_MASS), all models on: Simulation.set_params, median of 31:")
+    for n in (None, 100):
+        sim = Simulation(all_models_on(paper_params("quaternion")), n=n)
+        times = []
+        for k in range(31):
+            changed = with_value(sim.params, "SIM_MASS", 0.468 + 1e-4 * (k + 1))   # each a new value
+            t0 = time.perf_counter()
+            sim.set_params(changed)
+            times.append(time.perf_counter() - t0)
+        print(f"  {'single vehicle' if n is None else f'batch N={n}':<16s} {sorted(times)[15] * 1e3:6.2f} ms")
+
+
 if __name__ == "__main__":
     single_vehicle()
     batch()
     if "--models" in sys.argv or len(sys.argv) == 1:
         models_on_off()
+        generation()

@@ -70,9 +70,9 @@ def _reference_substep(p):
     return substep
 
 
-def _substep(p, is_float):
+def _substep(p, is_float, in_place=True):
     """The generated substep as substep(s, command, ext), with the battery given status(s)."""
-    substep, status, _ = build(p, is_float)
+    substep, status, _ = build(p, is_float, in_place)
     return (lambda s, command, ext: substep(s, command, ext, status(s))) if p.battery.enabled else substep
 
 
@@ -98,6 +98,7 @@ def test_generated_substep_equals_the_model(case):
     command = tuple(np.full(len(states), 0.2 if p.battery.enabled else 2000.0) for _ in range(nr))
     ext = (np.linspace(-3.0, 3.0, len(states)), np.full(len(states), 1.0), np.zeros(len(states)))
     batch = _substep(p, False)(cols, command, ext)
+    assert all((a == b).all() for a, b in zip(batch, _substep(p, False, in_place=False)(cols, command, ext)))
     assert _close(make_derivative(p, NUMPY)(cols, command, ext),
                   tuple(zip(*(make_derivative(p, FLOAT)(s, tuple(float(c[i]) for c in command),
                                                         tuple(float(x[i]) for x in ext)) for i, s in enumerate(states)))))

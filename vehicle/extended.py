@@ -1,14 +1,19 @@
-"""The models beyond the paper (docs/model.md sections 13-16) generated as unrolled code: the
-derivative, one whole RK4 substep with the constraint, and the battery's status.
+"""The model's RK4 substep generated as unrolled code, with the constraint, and the battery's
+status: what the simulation runs, for the paper's model and every model beyond it.
 
-`vehicle.model.make_reference_derivative` is the same derivative written plainly, over calls to
-vehicle/drag.py, vehicle/battery.py and vehicle/ground_effect.py; this module emits its
-expressions, with the models chosen and every parameter inlined as a constant of the build, into
-one Python function, for the reason the paper's stepper unrolls its tuple operations: in CPython
-each call, tuple and unpacking of a stage costs as much as its arithmetic. The result equals the
-reference to float rounding (tests/test_physics_fast.py), and is the same code for floats (min and
+`vehicle.model.make_derivative` is the one statement of the model, written plainly over calls to
+vehicle/ground.py, vehicle/drag.py, vehicle/battery.py and vehicle/ground_effect.py; this module
+emits the same expressions, with the models chosen, into one Python function per RK4 substep, for
+the reason the paper's stepper unrolls its tuple operations: in CPython each call, tuple and
+unpacking of a stage costs as much as its arithmetic (bench/core.py prints what it buys: the
+model's statement under vehicle.integrator.rk4_step next to this). The result equals the
+statement to float rounding (tests/test_physics_fast.py), and is the same code for floats (min and
 max as conditional expressions, ~4x cheaper than the builtins) and for (N,) numpy arrays (numpy's
 maximum/minimum), so a batch member equals its single run bit for bit.
+
+The parameters' values are constants of the build, named K0, K1, ... in the source: the source is
+compiled once per structure (which models, which terms are zero or alike), and a PARAM_SET that
+changes only values binds new constants to the compiled code instead of compiling again.
 
 What does not change within a substep is computed once at its start (`_held`): the force model's
 wind force per unit mass, and the battery's drives (its terminal voltage held over the substep,
@@ -429,15 +434,17 @@ def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list
 
 
 @functools.lru_cache(maxsize=32)
-def build(params: Params, is_float: bool):
+def build(params: Params, is_float: bool, in_place: bool = True):
     """(substep(s, command, ext[, pack]) -> the state after one RK4 step of h = dt_s / substeps and
     the constraint, status(s) -> pack = (terminal voltage [V], current [A], soc), applied(volts,
     pack) -> the voltages c_i V_terminal applied at a state of that status, clamped, for the
     voltages asked (read as duty cycles); with the battery the substep takes status(s) as pack,
     and the last two are None without it), for floats (is_float) or (N,) arrays. command: the duty
     cycles c_i (battery on) or the drives Bm V_i [rad/s^2]; ext: the air's velocity [m/s, ENU]
-    (air model) or the wind force [N, ENU]. The code is compiled once per structure (`_compiled`);
-    a build of new values binds new constants to it."""
+    (air model) or the wind force [N, ENU]. For arrays, `in_place` writes each line's results into
+    its temporaries (`_in_place`: the cheaper form from about a hundred vehicles on; below, numpy's
+    out= costs more than the arrays it saves); both forms give the same bits. The code is compiled
+    once per structure (`_compiled`); a build of new values binds new constants to it."""
     layout = state_layout(params)
     n = layout.size
     e = [f"e{i}" for i in range(n)]
@@ -468,7 +475,7 @@ def build(params: Params, is_float: bool):
             src.hi(c, c, _r(a.vmax_v))
         em(f"return ({', '.join(cmd)},)")
     text, constants = _named_constants("\n".join(src.lines))
-    code = _compiled(text, is_float)
+    code = _compiled(text, is_float, in_place)
     ns = _namespace(params, is_float)
     ns.update(zip(constants[0::2], constants[1::2]))
     exec(code, ns)  # only defines the functions, bound to this build's constants
@@ -490,9 +497,9 @@ def _named_constants(text: str) -> tuple[str, list]:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(text: str, is_float: bool):
-    """The module code of a build's source (for arrays with each line `_in_place`), compiled once
+def _compiled(text: str, is_float: bool, in_place: bool):
+    """The module code of a build's source (for arrays and in_place with each line `_in_place`), compiled once
     per structure: a PARAM_SET that changes only values reuses it (binding new constants costs
     microseconds; compiling, milliseconds)."""
-    lines = text.split("\n") if is_float else [y for x in text.split("\n") for y in _in_place(x)]
+    lines = text.split("\n") if is_float or not in_place else [y for x in text.split("\n") for y in _in_place(x)]
     return compile("\n".join(lines) + "\n", "<vehicle.extended>", "exec")

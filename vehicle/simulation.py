@@ -22,6 +22,10 @@ from .params import Params, validate
 from .state import initial_state, state_layout
 from .wind import WindField
 
+IN_PLACE_MIN_N = 64
+"""The smallest batch that runs the generated code's in-place form (vehicle.extended.build): below,
+numpy's out= costs more than the temporaries it saves (1.6x the time at N = 1)."""
+
 
 class Simulation:
     def __init__(self, params: Params, n: int | None = None, seeds=None):
@@ -82,8 +86,9 @@ class Simulation:
 
     def _build(self, p: Params) -> None:
         a = p.airframe
-        self._stepper = make_frame_stepper(p, self._be)
-        _, self._battery, self._applied = build_extended(p, self._be is FLOAT)   # None, None: battery off
+        in_place = self.n is not None and self.n >= IN_PLACE_MIN_N
+        self._stepper = make_frame_stepper(p, self._be, in_place)
+        _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place)   # None, None: battery off
         self._pack = (None, None)  # (a state, the battery's status at it)
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
