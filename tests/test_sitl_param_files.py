@@ -26,12 +26,12 @@ def test_parm_form_of_mavproxy_and_mission_planner():
             "INIT_Z 2.5\n"
             "INIT_X 1\n"
             "SIM_FRAME 1\n"
-            "WIND_SEED 7\n"
+            "WIND_SEED 0x10\n"
             "INIT_Z 3\n")                 # given twice: the last one, as MAVProxy's param load
     p = wire_params.parse_parm(text, "f.parm")
     a = p.airframe
     assert (a.mass_kg, a.vmin_v, a.vmax_v, a.frame) == (0.6, 20.0, 30.0, "x")
-    assert p.initial.pos_enu_m == (1.0, 0.0, 3.0) and p.wind.seed == 7
+    assert p.initial.pos_enu_m == (1.0, 0.0, 3.0) and p.wind.seed == 16
     assert p.airframe.ixx_kgm2 == Params().airframe.ixx_kgm2
 
 
@@ -40,6 +40,8 @@ def test_parm_form_of_mavproxy_and_mission_planner():
     ("SIM_MASS 0.5 1\n", ["f.parm:1", "NAME VALUE"]),
     ("SIM_MASS\n", ["f.parm:1", "NAME VALUE"]),
     ("SIM_MASS heavy\n", ["f.parm:1", "SIM_MASS", "not a number"]),
+    ("WIND_SEED 0xZZ\n", ["f.parm:1", "WIND_SEED", "not a number"]),
+    ("WIND_SEED 0x" + "f" * 400 + "\n", ["f.parm:1", "WIND_SEED", "not a number"]),
     ("SIM_MASS 5000\n", ["f.parm:1", "SIM_MASS", "outside [0.001, 1000] kg"]),
     ("INIT_X 1e308\n", ["f.parm:1", "INIT_X", "outside"]),
     ("SIM_H 1e-9\n", ["f.parm:1", "SIM_H", "outside"]),

@@ -1,11 +1,13 @@
 """The MAVLink parameter table (SIM_*, GND_*, WIND_*, AGUST_*, AIR_*, DRAG_*, BAT_*, INIT_*): the one place that maps the names
-to `vehicle.Params` fields, with units, ranges and when a change acts.
+to `vehicle.Params` fields, with units and when a change acts; each range is the field's one range,
+`vehicle.params.RANGES`, which the parameter files are checked against too. Also the parameter
+files in ArduPilot/MAVProxy's NAME VALUE form (`parse_parm`, `to_parm`, `load_file`).
 
 They are the SITL's MAVLink parameters and its `--param NAME=VALUE` names, and what its clients
 set and check. Values are floats: booleans and enumerations 0/1; WIND_SEED an integer in
 [0, 2^24] (exact in float32, as MAVLink carries every value). A float32 value is read as the
 shortest decimal that rounds to the same float32 (`from_float32`: 0.468f sets 0.468, not
-0.46799999475...), then checked against the range below and against `params.validate`.
+0.46799999475...), then checked against its range and against `params.validate`.
 
 `apply` says when a change acts: 'step' (from the next frame) or 'reset' (at the next reset).
 """
@@ -268,8 +270,8 @@ PARM_SUFFIXES = (".parm", ".param")
 def parse_parm(text: str, source: str, base: Params | None = None) -> Params:
     """Params from ArduPilot/MAVProxy's parameter file form: one `NAME VALUE` a line (MAVLink names
     of `TABLE`), a comma allowed between them (`NAME,VALUE`, as Mission Planner writes), `#` to the
-    end of a line a comment, blank lines ignored; a name given twice takes its last value, as
-    MAVProxy's `param load` does. The values are set together on `base` (the paper's by default)
+    end of a line a comment, blank lines ignored, a value in hex as `0x...`; a name given twice
+    takes its last value, as MAVProxy's `param load` does. The values are set together on `base` (the paper's by default)
     and validated once; ParamError "source:line: why" otherwise."""
     assignments: dict[str, float] = {}
     for number, line in enumerate(text.splitlines(), start=1):
@@ -284,8 +286,8 @@ def parse_parm(text: str, source: str, base: Params | None = None) -> Params:
         if spec is None:
             raise ParamError(f"{where}: unknown parameter {shown(name)} (the names: docs/sitl.md, parameters)")
         try:
-            value = float(raw)
-        except ValueError:
+            value = float(int(raw[2:], 16)) if raw.lower().startswith("0x") else float(raw)
+        except (ValueError, OverflowError):
             raise ParamError(f"{where}: {spec.name}: {shown(raw)} is not a number") from None
         try:
             typed_value(spec, value)
