@@ -492,8 +492,9 @@ def _named_constants(text: str) -> tuple[str, list]:
     build (which models, which terms are zero or alike), not on the parameters' values."""
     parts = _CONSTANT.split(text)   # text, constant, text, constant, ..., text
     names = [f"K{i}" for i in range(len(parts) // 2)]
+    constants = [x for pair in zip(names, map(float, parts[1::2])) for x in pair]
     parts[1::2] = names
-    return "".join(parts), [x for pair in zip(names, map(float, _CONSTANT.findall(text))) for x in pair]
+    return "".join(parts), constants
 
 
 @functools.lru_cache(maxsize=64)
