@@ -67,6 +67,7 @@ def test_replace_validates():
 def test_every_numeric_parameter_has_one_range_that_the_wire_uses():
     import dataclasses
     from vehicle.params import RANGES
+    from wire import params as wire_params
     from wire.params import TABLE
     p = Params()
     numeric = {(s.name, f.name) for s in dataclasses.fields(p) for f in dataclasses.fields(getattr(p, s.name))
@@ -75,6 +76,8 @@ def test_every_numeric_parameter_has_one_range_that_the_wire_uses():
     for spec in TABLE:
         if spec.kind in ("float", "int"):
             assert (spec.lo, spec.hi) == RANGES[(spec.section, spec.field)], spec.name
+            for end in (spec.lo, spec.hi):   # what a file may hold, PARAM_SET may set back in float32
+                assert wire_params.typed_value(spec, wire_params.as_param_set([end])[0]) is not None, (spec.name, end)
 
 
 @pytest.mark.parametrize("text, words", [

@@ -296,7 +296,7 @@ RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("integration", "h_s"): (1e-5, 1.0),
     ("initial", "pos_enu_m"): (-1e6, 1e6),          # each component
     ("initial", "vel_enu_mps"): (-1e3, 1e3),
-    ("initial", "euler_rad"): (-2 * math.pi, 2 * math.pi),
+    ("initial", "euler_rad"): (-6.2832, 6.2832),    # 2 pi rounded up to what float32 carries back
     ("initial", "rates_radps_flu"): (-100.0, 100.0),
     ("initial", "rotor_radps"): (0.0, 1e4),
 }
