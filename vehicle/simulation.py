@@ -17,10 +17,14 @@ from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
 from .air import AirField
 from .extended import build as build_extended
-from .model import FLOAT, NUMPY, make_battery_status
+from .model import FLOAT, NUMPY, quat_rotation
 from .params import Params, validate
 from .state import initial_state, state_layout
 from .wind import WindField
+
+IN_PLACE_MIN_N = 64
+"""The smallest batch that runs the generated code's in-place form (vehicle.extended.build): below,
+numpy's out= costs more than the temporaries it saves (1.6x the time at N = 1)."""
 
 
 class Simulation:
@@ -82,9 +86,9 @@ class Simulation:
 
     def _build(self, p: Params) -> None:
         a = p.airframe
-        self._stepper = make_frame_stepper(p, self._be)
-        self._battery = make_battery_status(p, self._be) if p.battery.enabled else None
-        self._applied = build_extended(p, self._be is FLOAT)[3] if p.battery.enabled else None
+        in_place = self.n is not None and self.n >= IN_PLACE_MIN_N
+        self._stepper = make_frame_stepper(p, self._be, in_place)
+        _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place)   # None, None: battery off
         self._pack = (None, None)  # (a state, the battery's status at it)
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
@@ -198,7 +202,6 @@ class Simulation:
         velocity is zero under the paper's force model (the relative air is then -v); the force is
         zero with drag off. Floats or (N,) arrays."""
         from .drag import make_drag
-        from .model import quat_rotation
         zero = self._broadcast((0.0, 0.0, 0.0))
         air = self.air.update(self.t_s, self.pos_enu_m) if self.air is not None else zero
         if not self.params.drag.enabled:
@@ -213,6 +216,13 @@ class Simulation:
         """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (docs/model.md section 2)."""
         sq = [w * w for w in self.rotor_radps]
         return tuple(sum(map(operator.mul, row, sq)) for row in self._mixer)
+
+    def is_finite(self):
+        """Whether every entry of the state is finite: a bool for one vehicle, an (N,) bool array
+        for a batch (parameters within their ranges may still drive a state to overflow)."""
+        if self.n is None:
+            return all(map(math.isfinite, self.state))
+        return np.logical_and.reduce([np.isfinite(c) for c in self.state])
 
     def state_quat(self, state):
         """The attitude quaternion (w, x, y, z), ENU/FLU, of a state tuple."""
