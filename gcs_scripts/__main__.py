@@ -37,6 +37,7 @@ from vehicle import ParamError, load_params
 from . import physics_scenarios, report, runs, scenarios, zenoh_reference
 from .autopilot import commands as autopilot_commands
 from .autopilot.link import AutopilotError
+from .campaign import cli as campaign_cli
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader, robustness
 from .flatness import LimitError
@@ -153,6 +154,7 @@ def _parser() -> argparse.ArgumentParser:
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
     identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
     autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
+    campaign_cli.add_parser(sub)  # campaigns on the batch core, on Dask (docs/campaigns.md)
     return parser
 
 
@@ -326,7 +328,8 @@ COMMANDS = {"paper": cmd_paper, "montecarlo": cmd_montecarlo, "demo": cmd_demo, 
             **{name: cmd_scenario for name in scenarios.SCENARIOS},
             "hover": lambda args: args.run(args), "endurance": lambda args: args.run(args),
             "physics": lambda args: args.run(args), "identify": lambda args: args.run(args),
-            "mission": lambda args: args.run(args), "offboard": lambda args: args.run(args)}
+            "mission": lambda args: args.run(args), "offboard": lambda args: args.run(args),
+            "campaign": lambda args: args.run(args)}
 
 
 def main(argv=None) -> int:

@@ -51,16 +51,21 @@ def build(name: str, params: Params | None = None, wind: bool = False, seed: int
     """The plan of scenario `name` (one of SCENARIOS) on `params` (the paper's by default)."""
     params = (params or Params()).replace("wind", enabled=wind, seed=seed)
     if name in REFERENCES:
-        ref = REFERENCES[name]
-        params = params.replace("ground", enabled=False)
-        n = round(ref.duration_s / params.integration.dt_s)
-        ff = feedforward(ref, params, n)
-        return Plan(name, ff.params, ff.controls, ff.reference_enu_m, ff.clamped_frames)
+        return reference_plan(name, REFERENCES[name], params)
     if name == "thrust":
         return _thrust_step(params)
     if name in _AXIS:
         return _torque_pulse(name, params)
     raise ValueError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
+
+
+def reference_plan(name: str, reference, params: Params) -> Plan:
+    """The open-loop plan flying `reference` (a gcs_scripts.references object with duration_s) with
+    the flatness feedforward on `params`, ground off, started on the reference."""
+    params = params.replace("ground", enabled=False)
+    n = round(reference.duration_s / params.integration.dt_s)
+    ff = feedforward(reference, params, n)
+    return Plan(name, ff.params, ff.controls, ff.reference_enu_m, ff.clamped_frames)
 
 
 def _hover(params: Params) -> Params:

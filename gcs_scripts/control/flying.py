@@ -33,6 +33,7 @@ class Flown:
     wanted_v: np.ndarray       # (K', 4[, N]) the voltages the controller asked for
     history: History | None    # every field, one vehicle only
     error: str | None = None
+    rotor_radps: np.ndarray | None = None   # (K' + 1, 4[, N]) rotor speeds, rad/s
 
 
 def _wire_state(sim: Simulation) -> State:
@@ -84,6 +85,7 @@ def fly_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0,
     observe = _wire_state if wire_state else _exact_state
     driver = _Driver(mission, controller, n, delay_frames)
     pos, vel, quat, wanted, rows, error = [sim.pos_enu_m], [sim.vel_enu_mps], [sim.quat_wxyz_enu_flu], [], [], None
+    rotors = [sim.rotor_radps]
     if n is None:
         rows.append(sim_row(sim))
     for k in range(mission.n_frames):
@@ -95,12 +97,13 @@ def fly_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0,
         volts = volts_from_controls(controls, mission.params.airframe)
         sim.step(tuple(float(v) for v in volts) if n is None else tuple(volts))
         pos.append(sim.pos_enu_m), vel.append(sim.vel_enu_mps), quat.append(sim.quat_wxyz_enu_flu), wanted.append(w)
+        rotors.append(sim.rotor_radps)
         if n is None:
             rows.append(sim_row(sim))
         if progress:
             progress()
     return Flown(np.array(pos), np.array(vel), np.array(quat), np.array(wanted).reshape(len(wanted), 4, *(() if n is None else (n,))),
-                 History.from_rows(rows) if n is None else None, error)
+                 History.from_rows(rows) if n is None else None, error, np.array(rotors))
 
 
 def fly_mavlink(mission: Mission, controller, client, delay_frames: int = 0, progress=None) -> Flown:
@@ -120,4 +123,4 @@ def fly_mavlink(mission: Mission, controller, client, delay_frames: int = 0, pro
         if progress:
             progress()
     h = History.from_rows(rows)
-    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, 4), h, error)
+    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, 4), h, error, h.rotor_radps)
