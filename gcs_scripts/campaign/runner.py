@@ -46,7 +46,7 @@ def connect(scheduler: str | None, workers: int | None = None, processes: bool =
             raise ClusterError(f"the Dask scheduler {scheduler} does not answer within {CONNECT_TIMEOUT_S:g} s "
                                f"({type(e).__name__}: {e})") from None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=None,
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0",
                            silence_logs=logging.ERROR)
     return Client(cluster)
 

@@ -37,8 +37,10 @@ SCENARIOS = ("line", "circle", "takeoff", "hover")
 LOOPS = ("open", "closed")
 METRICS = ("rms_m", "max_m", "final_m", "crashed", "min_alt_m", "peak_tilt_deg", "energy_j")
 """Every metric of a flight (gcs_scripts.campaign.measures says how each is computed)."""
-DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mean", "sigma")}
-"""Named distributions of a drawn axis and their arguments (numpy.random.Generator's names)."""
+DISTRIBUTIONS = {"uniform": {"low": "low", "high": "high"}, "normal": {"mean": "loc", "std": "scale"},
+                 "lognormal": {"mean": "mean", "sigma": "sigma"}}
+"""Named distributions of a drawn axis: their arguments, each with numpy.random.Generator's name
+(lognormal: the mean and sigma of the underlying normal)."""
 REFERENCE_KINDS = {"line": references.Line, "circle": references.Circle, "takeoff": references.Takeoff}
 """What a reference file's `kind` may name; its other keys are the reference's fields."""
 HOVER = references.Line(start_enu_m=(0.0, 0.0, 1.0), end_enu_m=(0.0, 0.0, 1.0), duration_s=10.0)
@@ -191,11 +193,12 @@ def parse_spec(data: dict, path: Path) -> Spec:
     axes_data = data.get("axis", [])
     if not isinstance(axes_data, list):
         fail("axes are [[axis]] tables")
+    raw_names = [str(a.get("name", "")).upper() for a in axes_data if isinstance(a, dict)]
+    for n in raw_names:
+        if n and raw_names.count(n) > 1:
+            fail(f"axis {n} is given twice")
     axes = tuple(_axis(a, i, fail) for i, a in enumerate(axes_data))
     names = [a.name for a in axes]
-    for n in names:
-        if names.count(n) > 1:
-            fail(f"axis {n} is given twice")
 
     seeds = data.get("seeds", {})
     per_cell = _typed(seeds.get("per_cell", 1), int, "seeds.per_cell", fail)
@@ -303,11 +306,11 @@ def _axis_values(name: str, kind: str, data, fail) -> tuple[float, ...]:
     seed = _typed(data["seed"], int, f"axis {name}: draw seed", fail)
     if n < 0 or seed < 0:
         fail(f"axis {name}: draw n and seed must be >= 0")
-    kw = {k: _number(data[k], f"axis {name}: draw {k}", fail) for k in DISTRIBUTIONS[dist]}
-    if dist == "uniform" and not kw["low"] < kw["high"]:
-        fail(f"axis {name}: a uniform draw needs low < high")
-    if dist != "uniform" and not kw[DISTRIBUTIONS[dist][1]] >= 0:
-        fail(f"axis {name}: the spread of a {dist} draw must be >= 0")
+    kw = {np_name: _number(data[k], f"axis {name}: draw {k}", fail) for k, np_name in DISTRIBUTIONS[dist].items()}
+    spread = list(kw.values())
+    if not spread[0] < spread[1] if dist == "uniform" else not spread[1] >= 0:
+        fail(f"axis {name}: a uniform draw needs low < high" if dist == "uniform"
+             else f"axis {name}: the spread of a {dist} draw must be >= 0")
     rng = np.random.default_rng(np.random.SeedSequence(seed))
     return tuple(float(v) for v in np.sort(getattr(rng, dist)(size=n, **kw)))  # sorted: the axis reads in order
 
