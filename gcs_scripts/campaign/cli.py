@@ -8,9 +8,11 @@ import sys
 from pathlib import Path
 
 
-DEFAULT_CHUNK = 250
-"""Flights per chunk: large enough that the batch core's per-frame cost is spread (a batch of 250
-runs at about 90 % of the per-flight speed of 1,000), small enough to balance over workers."""
+DEFAULT_CHUNK = 500
+"""Flights per chunk. The batch core's cost per frame has a fixed part, so a batch flies more
+flights per second the larger it is (the line, one core: 140/s at 100, 510/s at 500, 720/s at
+1,000); a chunk of 500 keeps most of that and still splits a few thousand flights over workers.
+A cell's flights fly as one batch at most: seeds per cell bound the batch too."""
 
 
 def _positive(text: str) -> int:
