@@ -68,7 +68,7 @@ def run(spec: Spec, out: Path, client, chunk: int, progress: bool = True, on_chu
     t0 = time.perf_counter()
     if not todo:
         return Outcome(0, 0.0, workers)
-    shared = client.scatter(spec, broadcast=True)
+    shared = client.scatter(spec, broadcast=True, hash=False)  # a key of its own: a rerun never shares a released one
     futures = {client.submit(fly_chunk_table, shared, lo, hi, pure=False): (lo, hi) for lo, hi in todo}
     bar = tqdm(total=spec.n_flights, initial=spec.n_flights - n_todo, unit=" flights", file=sys.stderr,
                disable=None if progress else True, dynamic_ncols=True)
