@@ -16,8 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 DOCUMENTS = ["README.md", *sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").glob("*.md"))]
 SCANNED = ["*.py", "*.md", "*.toml", "*.params", "Makefile", ".ci/run"]
-GENERATED = {"report.md"}
-"""Markdown files the programs write (gcs_scripts paper's report), not documents of the repository."""
+GENERATED = {"report.md", "summary.md"}
+"""Markdown files the programs write (gcs_scripts paper's report, a campaign's summary), not documents of the repository."""
 
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 MD_NAME = re.compile(r"\b[\w./-]+\.md\b")
