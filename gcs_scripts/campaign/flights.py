@@ -87,26 +87,32 @@ def fly_chunk(spec: Spec, lo: int, hi: int) -> dict[str, np.ndarray]:
 def _fly_cell(spec: Spec, s: Setup, params: Params, seeds: np.ndarray) -> dict[str, np.ndarray]:
     """{metric: (n,), "error": (n,) str} of one cell's flights with these wind seeds."""
     if s.plan is not None:
-        return _measure(spec, s, params, *_fly_open(s.plan, params, seeds), [""] * len(seeds))
+        return _fly_open(spec, s, params, seeds).result([""] * len(seeds))
     flown = _fly_closed(spec, s, params, seeds)
     if not flown.error:
-        return _measure(spec, s, params, flown.pos_enu_m, flown.quat_wxyz, flown.rotor_radps, [""] * len(seeds))
+        return _measured(spec, s, params, flown).result([""] * len(seeds))
     parts = []  # one member's failure stopped them all: fly each alone
     for j in range(len(seeds)):
         f = _fly_closed(spec, s, params, seeds[j:j + 1])
-        parts.append(_measure(spec, s, params, f.pos_enu_m, f.quat_wxyz, f.rotor_radps, [f.error or ""]))
+        parts.append(_measured(spec, s, params, f).result([f.error or ""]))
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _fly_open(plan, params: Params, seeds: np.ndarray):
-    """(pos (K + 1, 3, n), quat (K + 1, 4, n), rotors (K + 1, 4, n)) of the plan flown on params."""
+def _running(spec: Spec, s: Setup, params: Params, n: int) -> measures.Running:
+    return measures.Running(spec, s.reference_enu_m, n, params.integration.dt_s, params.airframe.drag_coeff_d,
+                            s.tilt_frames)
+
+
+def _fly_open(spec: Spec, s: Setup, params: Params, seeds: np.ndarray) -> measures.Running:
+    """The plan flown on params by a batch with these seeds, measured frame by frame."""
     sim = Simulation(params, n=len(seeds), seeds=[int(x) for x in seeds])
-    pos, quat, rotors = [sim.pos_enu_m], [sim.quat_wxyz_enu_flu], [sim.rotor_radps]
+    m = _running(spec, s, params, len(seeds))
+    m.add(sim.pos_enu_m, sim.quat_wxyz_enu_flu, sim.rotor_radps)
     with np.errstate(all="ignore"):  # a diverging member turns non-finite: it counts as crashed
-        for volts in plan.volts_v():
+        for volts in s.plan.volts_v():
             sim.step(tuple(float(v) for v in volts))
-            pos.append(sim.pos_enu_m), quat.append(sim.quat_wxyz_enu_flu), rotors.append(sim.rotor_radps)
-    return np.array(pos), np.array(quat), np.array(rotors)
+            m.add(sim.pos_enu_m, sim.quat_wxyz_enu_flu, sim.rotor_radps)
+    return m
 
 
 def _fly_closed(spec: Spec, s: Setup, params: Params, seeds: np.ndarray) -> flying.Flown:
@@ -117,8 +123,7 @@ def _fly_closed(spec: Spec, s: Setup, params: Params, seeds: np.ndarray) -> flyi
         return flying.fly_offline(mission, controller, seeds=seeds, wire_state=spec.wire_state)
 
 
-def _measure(spec: Spec, s: Setup, params: Params, pos, quat, rotors, errors: list[str]) -> dict:
-    out = measures.batch_measures(spec, s.reference_enu_m, pos, quat, rotors, params.integration.dt_s,
-                                  params.airframe.drag_coeff_d, errors, s.tilt_frames)
-    out["error"] = np.array(errors, dtype=object)
-    return out
+def _measured(spec: Spec, s: Setup, params: Params, flown: flying.Flown) -> measures.Running:
+    m = _running(spec, s, params, flown.pos_enu_m.shape[-1])
+    m.add_history(flown.pos_enu_m, flown.quat_wxyz, flown.rotor_radps)
+    return m

@@ -22,6 +22,8 @@ from .spec import Spec
 
 CONNECT_TIMEOUT_S = 5.0
 """How long a scheduler has to answer before the campaign is refused (exit 2)."""
+WORKERS_TIMEOUT_S = 30.0
+"""How long a scheduler that answered may be without a worker before the campaign is refused."""
 
 
 class ClusterError(ValueError):
@@ -41,10 +43,16 @@ def connect(scheduler: str | None, workers: int | None = None, processes: bool =
     from dask.distributed import Client, LocalCluster
     if scheduler is not None:
         try:
-            return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except Exception as e:  # an address dask refuses, a refused connection, a timeout: all the same to the user
             raise ClusterError(f"the Dask scheduler {scheduler} does not answer within {CONNECT_TIMEOUT_S:g} s "
                                f"({type(e).__name__}: {e})") from None
+        try:
+            client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
+        except TimeoutError:
+            client.close()
+            raise ClusterError(f"the Dask scheduler {scheduler} has no worker after {WORKERS_TIMEOUT_S:g} s") from None
+        return client
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0",
                            silence_logs=logging.ERROR)
