@@ -23,6 +23,7 @@ bench: $(STAMP)
 	$(PY) bench/lockstep.py
 	$(PY) bench/zenoh_cost.py
 	$(PY) bench/montecarlo.py
+	$(PY) bench/campaign.py
 	$(PY) bench/closed_loop.py
 	$(PY) bench/view_cost.py
 	$(PY) bench/identify.py
