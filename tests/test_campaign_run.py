@@ -159,3 +159,9 @@ def test_closed_loop_rows_are_the_flights_flown_alone(tmp_path, clients):
         assert row["peak_tilt_deg"] == pytest.approx(m["max_tilt_deg"], rel=1e-12)
         assert row["min_alt_m"] == flown.pos_enu_m[:, 2].min() and not row["crashed"]
     assert table[4]["max_m"] > table[0]["max_m"]   # the controller believes 0.468 kg
+
+
+def test_the_missing_chunks_are_exactly_the_flights_no_chunk_file_covers():
+    assert store.missing_chunks(10, [], 4) == [(0, 4), (4, 8), (8, 10)]
+    assert store.missing_chunks(10, [(0, 3), (5, 6)], 4) == [(3, 5), (6, 10)]
+    assert store.missing_chunks(10, [(0, 4), (4, 10)], 3) == []

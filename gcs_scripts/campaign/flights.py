@@ -66,7 +66,7 @@ def setup(spec: Spec) -> Setup:
 
 
 def fly_chunk(spec: Spec, lo: int, hi: int) -> dict[str, np.ndarray]:
-    """The rows of flights lo..hi-1: {column: (hi - lo,) array} (gcs_scripts.campaign.store.COLUMNS)."""
+    """The rows of flights lo..hi-1: {column: (hi - lo,) array}, the columns of store.schema(spec)."""
     s = setup(spec)
     flights = np.arange(lo, hi, dtype=np.int64)
     seeds = grid.flight_seeds(spec, flights)

@@ -72,17 +72,12 @@ def missing_chunks(n_flights: int, done: list[tuple[int, int]], chunk: int) -> l
     covered = np.zeros(n_flights, dtype=bool)
     for lo, hi in done:
         covered[lo:hi] = True
-    out, f = [], 0
-    while f < n_flights:
-        if covered[f]:
-            f += 1
-            continue
-        hi = f
-        while hi < n_flights and not covered[hi] and hi - f < chunk:
-            hi += 1
-        out.append((f, hi))
-        f = hi
-    return out
+    gaps = np.flatnonzero(~covered)
+    if len(gaps) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(gaps) > 1)
+    starts, ends = np.r_[gaps[0], gaps[breaks + 1]], np.r_[gaps[breaks] + 1, gaps[-1] + 1]
+    return [(lo, min(lo + chunk, int(e))) for s, e in zip(starts, ends) for lo in range(int(s), int(e), chunk)]
 
 
 def write_chunk(out: Path, lo: int, hi: int, table: pa.Table) -> None:
