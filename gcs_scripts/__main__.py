@@ -37,6 +37,7 @@ from vehicle import ParamError, load_params
 from . import physics_scenarios, report, runs, zenoh_reference
 from .autopilot import commands as autopilot_commands
 from .autopilot.link import AutopilotError
+from .campaign import cli as campaign_cli
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader, robustness
 from .identify import cli as identify_cli
@@ -159,6 +160,7 @@ def _parser() -> argparse.ArgumentParser:
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
     identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
     autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
+    campaign_cli.add_parser(sub)  # campaigns on the batch core, on Dask (docs/campaigns.md)
     return parser
 
 

@@ -33,6 +33,7 @@ class Flown:
     wanted_v: np.ndarray       # (K', rotors[, N]) the voltages the controller asked for
     history: History | None    # every field, one vehicle only
     error: str | None = None
+    rotor_radps: np.ndarray | None = None   # (K' + 1, rotors[, N]) rotor speeds, rad/s
 
 
 def _wire_state(sim: Simulation) -> State:
@@ -86,6 +87,7 @@ def fly_mission_offline(mission: Mission, controller, seeds=None, delay_frames: 
     observe = _wire_state if wire_state else exact_state
     driver = _Driver(mission, controller, n, delay_frames)
     pos, vel, quat, wanted, rows, error = [sim.pos_enu_m], [sim.vel_enu_mps], [sim.quat_wxyz_enu_flu], [], [], None
+    rotors = [sim.rotor_radps]
     if n is None:
         rows.append(sim_row(sim))
     for k in range(mission.n_frames):
@@ -97,13 +99,14 @@ def fly_mission_offline(mission: Mission, controller, seeds=None, delay_frames: 
         volts = volts_from_controls(controls, mission.params.airframe)
         sim.step(tuple(float(v) for v in volts) if n is None else tuple(volts))
         pos.append(sim.pos_enu_m), vel.append(sim.vel_enu_mps), quat.append(sim.quat_wxyz_enu_flu), wanted.append(w)
+        rotors.append(sim.rotor_radps)
         if n is None:
             rows.append(sim_row(sim))
         if progress:
             progress()
     shape = (len(wanted), driver.rotors, *(() if n is None else (n,)))
     return Flown(np.array(pos), np.array(vel), np.array(quat), np.array(wanted).reshape(shape),
-                 History.from_rows(rows) if n is None else None, error)
+                 History.from_rows(rows) if n is None else None, error, np.array(rotors))
 
 
 def fly_mission_mavlink(mission: Mission, controller, client, delay_frames: int = 0, progress=None) -> Flown:
@@ -123,4 +126,5 @@ def fly_mission_mavlink(mission: Mission, controller, client, delay_frames: int 
         if progress:
             progress()
     h = History.from_rows(rows)
-    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, driver.rotors), h, error)
+    return Flown(h.pos_enu_m, h.vel_enu_mps, np.array(quat), np.array(wanted).reshape(-1, driver.rotors), h, error,
+                 h.rotor_radps)
