@@ -6,7 +6,7 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core = VehicleCore(params, home, sysid, telemetry)
     core.accepts(msg)              # False (and counted) for messages addressed to another system
     core.step(volts_v)             # one frame; telemetry.frame(sim) is called
-    core.volts_from_controls(c)    # controls[0..3] in [0, 1] -> volts, float64
+    core.volts_from_controls(c)    # controls[0..n-1] in [0, 1], one per rotor -> volts, float64
     core.bundle()                  # the state bundle of t_k, packed (sitl.mavio.Packed), cached until the next step
     core.state()                   # the state of t_k in NED/FRD and MAVLink units (bundle.VehicleState)
     core.handle(msg, stream, now_s)  # parameters, commands, streams, FTP -> replies to the sender
@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from vehicle import ParamError, Params, Simulation
 from wire import params as wire_params
 from wire.commands import MAV_CMD_REPORT_DROPS, MAV_CMD_RESET
-from wire.controls import volts_from_controls
+from wire.controls import rotor_count, volts_from_controls
 
 from . import bundle
 from .gcs_stream import GcsStream
@@ -88,8 +88,13 @@ class VehicleCore:
         k = self.sim.k
         return None if k == 0 else round((k - 1) * self.sim.params.integration.dt_s * 1e6)
 
-    def volts_from_controls(self, controls) -> tuple[float, float, float, float]:
-        """The motor voltages of HIL_ACTUATOR_CONTROLS.controls with the active SIM_VMIN, SIM_VMAX
+    @property
+    def rotors(self) -> int:
+        """The rotor count of the active airframe: HIL_ACTUATOR_CONTROLS.controls[:rotors] act."""
+        return rotor_count(self.sim.params.airframe.frame)
+
+    def volts_from_controls(self, controls) -> tuple[float, ...]:
+        """The motor voltages of HIL_ACTUATOR_CONTROLS.controls (one per rotor) with the active SIM_VMIN, SIM_VMAX
         (`wire.controls`)."""
         return volts_from_controls(controls, self.sim.params.airframe)
 

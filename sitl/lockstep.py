@@ -4,7 +4,7 @@ The SITL holds t_k. A HIL_ACTUATOR_CONTROLS from `peer` with time_usec:
 - == t_k, finite controls, from the driver (or from anyone while there is none; that peer becomes
   the driver until the next reset): STEP (integrate one frame, answer with the bundle of t_(k+1));
 - == t_(k-1) from the driver (our answer was lost): RESEND the bundle of t_k, no step;
-- anything else, non-finite controls[0..3], or another peer while a driver exists: REJECT with
+- anything else, a non-finite control (of those the vehicle reads: one per rotor), or another peer while a driver exists: REJECT with
   a reason; the caller sends a STATUSTEXT and the bundle of t_k. Time never moves on a rejection.
 """
 from __future__ import annotations
@@ -37,11 +37,12 @@ class LockStep:
         self.driver = None
 
     def judge(self, peer, time_usec: int, controls, t_k_us: int, t_prev_us: int | None) -> Decision:
-        """The verdict on one HIL_ACTUATOR_CONTROLS; t_prev_us is t_(k-1), None at k = 0.
-        A STEP makes `peer` the driver if there was none."""
-        c0, c1, c2, c3 = controls[:4]
-        if not (math.isfinite(c0) and math.isfinite(c1) and math.isfinite(c2) and math.isfinite(c3)):
-            return Decision(Verdict.REJECT, f"rejected: non-finite control, t={t_k_us}")
+        """The verdict on one HIL_ACTUATOR_CONTROLS whose `controls` are those the vehicle reads
+        (one per rotor); t_prev_us is t_(k-1), None at k = 0. A STEP makes `peer` the driver if
+        there was none."""
+        for c in controls:
+            if not math.isfinite(c):
+                return Decision(Verdict.REJECT, f"rejected: non-finite control, t={t_k_us}")
         if self.driver is not None and peer != self.driver:
             return Decision(Verdict.REJECT, "rejected: another peer drives")
         if time_usec == t_k_us:

@@ -159,7 +159,7 @@ class UdpLink:
         mid = msg.id
         core = self.core
         if mid == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
-            d = self.lockstep.judge(peer.addr, msg.time_usec, msg.controls, core.t_us, core.t_prev_us)
+            d = self.lockstep.judge(peer.addr, msg.time_usec, msg.controls[:core.rotors], core.t_us, core.t_prev_us)
             if d.verdict is Verdict.STEP:
                 core.step(core.volts_from_controls(msg.controls))
                 self.stats["steps"] += 1
