@@ -7,7 +7,7 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core.accepts(msg)              # False (and counted) for messages addressed to another system
     core.step(volts_v)             # one frame; telemetry.frame(sim) is called
     core.volts_from_controls(c)    # controls[0..n-1] in [0, 1], one per rotor -> volts, float64
-    core.bundle()                  # the state bundle of t_k, packed (sitl.mavio.Packed), cached until the next step
+    core.bundle()                  # the state bundle of t_k, packed (sitl.mavio.Packed), once a frame
     core.state()                   # the state of t_k in NED/FRD and MAVLink units (bundle.VehicleState)
     core.handle(msg, stream, now_s)  # parameters, commands, streams, FTP -> replies to the sender
     core.set_param(msg)            # PARAM_SET -> (accepted, replies): a link sends an accepted one to all
@@ -17,7 +17,8 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core.require(vehicle)           # a profile's vehicle: vehicle(params) -> params, now and at every reset
     core.drops                      # Counter of what was dropped and why (links add theirs)
 
-Messages come back unpacked; the link packs them (sitl.mavio.Encoder) for its peer.
+Messages come back as pymavlink messages (the bundle already packed, sitl.mavio.Packed); the link
+frames them (sitl.mavio.Encoder) for its peer.
 """
 from __future__ import annotations
 
@@ -94,8 +95,8 @@ class VehicleCore:
         return rotor_count(self.sim.params.airframe.frame)
 
     def volts_from_controls(self, controls) -> tuple[float, ...]:
-        """The motor voltages of HIL_ACTUATOR_CONTROLS.controls (one per rotor) with the active SIM_VMIN, SIM_VMAX
-        (`wire.controls`)."""
+        """The motor voltages of HIL_ACTUATOR_CONTROLS.controls (one per rotor) with the active
+        SIM_VMIN, SIM_VMAX (`wire.controls`)."""
         return volts_from_controls(controls, self.sim.params.airframe)
 
     def step(self, volts_v) -> None:
