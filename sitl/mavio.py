@@ -127,7 +127,7 @@ def _controls_frame(data: bytes):
         return None
     payload = data[10:-2]
     t = _CONTROLS.unpacker.unpack(payload + bytes(_CONTROLS_SIZE - len(payload)))
-    m = _CONTROLS(time_usec=t[0], flags=t[1], controls=list(t[2:18]), mode=t[18])   # wire order: time, flags, controls, mode
+    m = _CONTROLS(time_usec=t[0], flags=t[1], controls=list(t[2:18]), mode=t[18])   # t in wire order
     m._signed = False
     m._msgbuf = bytearray(data)
     m._payload = m._msgbuf[6:-2]
