@@ -27,6 +27,11 @@ class Decision:
     """For REJECT: a short line for the STATUSTEXT (at most 50 characters)."""
 
 
+STEP = Decision(Verdict.STEP)
+RESEND = Decision(Verdict.RESEND)
+"""The two verdicts without a reason, made once (a frozen dataclass costs a microsecond a frame)."""
+
+
 class LockStep:
     def __init__(self):
         self.driver = None
@@ -47,7 +52,7 @@ class LockStep:
             return Decision(Verdict.REJECT, "rejected: another peer drives")
         if time_usec == t_k_us:
             self.driver = peer
-            return Decision(Verdict.STEP)
+            return STEP
         if t_prev_us is not None and time_usec == t_prev_us and self.driver is not None:
-            return Decision(Verdict.RESEND)
+            return RESEND
         return Decision(Verdict.REJECT, f"rejected: expected time_usec={t_k_us}")
