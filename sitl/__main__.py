@@ -8,7 +8,10 @@ with nothing left running. `--instance N` moves every port the process opens by 
 so that several SITLs share a machine.
 
 The first SIGINT or SIGTERM ends the serving; from then on both are ignored, so that the
-shutdown (telemetry, tlog, sockets) always finishes and the exit status is 0.
+shutdown (telemetry, tlog, sockets) always finishes and the exit status is 0. The handlers stay
+installed (Python functions, never SIG_IGN: a signal already pending when the disposition changed
+would print "Signal N ignored due to race condition"), and no loop sleeps longer than
+sitl.datagrams.MAX_WAIT_S, so any sequence of signals ends the process within a second.
 """
 from __future__ import annotations
 
@@ -30,17 +33,32 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _ignore_signals() -> None:
-    for signum in SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
+class _Signals:
+    """SIGINT and SIGTERM: the first one raises Stop, later ones do nothing."""
 
+    def __init__(self):
+        self.stopping = False
+        for signum in SIGNALS:
+            signal.signal(signum, self._on_signal)
 
-def _on_signal(signum, frame):
-    _ignore_signals()
-    raise Stop()
+    def stop_raising(self) -> None:
+        self.stopping = True
+
+    def _on_signal(self, signum, frame):
+        if not self.stopping:
+            self.stopping = True
+            raise Stop()
 
 
 def main(argv: list[str] | None = None) -> int:
+    signals = _Signals()
+    try:
+        return _main(argv, signals)
+    except Stop:   # a signal while the options were parsed
+        return 0
+
+
+def _main(argv: list[str] | None, signals: _Signals) -> int:
     parser = build_parser()
     telemetry_mod.add_arguments(parser)
     try:
@@ -48,8 +66,6 @@ def main(argv: list[str] | None = None) -> int:
     except OptionError as e:
         return _fail(str(e))
     logging.basicConfig(level=opts.log_level.upper(), format="quadsitl %(levelname)s: %(message)s")
-    for signum in SIGNALS:
-        signal.signal(signum, _on_signal)
     telemetry = core = None
     try:
         telemetry = telemetry_mod.from_args(opts.args, opts.sysid, opts.instance)
@@ -60,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     except OptionError as e:
         return _fail(str(e))
     finally:
-        _ignore_signals()
+        signals.stop_raising()
         if core is not None and core.drops:
             log.warning("dropped: %s", ", ".join(f"{k} {v}" for k, v in sorted(core.drops.items())))
         if telemetry is not None:

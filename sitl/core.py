@@ -14,13 +14,22 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core.stream_messages(stream, now_s)  # the ground-station messages due for one peer
     core.heartbeat(active)
     core.reset_listeners.append(f)  # called after every reset (MAV_CMD_USER_1 or core.reset())
+    core.alert_listeners.append(f)  # f(STATUSTEXT) for every ground station (the vehicle held)
+    core.held                       # None, or why the vehicle is held (its state left the finite range)
     core.drops                      # Counter of what was dropped and why (links add theirs)
 
 Messages come back unpacked; the link packs them (sitl.mavio.Encoder) for its peer.
+
+A step whose state leaves the finite range (a component not finite, or of magnitude STATE_LIMIT or
+more, as parameters inside their ranges can make it: INIT_VY=1000 with DRAG_CDA_Y=10) is undone and
+the vehicle held: its state stays the last finite one while time goes on (every link keeps its
+lock-step), a STATUSTEXT (CRITICAL) goes to every ground station and the telemetry gets a `held`
+event. A reset (MAV_CMD_USER_1, or the autopilot's restart) ends the hold.
 """
 from __future__ import annotations
 
 import logging
+import math
 from collections import Counter
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -47,6 +56,10 @@ HEALTH = SENSORS | mavlink2.MAV_SYS_STATUS_GEOFENCE
 not enabled), hence no breach (as ArduPilot reports it; MAVProxy says "fence breach" otherwise)."""
 BATTERY_SENSOR = mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
 """SYS_STATUS: present and enabled with the battery on, healthy above its cutoff voltage."""
+STATE_LIMIT = 1e9
+"""Largest magnitude of a state component (m, m/s, rad/s, A s ...) a step may produce."""
+MAX_INTERVAL_US = 3600e6
+"""MAV_CMD_SET_MESSAGE_INTERVAL: the longest interval accepted (an hour); longer, inf or NaN: DENIED."""
 _FTP_ACKED = (mavlink2.MAV_FTP_OPCODE_TERMINATESESSION, mavlink2.MAV_FTP_OPCODE_RESETSESSION)
 _FTP_NOT_FOUND = (mavlink2.MAV_FTP_OPCODE_LISTDIRECTORY, mavlink2.MAV_FTP_OPCODE_OPENFILERO,
                   mavlink2.MAV_FTP_OPCODE_CALCFILECRC)
@@ -63,6 +76,8 @@ class VehicleCore:
         self.compid = compid
         self.telemetry = telemetry
         self.reset_listeners: list = []
+        self.alert_listeners: list = []
+        self.held: str | None = None
         self.drops: Counter[str] = Counter()
         self._state = None
         telemetry.params(wire_params.values(self.requested))
@@ -86,13 +101,36 @@ class VehicleCore:
         return volts_from_controls(controls, self.sim.params.airframe)
 
     def step(self, volts_v) -> None:
-        self.sim.step(volts_v)
+        """One frame; a state that leaves the finite range holds the vehicle (module docstring)."""
+        sim = self.sim
+        if self.held is None:
+            before, k = sim.state, sim.k
+            try:
+                sim.step(volts_v)
+                finite = all(-STATE_LIMIT < v < STATE_LIMIT for v in sim.state)
+            except (ArithmeticError, ValueError):  # math domain/overflow errors of a diverging model
+                finite = False
+            if not finite:
+                sim.set_state(before)
+                sim.k = k + 1
+                self._hold(f"held: state not finite at t={k * sim.params.integration.dt_s:.3f} s; reset to fly")
+        else:
+            sim.k += 1
         self._state = None
-        self.telemetry.frame(self.sim)
+        self.telemetry.frame(sim)
+
+    def _hold(self, why: str) -> None:
+        self.held = why
+        self.drops["state_not_finite"] += 1
+        log.error("%s", why)
+        alert = self.statustext(why, mavlink2.MAV_SEVERITY_CRITICAL, kind="held")
+        for listener in self.alert_listeners:
+            listener(alert)
 
     def reset(self) -> None:
         """Back to the INIT_* state at t = 0 with all requested parameters, wind reseeded."""
         self.sim.reset(self.requested)
+        self.held = None
         self._state = None
         for listener in self.reset_listeners:
             listener()
@@ -141,7 +179,7 @@ class VehicleCore:
         if msgid == mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
         for m in bundle.state_bundle(s):
-            if m.id == msgid:
+            if m.get_msgId() == msgid:
                 return m
         return None
 
@@ -180,7 +218,7 @@ class VehicleCore:
     def handle(self, msg, stream: GcsStream, now_s: float = 0.0) -> list:
         """Replies to the sender of a ground-station message (parameters, commands, streams, FTP);
         [] for messages that need no answer."""
-        mid = msg.id
+        mid = msg.get_msgId()
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
             return [self._param_value(s.name) for s in wire_params.TABLE]
         if mid == mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
@@ -266,7 +304,8 @@ class VehicleCore:
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED),
                     *(self.statustext(t, mavlink2.MAV_SEVERITY_INFO) for t in lines or ["DROP none 0"])]
         if cmd == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = msg.param1 == msg.param1 and stream.set_interval_us(int(msg.param1), msg.param2, now_s)
+            ok = (0 <= msg.param1 < 2 ** 24 and -1 <= msg.param2 <= MAX_INTERVAL_US  # NaN and inf fail here
+                  and stream.set_interval_us(int(msg.param1), msg.param2, now_s))
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED)]
         if cmd in (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msgid = (mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION if cmd != mavlink2.MAV_CMD_REQUEST_MESSAGE

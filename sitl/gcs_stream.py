@@ -6,6 +6,8 @@ a live vehicle.
 """
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import common as mavlink2
 
 STREAMABLE = (
@@ -26,7 +28,8 @@ DEFAULT_INTERVAL_S = {
     mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
 """BATTERY_STATUS is due every second but sent only while the vehicle has a battery (sitl.core)."""
-MIN_INTERVAL_S = 0.001
+MIN_INTERVAL_S = 0.01
+"""The shortest interval of a stream message (100 Hz); shorter requests get this."""
 
 
 class GcsStream:
@@ -35,8 +38,9 @@ class GcsStream:
         self._due_s: dict[int, float] = {m: now_s for m in self.interval_s}
 
     def set_interval_us(self, msgid: int, interval_us: float, now_s: float) -> bool:
-        """MAV_CMD_SET_MESSAGE_INTERVAL semantics; False for a message we do not stream."""
-        if msgid not in STREAMABLE or interval_us != interval_us:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics; False for a message we do not stream or an
+        interval that is not a finite number."""
+        if msgid not in STREAMABLE or not math.isfinite(interval_us):
             return False
         if interval_us < 0:
             self.interval_s.pop(msgid, None)

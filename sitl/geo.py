@@ -31,7 +31,7 @@ class MapProjection:
         if c == 0.0:
             return self.lat0_deg, self.lon0_deg
         sin_c, cos_c = math.sin(c), math.cos(c)
-        lat = math.asin(cos_c * self._sin0 + xr * sin_c * self._cos0 / c)
+        lat = math.asin(max(-1.0, min(1.0, cos_c * self._sin0 + xr * sin_c * self._cos0 / c)))
         lon = self._lon0 + math.atan2(yr * sin_c, c * self._cos0 * cos_c - xr * self._sin0 * sin_c)
         return math.degrees(lat), math.degrees(lon)
 

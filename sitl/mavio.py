@@ -3,7 +3,8 @@ is set) and a Decoder that never raises and names why it dropped what it dropped
 
 pymavlink's parser reads MAVLink 1 and 2. With a signing key, only correctly signed MAVLink 2
 frames pass; the signature is checked before the replay timestamp is recorded, so a forged frame
-cannot move a stream's timestamp (pymavlink records it first).
+cannot move a stream's timestamp (pymavlink records it first), and timestamps are judged per stream
+against this machine's clock (_Parser.check_signature).
 """
 from __future__ import annotations
 
@@ -17,9 +18,16 @@ from pymavlink.dialects.v20 import common as mavlink2
 SIGNING_EPOCH_S = 1420070400  # 2015-01-01, the MAVLink signing timestamp origin (10 us units)
 
 
+SIGNING_SLACK = 6000 * 1000
+"""One minute in the signing timestamp's 10 us units."""
+
+
 class _Parser(mavlink2.MAVLink):
     def check_signature(self, msgbuf, srcSystem, srcComponent):  # noqa: N803 (pymavlink's names)
-        """Signature first, then the replay rule of the MAVLink spec (one minute of slack)."""
+        """Signature first, then the replay rule, per stream (link id, system, component): a stream's
+        timestamps only go up; a stream's first frame, and any frame, must lie within a minute of
+        this machine's own clock (not of the latest timestamp seen, so that one frame with a clock a
+        day ahead moves no other stream's limit)."""
         h = hashlib.new("sha256")
         h.update(self.signing.secret_key)
         h.update(msgbuf[:-6])
@@ -31,11 +39,15 @@ class _Parser(mavlink2.MAVLink):
         last = self.signing.stream_timestamps.get(key)
         if last is not None and timestamp <= last:
             return False
-        if last is None and timestamp + 6000 * 1000 < self.signing.timestamp:
+        if abs(timestamp - signing_now()) > SIGNING_SLACK:
             return False
         self.signing.stream_timestamps[key] = timestamp
-        self.signing.timestamp = max(self.signing.timestamp, timestamp)
         return True
+
+
+def signing_now() -> int:
+    """This machine's clock as a signing timestamp (10 us units since 2015-01-01)."""
+    return int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
 
 
 def _setup_signing(mav: mavlink2.MAVLink, key: bytes | None, sign_outgoing: bool) -> None:
@@ -44,7 +56,7 @@ def _setup_signing(mav: mavlink2.MAVLink, key: bytes | None, sign_outgoing: bool
     mav.signing.secret_key = key
     mav.signing.sign_outgoing = sign_outgoing
     mav.signing.link_id = 0
-    mav.signing.timestamp = int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
+    mav.signing.timestamp = signing_now()
 
 
 def _drop_reason(bad: mavlink2.MAVLink_bad_data) -> str:

@@ -6,19 +6,27 @@ other peer (an observer) gets its ground-station stream instead. Everything else
 the PARAM_VALUE of an accepted PARAM_SET goes to every peer, and a reset is announced to the others
 with a STATUSTEXT (NOTICE) `reset to t=0 by HOST:PORT`.
 The loop sleeps in select() until a datagram or the next wall-clock deadline (heartbeat, stream,
-free-run step): with no peers and no free-run it waits without any timeout.
+free-run step), never longer than sitl.datagrams.MAX_WAIT_S (so that a signal is handled at once).
+
+What a peer may cost (docs/sitl.md, "Limits and trust"): a datagram longer than MAX_DATAGRAM_IN is
+dropped whole, at most MAX_MESSAGES_PER_DATAGRAM messages of one datagram are handled, and the
+answers to one datagram are at most ANSWER_BYTES_PER_DATAGRAM bytes and, per peer, at most
+PEER_ANSWER_BYTES_PER_S a second; the driver's lock-step bundles are not counted. An observer's
+stream sends at most STREAM_MESSAGES_PER_S messages a second. What is cut is counted in core.drops.
 """
 from __future__ import annotations
 
 import logging
 import math
-import select
 import socket
+import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from . import datagrams
+from .budget import TokenBucket
 from .core import MAV_CMD_USER_1, VehicleCore
 from .gcs_stream import GcsStream
 from .lockstep import LockStep, Verdict
@@ -30,17 +38,25 @@ HEARTBEAT_PERIOD_S = 1.0
 PEER_TIMEOUT_S = 10.0
 """A peer silent this long is forgotten (no more heartbeats or streams); the driver keeps its role."""
 MAX_PEERS = 32
-MAX_DATAGRAM = 65535
 DATAGRAM_PAYLOAD = 1400
 """Replies longer than this (a parameter list) are split over several datagrams."""
-BURST = 64
-"""Datagrams read in one turn before the wall-clock duties are looked at again."""
+MAX_DATAGRAM_IN = 8192
+"""Bytes of one datagram at most (a MAVLink frame is at most 280); a longer one is dropped whole."""
+MAX_MESSAGES_PER_DATAGRAM = 32
+"""Messages of one datagram handled at most; the rest are dropped ('datagram_message_cap')."""
+ANSWER_BYTES_PER_DATAGRAM = 8192
+"""Bytes sent in answer to one datagram at most (a whole parameter list is about 3 kB)."""
+PEER_ANSWER_BYTES_PER_S = 32768
+"""Bytes a peer may be sent in answers per second of wall time (and at once), bundles of the
+driver's steps aside; past it, answers are dropped ('answer_budget')."""
+STREAM_MESSAGES_PER_S = 100
+"""Ground-station stream messages one observer is sent per second at most ('stream_budget')."""
 FREE_RUN_MAX_STEPS = 20
+"""Free-run frames integrated in one turn at most; a loop that falls further behind drops time."""
 DEFAULT_SPIN_S = 300e-6
 """After a datagram, poll the socket this long before sleeping in select(): a lock-step driver's
 next command usually comes within it, and the CPU stays warm (waking from idle made the next frame
 2-3x slower on the 2-vCPU machine of the benchmark). A vanished driver costs at most this much."""
-"""Free-run frames integrated in one turn at most; a loop that falls further behind drops time."""
 
 
 @dataclass
@@ -49,6 +65,14 @@ class Peer:
     stream: GcsStream
     last_seen_s: float
     next_heartbeat_s: float = 0.0
+    answers: TokenBucket = field(init=False)
+    """Answer bytes left to this peer (PEER_ANSWER_BYTES_PER_S)."""
+    streamed: TokenBucket = field(init=False)
+    """Stream messages left to this peer (STREAM_MESSAGES_PER_S)."""
+
+    def __post_init__(self):
+        self.answers = TokenBucket(PEER_ANSWER_BYTES_PER_S, PEER_ANSWER_BYTES_PER_S, self.last_seen_s)
+        self.streamed = TokenBucket(STREAM_MESSAGES_PER_S, STREAM_MESSAGES_PER_S, self.last_seen_s)
 
 
 class Stop(BaseException):
@@ -69,12 +93,17 @@ class UdpLink:
         self.clock = clock
         self.lockstep = LockStep()
         core.reset_listeners.append(self._on_reset)
+        core.alert_listeners.append(self._broadcast)
         self.peers: dict[tuple, Peer] = {}
         self.stats = {"steps": 0, "resends": 0, "rejected": 0}
         self._next_free_step_s: float | None = None
         self._duty_due_s = 0.0
         self.spin_s = spin_s
         self._spin_until_s = -math.inf
+        self._answer_left = math.inf
+        """Bytes still allowed in answer to the datagram being handled."""
+        self._answering: Peer | None = None
+        """The peer whose datagram is being handled (its answer budget is charged)."""
 
     # --- loop --------------------------------------------------------------------------------------
 
@@ -86,17 +115,9 @@ class UdpLink:
         """Wait up to timeout_s for datagrams, handle at most BURST of them, then the periodic
         duties if one is due."""
         spinning = self.clock() < self._spin_until_s
-        readable, _, _ = select.select([self.sock], [], [], 0.0 if spinning else timeout_s)
+        readable, _ = datagrams.wait([self.sock], 0.0 if spinning else timeout_s)
         if readable:
-            for _ in range(BURST):
-                try:
-                    data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    self.core.drops["recv_error"] += 1
-                    break
-                self.on_datagram(data, addr, self.clock())
+            datagrams.pump(self.sock, lambda data, addr: self.on_datagram(data, addr, self.clock()), self.core.drops)
             self._spin_until_s = self.clock() + self.spin_s
         now = self.clock()
         if now >= self._duty_due_s:
@@ -126,17 +147,29 @@ class UdpLink:
     # --- input -------------------------------------------------------------------------------------
 
     def on_datagram(self, data: bytes, addr, now_s: float) -> None:
-        for msg in self.decoder.decode(data):
-            if self.tlog:
-                self.tlog.write(bytes(msg.get_msgbuf()))
-            if not self.core.accepts(msg):
-                continue
-            peer = self._peer(addr, now_s)
-            try:
-                self.on_message(msg, peer, now_s)
-            except Exception:  # a bug on one message must not take the vehicle down
-                log.exception("internal error on %s", msg.get_type())
-                self.core.drops["internal_error"] += 1
+        drops = self.core.drops
+        if len(data) > MAX_DATAGRAM_IN:
+            drops["oversize_datagram"] += 1
+            return
+        msgs = self.decoder.decode(data)
+        if len(msgs) > MAX_MESSAGES_PER_DATAGRAM:
+            drops["datagram_message_cap"] += len(msgs) - MAX_MESSAGES_PER_DATAGRAM
+            del msgs[MAX_MESSAGES_PER_DATAGRAM:]
+        self._answer_left = ANSWER_BYTES_PER_DATAGRAM
+        try:
+            for msg in msgs:
+                if self.tlog:
+                    self.tlog.write(bytes(msg.get_msgbuf()), foreign=addr != self.lockstep.driver)
+                if not self.core.accepts(msg):
+                    continue
+                peer = self._answering = self._peer(addr, now_s)
+                try:
+                    self.on_message(msg, peer, now_s)
+                except Exception:  # a bug on one message must not take the vehicle down
+                    log.exception("internal error on %s", msg.get_type())
+                    drops["internal_error"] += 1
+        finally:
+            self._answer_left, self._answering = math.inf, None
 
     def _peer(self, addr, now_s: float) -> Peer:
         peer = self.peers.get(addr)
@@ -154,17 +187,17 @@ class UdpLink:
         return peer
 
     def on_message(self, msg, peer: Peer, now_s: float) -> None:
-        mid = msg.id
+        mid = msg.get_msgId()
         core = self.core
         if mid == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
             d = self.lockstep.judge(peer.addr, msg.time_usec, msg.controls, core.t_us, core.t_prev_us)
             if d.verdict is Verdict.STEP:
                 core.step(core.volts_from_controls(msg.controls))
                 self.stats["steps"] += 1
-                self.send(peer.addr, core.bundle())
+                self.send(peer.addr, core.bundle(), answer=False)
             elif d.verdict is Verdict.RESEND:
                 self.stats["resends"] += 1
-                self.send(peer.addr, core.bundle())
+                self.send(peer.addr, core.bundle(), answer=False)
             else:
                 self.stats["rejected"] += 1
                 core.drops["rejected_controls"] += 1
@@ -195,11 +228,28 @@ class UdpLink:
 
     # --- output ------------------------------------------------------------------------------------
 
-    def send(self, addr, msgs) -> None:
-        """Pack `msgs` and send them to addr, as few datagrams as DATAGRAM_PAYLOAD allows."""
+    def _broadcast(self, msg) -> None:
+        """A message for every peer (the core's alerts: the vehicle held)."""
+        for addr in list(self.peers):
+            self.send(addr, [msg], answer=False)
+
+    def send(self, addr, msgs, answer: bool = True) -> None:
+        """Pack `msgs` and send them to addr, as few datagrams as DATAGRAM_PAYLOAD allows. An answer
+        (while a datagram is handled) is charged to that datagram's and its sender's budgets; what
+        does not fit is dropped. A message that cannot be packed is dropped ('unpackable')."""
         datagram = b""
+        charge = answer and self._answering is not None
         for m in msgs:
-            frame = self.encoder.encode(m)
+            try:
+                frame = self.encoder.encode(m)
+            except (struct.error, OverflowError, ValueError, TypeError):
+                self.core.drops["unpackable"] += 1
+                continue
+            if charge:
+                if len(frame) > self._answer_left or not self._answering.answers.take(len(frame), self.clock()):
+                    self.core.drops["answer_budget"] += 1
+                    continue
+                self._answer_left -= len(frame)
             if self.tlog:
                 self.tlog.write(frame)
             if datagram and len(datagram) + len(frame) > DATAGRAM_PAYLOAD:
@@ -235,7 +285,11 @@ class UdpLink:
                 nxt = peer.next_heartbeat_s + HEARTBEAT_PERIOD_S
                 peer.next_heartbeat_s = nxt if nxt > now_s else now_s + HEARTBEAT_PERIOD_S
             if peer.addr != self.lockstep.driver:
-                out += core.stream_messages(peer.stream, now_s)
+                for m in core.stream_messages(peer.stream, now_s):
+                    if peer.streamed.take(1, now_s):
+                        out.append(m)
+                    else:
+                        core.drops["stream_budget"] += 1
             if out:
                 self.send(peer.addr, out)
 

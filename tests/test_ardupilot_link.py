@@ -152,6 +152,8 @@ def test_restart_by_a_new_source_and_by_frame_count_zero_after_silence(ap, sitl)
     assert ap.run(1, (1300,) * 4)[0]["position"][2] < -0.01
     other = FakeArduPilot(sitl.json_port)             # ArduPilot restarted: a new ephemeral port
     try:
+        assert other.exchange(0, timeout_s=0.3) is None   # refused while the first one is alive
+        time.sleep(1.1)
         m = other.start()
         assert m["timestamp"] == pytest.approx(1 / RATE_HZ)
         assert m["position"] == pytest.approx([0.0, 0.0, 0.00046], abs=1e-5)

@@ -54,9 +54,11 @@ def test_lockstep_rule_steps_repeats_jumps_and_restarts():
     restart = rule.judge(a, 0, 1.6)
     assert restart.verdict is Verdict.RESTART and "frame_count 0" in restart.reason
     assert rule.judge(a, 1, 1.7).verdict is Verdict.STEP
-    new = rule.judge(b, 0, 1.8)
+    assert rule.judge(b, 0, 1.8).verdict is Verdict.REFUSED        # a second source while a is alive
+    assert rule.judge(a, 2, 1.9).verdict is Verdict.STEP           # ... changed nothing
+    new = rule.judge(b, 0, 2.9)
     assert new.verdict is Verdict.RESTART and "new source" in new.reason
-    assert rule.judge(a, 2, 1.9).verdict is Verdict.RESTART        # the old source again is a new one
+    assert rule.judge(a, 3, 4.0).verdict is Verdict.RESTART        # the old source again is a new one
 
 
 def test_lockstep_rule_wraps_frame_count():

@@ -20,10 +20,11 @@ class ObserverLink(UdpLink):
 
     def on_message(self, msg, peer, now_s: float) -> None:
         core = self.core
-        if msg.id == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+        mid = msg.get_msgId()
+        if mid == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
             core.drops[self._drop_key] += 1
             self.send(peer.addr, [core.statustext(f"rejected: {self.driver} drives this vehicle", kind="rejected")])
-        elif msg.id == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_USER_1:
+        elif mid == mavlink2.MAVLINK_MSG_ID_COMMAND_LONG and msg.command == MAV_CMD_USER_1:
             self.send(peer.addr, [mavlink2.MAVLink_command_ack_message(MAV_CMD_USER_1, mavlink2.MAV_RESULT_DENIED),
                                   core.statustext(f"rejected: restart {self.driver} to reset", kind="rejected")])
         else:

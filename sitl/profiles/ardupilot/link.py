@@ -4,18 +4,18 @@ Each servo packet is judged by the lock-step rule (lockstep.py): a new frame_cou
 vehicle once with the packet's motor outputs (motors.py) and is answered with the new state
 (answer.py); a repeat is answered again without a step; a (re)start resets the vehicle to its
 initial state at t = 0 with dt = 1 / frame_rate, then steps. Datagrams that are no servo packet,
-an out-of-range frame_rate and stale frame counts are counted in core.drops and never answered;
-time never moves on them. The SITL's ground-station link (`gcs`, optional) is served in between.
+an out-of-range frame_rate, stale frame counts and packets of a second source while the first is
+alive (lockstep.py) are counted in core.drops and never answered; time never moves on them. The SITL's ground-station link (`gcs`, optional) is served in between.
 """
 from __future__ import annotations
 
 import logging
 import math
-import select
 import socket
 import time
 from collections import Counter
 
+from sitl import datagrams
 from sitl.core import VehicleCore
 
 from . import answer, packets
@@ -28,8 +28,6 @@ log = logging.getLogger("sitl.ardupilot")
 MIN_RATE_HZ = 50
 MAX_RATE_HZ = 10000
 """frame_rate accepted, Hz (ArduPilot takes steps of (0, 0.1) s; below 50 Hz nothing flies)."""
-BURST = 64
-MAX_DATAGRAM = 65535
 GCS_PERIOD_S = 0.005
 """The ground-station link is looked at this often at least while ArduPilot steps."""
 LOG_PERIOD_S = 5.0
@@ -59,22 +57,14 @@ class ArduPilotLink:
             self.turn()
 
     def turn(self) -> None:
-        """Wait for a datagram (polling for spin_s after the last one), handle up to BURST of
-        them, then the ground-station link when it has input or its period is up."""
+        """Wait for a datagram (polling for spin_s after the last one), handle a burst of them
+        (sitl.datagrams), then the ground-station link when it has input or its period is up."""
         now = self.clock()
         rlist = [self.sock] if self.gcs is None else [self.sock, self.gcs.sock]
         timeout = 0.0 if now < self._spin_until_s else None if self.gcs is None else max(0.0, self._gcs_due_s - now)
-        readable, _, _ = select.select(rlist, [], [], timeout)
+        readable, _ = datagrams.wait(rlist, timeout)
         if self.sock in readable:
-            for _ in range(BURST):
-                try:
-                    data, addr = self.sock.recvfrom(MAX_DATAGRAM)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    self.core.drops["recv_error"] += 1
-                    break
-                self.on_datagram(data, addr)
+            datagrams.pump(self.sock, self.on_datagram, self.core.drops)
             self._spin_until_s = self.clock() + self.spin_s
         if self.gcs is not None:
             now = self.clock()
@@ -108,6 +98,11 @@ class ArduPilotLink:
             return
         if verdict is Verdict.STALE:
             self.core.drops["ardupilot_stale_frame"] += 1
+            return
+        if verdict is Verdict.REFUSED:
+            self.core.drops["ardupilot_other_source"] += 1
+            self._log_every("source", "servo packet from %s refused: ArduPilot at %s is alive (a new source is "
+                            "taken after %.0f s of its silence)", addr, self.rule.source, self.rule.silence_s)
             return
         if verdict is Verdict.START or verdict is Verdict.RESTART:
             self._start(pkt.frame_rate_hz, decision.reason or f"first packet from {addr}")

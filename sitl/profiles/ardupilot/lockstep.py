@@ -5,8 +5,11 @@ goes up by one per answered step, and a packet it got no answer to is re-sent (s
 about once a second. So, from one source (host, port):
 - frame_count + 1: STEP once; more than + 1 (ArduPilot lost track): JUMP, stepped once and logged;
 - the same frame_count: REPEAT the last answer, no step;
-- the first packet: START; a new source, or frame_count back to 0 after `silence_s` without an
-  accepted packet (ArduPilot restarted): RESTART; both reset the vehicle, then step once;
+- the first packet: START; a new source after `silence_s` without an accepted packet from the
+  current one, or frame_count back to 0 after `silence_s` (ArduPilot restarted): RESTART; both
+  reset the vehicle, then step once;
+- a new source while the current one is alive (an accepted packet within `silence_s`): REFUSED,
+  ignored (a stray sender cannot take over or reset a flight);
 - any other frame_count from behind: STALE, ignored (a late duplicate). Time never moves on it.
 frame_count is uint32 and wraps: differences are taken modulo 2^32.
 """
@@ -26,6 +29,7 @@ class Verdict(Enum):
     REPEAT = "repeat"
     RESTART = "restart"
     STALE = "stale"
+    REFUSED = "refused"
 
 
 class Decision(NamedTuple):
@@ -48,6 +52,8 @@ class FrameRule:
         if self.source is None:
             decision = Decision(Verdict.START)
         elif source != self.source:
+            if now_s - self._accepted_s < self.silence_s:
+                return Decision(Verdict.REFUSED)
             decision = Decision(Verdict.RESTART, reason=f"new source {source}")
         else:
             delta = (frame_count - self.frame_count) % _WRAP

@@ -9,19 +9,21 @@ time_usec = dt > 0.
 
 A new connection, or a HEARTBEAT after RESTART_SILENCE_S without any message (PX4 restarted),
 resets the vehicle to its initial state (on the ground at home), the sensors to their seed and
-the lock-step to free-run. While no PX4 is connected the vehicle waits. The SITL's ground-station
-link (`gcs`, optional) is served all along.
+the lock-step to free-run. While a connected PX4 is alive (a message within TAKEOVER_SILENCE_S),
+a new connection is refused (closed at once, with a log line): a port scan does not end a flight;
+a PX4 silent that long gives its place to the newcomer. While no PX4 is connected the vehicle
+waits. The SITL's ground-station link (`gcs`, optional) is served all along.
 """
 from __future__ import annotations
 
 import logging
-import select
 import socket
 import time
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl.core import VehicleCore
+from sitl import datagrams
+from sitl.core import MAX_INTERVAL_US, VehicleCore
 from sitl.mavio import Decoder, Encoder
 from sitl.sensors import SensorParams, SensorSuite
 
@@ -34,6 +36,8 @@ log = logging.getLogger("sitl.px4")
 
 DEFAULT_WAIT_S = 0.1
 RESTART_SILENCE_S = 1.0
+TAKEOVER_SILENCE_S = 3.0
+"""A connected PX4 silent this long (s of wall time) may be replaced by a new connection."""
 IDLE_POLL_S = 0.05
 MAX_LAG_S = 0.1
 """A pace that has fallen this far behind wall-clock time starts afresh instead of catching up."""
@@ -66,6 +70,7 @@ class Px4Link:
         self._controls_ready = False
         self._expired_since_log = 0
         self._next_expiry_log_s = 0.0
+        self._next_refusal_log_s = 0.0
         self._reset("start")
 
     # --- loop --------------------------------------------------------------------------------------
@@ -137,7 +142,7 @@ class Px4Link:
             timeout = max(0.0, until_s - self.clock())
             rlist = [self.server] + ([self.client.sock] if self.client else []) + ([self.gcs.sock] if self.gcs else [])
             wlist = [self.client.sock] if self.client and self.client.wants_write else []
-            readable, writable, _ = select.select(rlist, wlist, [], timeout)
+            readable, writable = datagrams.wait(rlist, timeout, wlist)
             if self.server in readable:
                 self._accept()
             if self.client is not None and self.client.sock in writable:
@@ -156,7 +161,17 @@ class Px4Link:
         except OSError:
             return
         if self.client is not None:
-            log.warning("new PX4 connection from %s:%d replaces %s:%d", *addr[:2], *self.client.peer[:2])
+            silent_s = self.clock() - self._last_rx_s
+            if silent_s < TAKEOVER_SILENCE_S:
+                sock.close()
+                self.core.drops["px4_connection_refused"] += 1
+                if self.clock() >= self._next_refusal_log_s:
+                    self._next_refusal_log_s = self.clock() + EXPIRY_LOG_PERIOD_S
+                    log.warning("connection from %s:%d refused: PX4 at %s:%d is alive (a newcomer is taken "
+                                "after %.0f s of its silence)", *addr[:2], *self.client.peer[:2], TAKEOVER_SILENCE_S)
+                return
+            log.warning("new PX4 connection from %s:%d replaces %s:%d, silent %.1f s", *addr[:2],
+                        *self.client.peer[:2], silent_s)
             self.client.close()
         self.client = Connection(sock, Decoder(drops=self.core.drops), self.tlog)
         log.info("PX4 connected from %s:%d", *addr[:2])
@@ -168,7 +183,11 @@ class Px4Link:
         for msg in msgs:
             silent_s = now - self._last_rx_s
             self._last_rx_s = now
-            self._on_message(msg, silent_s)
+            try:
+                self._on_message(msg, silent_s)
+            except Exception:  # a bug on one message must not take the vehicle down
+                log.exception("internal error on %s", msg.get_type())
+                self.core.drops["internal_error"] += 1
 
     def _drop_closed_client(self) -> None:
         if self.client is not None and self.client.closed:
@@ -176,7 +195,7 @@ class Px4Link:
             self.client = None
 
     def _on_message(self, msg, silent_s: float) -> None:
-        mid = msg.id
+        mid = msg.get_msgId()
         if mid == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
             was_locked = self.lockstep.locked
             verdict = self.lockstep.on_controls(msg.time_usec, msg.controls, self.core.t_us)
@@ -198,14 +217,17 @@ class Px4Link:
             self._send([self._command(msg)])
 
     def _command(self, msg):
-        ok = (msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
-              and msg.param1 == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and msg.param2 == msg.param2)
+        """SET_MESSAGE_INTERVAL of HIL_STATE_QUATERNION: ACCEPTED; with an interval that is not a
+        number in [-1, MAX_INTERVAL_US] (inf, NaN): DENIED; any other command: UNSUPPORTED."""
+        interval = msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+        ok = interval and msg.param1 == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and -1 <= msg.param2 <= MAX_INTERVAL_US
         if ok:
             interval_us = DEFAULT_STATE_INTERVAL_US if msg.param2 == 0 else msg.param2
             dt_us = self.core.sim.params.integration.dt_s * 1e6
             self._state_every = None if interval_us < 0 else max(1, min(1 << 20, round(interval_us / dt_us)))
             log.info("HIL_STATE_QUATERNION every %s frames", self._state_every)
-        result = mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_UNSUPPORTED
+        result = (mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED if interval
+                  else mavlink2.MAV_RESULT_UNSUPPORTED)
         return mavlink2.MAVLink_command_ack_message(msg.command, result)
 
     # --- reset and bookkeeping -----------------------------------------------------------------------

@@ -1,0 +1,45 @@
+"""The datagram pump of the SITL's UDP links (the plain lock-step link of sitl.server, ArduPilot's
+JSON backend): one bounded wait, then a burst of reads, each datagram handed on.
+
+Every wait is bounded by MAX_WAIT_S, whatever the caller asks: a signal that the kernel delivers
+to another thread of the process (Zenoh's, the telemetry's) only flags the main thread, whose
+handler runs when it next executes Python code; with a bounded wait that is within MAX_WAIT_S.
+"""
+from __future__ import annotations
+
+import select
+import socket
+from collections import Counter
+from typing import Callable
+
+MAX_WAIT_S = 0.2
+"""The longest any loop of the SITL sleeps in select(), s: the bound on how long a signal may wait."""
+MAX_DATAGRAM = 65535
+BURST = 64
+"""Datagrams read in one turn before the caller's wall-clock duties are looked at again."""
+
+
+def wait(readable: list, timeout_s: float | None, writable: list = ()) -> tuple[list, list]:
+    """select() on the sockets for at most timeout_s (None: as long as allowed), never longer than
+    MAX_WAIT_S: (readable, writable)."""
+    limit = MAX_WAIT_S if timeout_s is None else min(max(0.0, timeout_s), MAX_WAIT_S)
+    r, w, _ = select.select(readable, list(writable), [], limit)
+    return r, w
+
+
+def pump(sock: socket.socket, handle: Callable[[bytes, tuple], None], drops: Counter,
+         burst: int = BURST) -> int:
+    """Read up to `burst` datagrams from the non-blocking `sock`, handle(data, addr) each; a receive
+    error is counted as drops['recv_error'] and ends the burst. The number read."""
+    n = 0
+    for _ in range(burst):
+        try:
+            data, addr = sock.recvfrom(MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError):
+            break
+        except OSError:
+            drops["recv_error"] += 1
+            break
+        n += 1
+        handle(data, addr)
+    return n
