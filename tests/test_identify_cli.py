@@ -21,14 +21,14 @@ def test_usage_errors_exit_2(capsys, tmp_path):
     assert "error" in capsys.readouterr().err
 
 
-def test_unreadable_and_empty_logs_exit_1(capsys, tmp_path):
+def test_unreadable_and_empty_logs_exit_2(capsys, tmp_path):
     assert main(["identify", "fit", str(tmp_path / "none.tlog"), "--mass", "0.5", "--arm-length", "0.2",
-                 "--out", str(tmp_path / "p.toml")]) == 1
+                 "--out", str(tmp_path / "p.toml")]) == 2
     (tmp_path / "empty.tlog").write_bytes(b"")
     assert main(["identify", "fit", str(tmp_path / "empty.tlog"), "--mass", "0.5", "--arm-length", "0.2",
-                 "--out", str(tmp_path / "p.toml")]) == 1
+                 "--out", str(tmp_path / "p.toml")]) == 2
     err = capsys.readouterr().err
-    assert "no lock-step bundle" in err and not (tmp_path / "p.toml").exists()
+    assert "no such file" in err and "no lock-step bundle" in err and not (tmp_path / "p.toml").exists()
 
 
 def test_round_trip_through_the_sitl(tmp_path):

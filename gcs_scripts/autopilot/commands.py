@@ -147,11 +147,12 @@ def _flight(args):
     return stack, ap, tr, wind
 
 
-def _items(args, home):
-    """The mission to fly, without ArduPilot's home item (seq 0, added at upload)."""
+def _items(args, home, planned):
+    """The mission to fly, without ArduPilot's home item (seq 0, added at upload): the reference's,
+    or the file's (`planned`, read before connecting)."""
     if args.path in scenarios.REFERENCES:
         return paths.mission_items(args.path, home)
-    return plan_files.read(Path(args.path))[1]
+    return planned
 
 
 def _follow(ap: link.Autopilot, n_items: int, progress, timeout_s: float, events: dict) -> None:
@@ -174,11 +175,19 @@ def _reached(events: dict[int, float], seq: int) -> float:
 
 
 def run_mission(args) -> int:
+    """Fly the mission; a bad mission file is one line and exit status 2, before any connection."""
+    planned = None
+    if args.path not in scenarios.REFERENCES:
+        try:
+            planned = plan_files.read(Path(args.path))[1]
+        except ValueError as e:
+            print(f"gcs_scripts: error: {e}", file=sys.stderr)
+            return 2
     stack, ap, tr, wind = _flight(args)
     with stack:
         _prepare(ap)
         home = home_position(ap)
-        items = _items(args, home)
+        items = _items(args, home, planned)
         home_item = [mission.Item(mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_FRAME_GLOBAL, (0, 0, 0, 0), *home)]
         offset = 1 if ap.autopilot == modes.ARDUPILOT else 0
         upload = home_item * offset + items

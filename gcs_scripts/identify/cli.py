@@ -148,6 +148,9 @@ def _replay(args) -> int:
 def run(args) -> int:
     try:
         return {"fly": _fly, "fit": _fit, "replay": _replay}[args.identify_command](args)
-    except (log.LogError, fit.IdentificationError) as e:
+    except log.LogError as e:             # a bad input file: exit status 2
+        print(f"gcs_scripts identify: error: {e}", file=sys.stderr)
+        return 2
+    except fit.IdentificationError as e:  # a good log that cannot identify the model
         print(f"gcs_scripts identify: error: {e}", file=sys.stderr)
         return 1

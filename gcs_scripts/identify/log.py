@@ -12,6 +12,7 @@ model's frames (world ENU, body FLU) with vehicle.frames, float64 of the float32
 from __future__ import annotations
 
 import os
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,16 +69,40 @@ def _row(lpn, att, aos, hsq) -> tuple:
             frames.frd_to_flu(tuple(MG_MPS2 * a for a in (hsq.xacc, hsq.yacc, hsq.zacc))))
 
 
+def _open(path: str):
+    """The tlog at `path` opened as a log (never as a serial port or a memory-mapped log, which
+    mavutil picks by the name); LogError when it is no readable regular file."""
+    if not os.path.exists(path):
+        raise LogError(f"{path}: no such file")
+    if not os.path.isfile(path):
+        raise LogError(f"{path}: not a regular file")
+    mavutil.set_dialect("common")
+    try:
+        return mavutil.mavlogfile(str(path), robust_parsing=True)
+    except OSError as e:
+        raise LogError(f"{path}: cannot read: {e.strerror or e}") from None
+
+
+def _messages(mlog, types: list):
+    """The log's messages of `types` until its end, or until a frame pymavlink cannot take (a log
+    cut in the middle of a frame ends there)."""
+    while True:
+        try:
+            m = mlog.recv_match(type=types)
+        except (AttributeError, IndexError, ValueError, struct.error):
+            return
+        if m is None:
+            return
+        yield m
+
+
 def bundles(path: str) -> tuple[list, dict]:
     """(the complete bundles in log order as rows of _row, {t_us: controls sent}) of a tlog."""
-    try:
-        mlog = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
-    except OSError as e:
-        raise LogError(f"{path}: cannot read: {e.strerror}") from None
+    mlog = _open(str(path))
     parts: dict = {}
     rows, controls = [], {}
     types = [*PARTS, "HIL_STATE_QUATERNION", "HIL_ACTUATOR_CONTROLS"]
-    while (m := mlog.recv_match(type=types)) is not None:
+    for m in _messages(mlog, types):
         kind = m.get_type()
         if kind == "HIL_ACTUATOR_CONTROLS":
             controls[m.time_usec] = tuple(m.controls[:4])
@@ -95,12 +120,17 @@ def bundles(path: str) -> tuple[list, dict]:
 
 
 def read(path: str) -> Log:
-    """The log's segments; LogError when it holds no lock-step bundle or no two consecutive ones."""
+    """The log's segments; LogError when the file is no log, holds no lock-step bundle, no two
+    consecutive ones, or a bundle with a non-finite value."""
     rows, controls = bundles(path)
     if not rows:
         raise LogError(f"{path}: no lock-step bundle (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, "
                        "ACTUATOR_OUTPUT_STATUS, then HIL_STATE_QUATERNION of the same time): nothing can be "
                        "identified; record the SITL's own --tlog or a lock-step client's")
+    bad = [r[0] for r in rows if not all(np.all(np.isfinite(v)) for v in r[1:])]
+    if bad:
+        raise LogError(f"{path}: {len(bad)} bundles hold non-finite values (NaN or inf), the first at "
+                       f"t = {bad[0]} us: nothing is identified from such a log")
     t = np.array([r[0] for r in rows], dtype=np.int64)
     steps = np.diff(t)
     forward = steps[steps > 0]
