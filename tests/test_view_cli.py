@@ -55,7 +55,7 @@ def test_it_serves_its_assets_and_events_without_any_vehicle():
         with urllib.request.urlopen(f"{url}events", timeout=5) as events:
             assert events.headers["Content-Type"] == "text/event-stream"
             first = events.readline()
-        assert json.loads(first.removeprefix(b"data: ")) == {"vehicles": {}, "stale_s": 2.0, "malformed": 0,
+        assert json.loads(first.removeprefix(b"data: ")) == {"vehicles": {}, "stale_s": 2.0, "malformed": 0, "refused": 0,
                                                             "malformed_last": ""}
         with pytest.raises(urllib.error.HTTPError):
             urllib.request.urlopen(f"{url}static/../__main__.py", timeout=5)

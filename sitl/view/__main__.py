@@ -42,12 +42,22 @@ def _rate(text: str) -> float:
     return value
 
 
+def _vehicle_ids(text: str) -> frozenset[str]:
+    ids = frozenset(v.strip() for v in text.split(","))
+    if "" in ids or any("/" in v or "*" in v for v in ids):
+        raise argparse.ArgumentTypeError(f"expected vehicle ids separated by commas, got {text!r}")
+    return ids
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sitl.view", description=__doc__.split("\n")[0],
                                      epilog="exit status: 0 ended by Ctrl-C or SIGTERM, 2 usage error")
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
                         help=f"the SITLs' key prefix (default {DEFAULT_PREFIX})")
+    parser.add_argument("--trust-vehicles", type=_vehicle_ids, default=None, metavar="ID[,ID...]",
+                        help="show only these vehicle ids; samples of any other are refused and counted "
+                             "(default: every vehicle on the prefix; any Zenoh peer may publish there)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="the address to serve on (default 127.0.0.1; 0.0.0.0 opens it to the network, "
                              "without authentication)")
@@ -58,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="this process's CPU priority (default idle: only CPU time the SITLs leave over)")
     args = parser.parse_args(argv)
     stop = threading.Event()
-    fleet = Fleet()
+    fleet = Fleet(trusted=args.trust_vehicles)
     try:
         server = ViewServer((args.host, args.port), fleet, args.rate_hz, stop)
     except OSError as e:

@@ -7,6 +7,11 @@ publishes one; its real-time factor (sim seconds per wall second, over RTF_WINDO
 time); the wall time since its last sample (stale beyond STALE_S). A sample whose t_us goes back
 (a reset) starts the history afresh (a new epoch). Malformed samples are counted, with the last
 reason. Every method is thread-safe and holds the lock only to copy.
+
+Limits (docs/sitl.md, "Limits and trust"): at most MAX_VEHICLES vehicles (a new one takes the place
+of the one silent longest if that one is stale, else it is refused and counted); samples are
+checked, sizes included, by samples.parse; with `trusted` ids given, every other vehicle id is
+refused and counted.
 """
 from __future__ import annotations
 
@@ -25,6 +30,8 @@ HISTORY_POINTS = 2400
 """History kept per vehicle: 120 s of sim time."""
 RTF_WINDOW_S = 1.0
 """Wall time over which the real-time factor is measured; a vehicle silent that long is at 0."""
+MAX_VEHICLES = 64
+"""Vehicles shown at most."""
 
 
 HISTORY_TOPICS = ("state", "motors", "wind")
@@ -94,13 +101,17 @@ class Vehicle:
 class Fleet:
     """Every vehicle seen on the keys, and the count of malformed samples."""
 
-    def __init__(self, clock=time.monotonic):
+    def __init__(self, clock=time.monotonic, trusted: frozenset[str] | None = None):
+        """trusted: the only vehicle ids shown (None: any)."""
         self._clock = clock
         self._lock = threading.Lock()
         self._vehicles: dict[str, Vehicle] = {}
         self._seq = itertools.count(1)
+        self.trusted = trusted
         self.malformed = 0
         self.malformed_last = ""
+        self.refused = 0
+        """Samples of vehicles not trusted, or beyond MAX_VEHICLES."""
 
     def receive(self, key: str, payload: bytes) -> None:
         """A sample as it arrived on `key`; a malformed one is counted and dropped."""
@@ -109,12 +120,30 @@ class Fleet:
         except samples.Malformed as e:
             with self._lock:
                 self.malformed += 1
-                self.malformed_last = f"{key}: {e}"
+                self.malformed_last = f"{key[:120]}: {e}"
             return
         now = self._clock()
         with self._lock:
-            vehicle = self._vehicles.setdefault(vehicle_id, Vehicle(now))  # shown once it has a sample
+            vehicle = self._vehicles.get(vehicle_id)
+            if vehicle is None:
+                if not self._room_for(vehicle_id, now):
+                    self.refused += 1
+                    return
+                vehicle = self._vehicles[vehicle_id] = Vehicle(now)  # shown once it has a sample
             vehicle.take(topic, sample, now, self._seq)
+
+    def _room_for(self, vehicle_id: str, now: float) -> bool:
+        """Whether a new vehicle may be shown (trusted, and under MAX_VEHICLES, making room by
+        forgetting the vehicle silent longest if it is stale). The lock is held."""
+        if self.trusted is not None and vehicle_id not in self.trusted:
+            return False
+        if len(self._vehicles) < MAX_VEHICLES:
+            return True
+        oldest = min(self._vehicles, key=lambda vid: self._vehicles[vid].seen_s)
+        if now - self._vehicles[oldest].seen_s <= STALE_S:
+            return False
+        del self._vehicles[oldest]
+        return True
 
     def missing_references(self) -> list[str]:
         """The vehicles with samples but no reference yet."""
@@ -142,4 +171,4 @@ class Fleet:
                 cursor[vid] = [v.epoch, v.last_point(), v.reference_version]
                 out[vid] = entry
             return {"vehicles": out, "stale_s": STALE_S, "malformed": self.malformed,
-                    "malformed_last": self.malformed_last}
+                    "malformed_last": self.malformed_last, "refused": self.refused}

@@ -8,6 +8,14 @@ import math
 import orjson
 
 SCHEMA_VERSION = 1
+MAX_SAMPLE_BYTES = 4096
+"""A state, motors or wind sample is a few hundred bytes; a longer one is refused."""
+MAX_REFERENCE_BYTES = 1 << 20
+"""A reference path (about 40 bytes a point) of at most this many bytes."""
+MAX_ID_CHARS = 64
+"""A vehicle id of at most this many characters."""
+MAX_ROTORS = 16
+"""Entries of rotor_radps and volts_v at most."""
 TOPICS = ("state", "motors", "wind", "reference")
 """The keys the view subscribes to (events and params it does not show)."""
 _VECTORS = {  # topic: {field: length, or None for any length >= 1}
@@ -24,6 +32,11 @@ class Malformed(ValueError):
 def parse(key: str, payload: bytes) -> tuple[str, str, dict]:
     """(vehicle id, topic, sample) of a sample on `<prefix>/<id>/<topic>`, checked."""
     *_, vehicle_id, topic = key.split("/")
+    if len(vehicle_id) > MAX_ID_CHARS:
+        raise Malformed(f"vehicle id longer than {MAX_ID_CHARS} characters")
+    limit = MAX_REFERENCE_BYTES if topic == "reference" else MAX_SAMPLE_BYTES
+    if len(payload) > limit:
+        raise Malformed(f"{topic} sample of {len(payload)} bytes, more than {limit}")
     try:
         data = orjson.loads(payload)
     except orjson.JSONDecodeError:
@@ -59,7 +72,7 @@ def _check_reference(data: dict) -> None:
 
 def _check_vector(data: dict, name: str, length: int | None) -> None:
     value = data.get(name)
-    if not (isinstance(value, list) and value and (length is None or len(value) == length)
+    if not (isinstance(value, list) and value and (len(value) <= MAX_ROTORS if length is None else len(value) == length)
             and all(_finite(v) for v in value)):
         raise Malformed(f"{name} missing or not {length or 'some'} finite numbers")
 

@@ -2,7 +2,11 @@
 a Server-Sent Events stream that sends each page, every 1 / rate_hz s of wall time, what it has
 not seen yet of the fleet (Fleet.message) as one JSON event. Each page has its own thread; a page
 that stops reading is dropped after SEND_TIMEOUT_S, and it never holds up Zenoh's callbacks (they
-only update the Fleet)."""
+only update the Fleet).
+
+Limits (docs/sitl.md, "Limits and trust"): at most MAX_CONNECTIONS connections at once (one more
+is answered 503 and closed), a request's line and headers within HEADER_TIMEOUT_S of the connect,
+a listen backlog of LISTEN_BACKLOG."""
 from __future__ import annotations
 
 import importlib.resources
@@ -16,6 +20,12 @@ import orjson
 from .fleet import Fleet
 
 SEND_TIMEOUT_S = 10.0
+HEADER_TIMEOUT_S = 5.0
+"""A connection that has not sent its request line and headers this long after connecting is closed."""
+MAX_CONNECTIONS = 64
+"""Connections served at once (pages, asset requests and half-open connections alike)."""
+LISTEN_BACKLOG = 128
+"""Connections the kernel queues before they are accepted."""
 _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
           ".css": "text/css; charset=utf-8", ".png": "image/png", ".svg": "image/svg+xml"}
 
@@ -35,17 +45,61 @@ class ViewServer(ThreadingHTTPServer):
     """Binds at construction (OSError when the port is taken); serve_forever() serves."""
 
     daemon_threads = True
+    request_queue_size = LISTEN_BACKLOG
 
     def __init__(self, address: tuple[str, int], fleet: Fleet, rate_hz: float, stop: threading.Event):
         self.fleet, self.period_s, self.stop = fleet, 1.0 / rate_hz, stop
         self.assets = assets()
+        self._slots = threading.BoundedSemaphore(MAX_CONNECTIONS)
+        self.refused = 0
+        """Connections refused (503) because MAX_CONNECTIONS were being served."""
         super().__init__(address, _Handler)
+
+    def process_request(self, request, client_address) -> None:
+        """A thread for the connection if a slot is free, else 503 and close (no thread)."""
+        if not self._slots.acquire(blocking=False):
+            self.refused += 1
+            try:
+                request.setblocking(False)
+                request.send(b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\n\r\n")
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
 
 
 class _Handler(BaseHTTPRequestHandler):
     server: ViewServer
+    timeout = HEADER_TIMEOUT_S
+    """The socket's timeout while the request is read (socketserver.StreamRequestHandler)."""
+
+    def setup(self) -> None:
+        """Reading the request line and headers has HEADER_TIMEOUT_S in all (a client sending a
+        byte now and then is cut too): a timer shuts the socket down unless the request came."""
+        super().setup()
+        self._deadline = threading.Timer(HEADER_TIMEOUT_S, self._too_slow)
+        self._deadline.daemon = True
+        self._deadline.start()
+
+    def _too_slow(self) -> None:
+        try:
+            self.connection.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+
+    def finish(self) -> None:
+        self._deadline.cancel()
+        super().finish()
 
     def do_GET(self) -> None:
+        self._deadline.cancel()
         path = urlsplit(self.path).path
         if path == "/events":
             self._events()
