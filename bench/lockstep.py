@@ -85,7 +85,7 @@ def bare_server(port_file: str, full: bool) -> None:
     while True:
         data, addr = sock.recvfrom(65535)
         for m in parser.parse_buffer(data) or []:
-            if m.id != mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+            if m.get_msgId() != mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 continue
             t = m.time_usec + DT_US
             ms = t // 1000
@@ -232,7 +232,7 @@ class Driver:
             if not ready:
                 raise RuntimeError("server stopped answering")
             for m in self.parser.parse_buffer(self.sock.recvfrom(65535)[0]) or []:
-                if m.id == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and m.time_usec == t + DT_US:
+                if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and m.time_usec == t + DT_US:
                     self.t_us = m.time_usec
                     return
 
