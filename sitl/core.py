@@ -20,8 +20,8 @@ sockets and its own lock-step rule, and uses the core for everything else:
 
 Messages come back unpacked; the link packs them (sitl.mavio.Encoder) for its peer.
 
-A step whose state leaves the finite range (a component not finite, or of magnitude STATE_LIMIT or
-more, as parameters inside their ranges can make it: INIT_VY=1000 with DRAG_CDA_Y=10) is undone and
+A step whose state leaves the finite range (a component not finite, or components of total
+magnitude STATE_LIMIT or more, as parameters inside their ranges can make it: INIT_VY=1000 with DRAG_CDA_Y=10) is undone and
 the vehicle held: its state stays the last finite one while time goes on (every link keeps its
 lock-step), a STATUSTEXT (CRITICAL) goes to every ground station and the telemetry gets a `held`
 event. A reset (MAV_CMD_USER_1, or the autopilot's restart) ends the hold.
@@ -57,7 +57,7 @@ not enabled), hence no breach (as ArduPilot reports it; MAVProxy says "fence bre
 BATTERY_SENSOR = mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
 """SYS_STATUS: present and enabled with the battery on, healthy above its cutoff voltage."""
 STATE_LIMIT = 1e9
-"""Largest magnitude of a state component (m, m/s, rad/s, A s ...) a step may produce."""
+"""The sum of the state components' magnitudes (m, m/s, rad/s, A s ...) a step must stay under."""
 MAX_INTERVAL_US = 3600e6
 """MAV_CMD_SET_MESSAGE_INTERVAL: the longest interval accepted (an hour); longer, inf or NaN: DENIED."""
 _FTP_ACKED = (mavlink2.MAV_FTP_OPCODE_TERMINATESESSION, mavlink2.MAV_FTP_OPCODE_RESETSESSION)
@@ -107,7 +107,7 @@ class VehicleCore:
             before, k = sim.state, sim.k
             try:
                 sim.step(volts_v)
-                finite = all(-STATE_LIMIT < v < STATE_LIMIT for v in sim.state)
+                finite = sum(map(abs, sim.state)) < STATE_LIMIT   # False for NaN and inf too
             except (ArithmeticError, ValueError):  # math domain/overflow errors of a diverging model
                 finite = False
             if not finite:
