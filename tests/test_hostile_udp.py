@@ -146,8 +146,9 @@ def test_tlog_bounds_what_it_records_of_foreign_traffic(tmp_path):
             hb = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(c.enc)
             datagram = hb * (server.MAX_DATAGRAM_IN // len(hb))
             start = time.monotonic()
-            for _ in range(200):                                        # 1.6 MB of heartbeats
+            for k in range(250):                                        # 2 MB of heartbeats at 2 MB/s
                 c.send_raw(datagram)
+                time.sleep(max(0.0, start + (k + 1) * 0.004 - time.monotonic()))
             c.heartbeat()
             c.bundle()
             elapsed = time.monotonic() - start
