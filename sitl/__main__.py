@@ -8,10 +8,16 @@ with nothing left running. `--instance N` moves every port the process opens by 
 so that several SITLs share a machine.
 
 The first SIGINT or SIGTERM ends the serving; from then on both are ignored, so that the
-shutdown (telemetry, tlog, sockets) always finishes and the exit status is 0. The handlers stay
-installed (Python functions, never SIG_IGN: a signal already pending when the disposition changed
-would print "Signal N ignored due to race condition"), and no loop sleeps longer than
-sitl.datagrams.MAX_WAIT_S, so any sequence of signals ends the process within a second.
+shutdown (telemetry, tlog, sockets) always finishes and the exit status is 0; any sequence of
+signals ends the process within a second. How:
+- the threads the imports start (numpy's BLAS workers) block both signals, so the kernel delivers
+  them to the main thread, which runs the handlers (a signal taken by another thread only flags
+  the main thread, whose select() would sleep on; sitl.datagrams.MAX_WAIT_S bounds that too);
+- the handlers stay Python functions while Python code runs (switching to SIG_IGN inside one
+  would print "Signal N ignored due to race condition" for a signal already pending);
+- at the end, after the handlers have seen every signal that came (pthread_sigmask runs them),
+  both are set to SIG_IGN: the interpreter's finalization would give them back their default
+  action, and a signal then would kill the process on its way out (exit status -2 or -15).
 """
 from __future__ import annotations
 
@@ -19,13 +25,17 @@ import logging
 import signal
 import sys
 
-from . import telemetry as telemetry_mod
-from .core import VehicleCore
-from .options import OptionError, build_parser, parse
-from .server import Stop
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)   # inherited by the threads the imports start
+try:
+    from . import telemetry as telemetry_mod
+    from .core import VehicleCore
+    from .options import OptionError, build_parser, parse
+    from .server import Stop
+finally:
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
 log = logging.getLogger("sitl")
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _fail(message: str) -> int:
@@ -40,9 +50,19 @@ class _Signals:
         self.stopping = False
         for signum in SIGNALS:
             signal.signal(signum, self._on_signal)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
     def stop_raising(self) -> None:
         self.stopping = True
+
+    def ignore(self) -> None:
+        """SIG_IGN for both, once every signal that came has reached the handler (unblocking runs
+        the handlers of pending ones, here no-ops)."""
+        self.stopping = True
+        signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+        for signum in SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
     def _on_signal(self, signum, frame):
         if not self.stopping:
@@ -56,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         return _main(argv, signals)
     except Stop:   # a signal while the options were parsed
         return 0
+    finally:
+        signals.ignore()
 
 
 def _main(argv: list[str] | None, signals: _Signals) -> int:

@@ -83,3 +83,27 @@ def test_any_signal_sequence_ends_the_sitl_within_a_second_cleanly(forker, seque
             if forker.wait(pid, 0) is None:
                 os.kill(pid, signal.SIGKILL)
                 forker.wait(pid, 5)
+
+
+def test_real_processes_with_their_worker_threads_end_on_int_then_term():
+    """A SITL started as `python -m sitl` has the threads its imports start (numpy's BLAS workers),
+    which the forked ones lack: a signal the kernel gave one of them used to leave select() asleep,
+    and one arriving during the interpreter's finalization killed the process (-2, -15)."""
+    procs = [subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh"], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    try:
+        for p in procs:
+            assert "listening on udp:" in p.stdout.readline()
+        for p in procs:
+            p.send_signal(INT)
+            p.send_signal(TERM)
+        deadline = time.monotonic() + EXIT_WITHIN_S
+        for p in procs:
+            assert p.wait(max(0.01, deadline - time.monotonic())) == 0
+            err = p.stderr.read()
+            assert "Traceback" not in err and "race condition" not in err, err
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
