@@ -29,7 +29,6 @@ event. A reset (MAV_CMD_USER_1, or the autopilot's restart) ends the hold.
 from __future__ import annotations
 
 import logging
-import math
 from collections import Counter
 
 from pymavlink.dialects.v20 import common as mavlink2

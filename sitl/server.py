@@ -112,8 +112,8 @@ class UdpLink:
             self.turn(self._timeout())
 
     def turn(self, timeout_s: float | None) -> None:
-        """Wait up to timeout_s for datagrams, handle at most BURST of them, then the periodic
-        duties if one is due."""
+        """Wait up to timeout_s (at most datagrams.MAX_WAIT_S) for datagrams, handle a burst of them
+        (datagrams.pump), then the periodic duties if one is due."""
         spinning = self.clock() < self._spin_until_s
         readable, _ = datagrams.wait([self.sock], 0.0 if spinning else timeout_s)
         if readable:
@@ -125,7 +125,8 @@ class UdpLink:
             self._duty_due_s = self._next_deadline_s()
 
     def _timeout(self) -> float | None:
-        """Seconds until the next duty, None if there is none (sleep until a datagram)."""
+        """Seconds until the next duty, None if there is none (sleep until a datagram, or at most
+        datagrams.MAX_WAIT_S)."""
         if self._duty_due_s == math.inf:
             return None
         return max(0.0, self._duty_due_s - self.clock())
