@@ -278,33 +278,56 @@ def amplification() -> dict:
     return out
 
 
-def driver_rate(observers: int, seconds: float = 2.0) -> float:
-    """Lock-step steps per second of one driver while `observers` peers ask for every stream
-    message at 1 MHz (SET_MESSAGE_INTERVAL 1 us)."""
+def _chatter(ports: list[int], stop, rate_hz: float) -> None:
+    """Every observer socket sends a HEARTBEAT at rate_hz until stop is set (a process)."""
+    socks = [Peer(port) for port in ports]
+    frame = mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(socks[0].mav)
+    start, n = time.monotonic(), 0
+    while not stop.is_set():
+        for peer in socks:
+            peer.send_raw(frame)
+            peer.drain(0.0)
+        n += 1
+        time.sleep(max(0.0, start + n / rate_hz - time.monotonic()))
+
+
+STREAMS = (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+           mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+           mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
+           mavlink2.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
+
+
+def driver_rate(observers: int, seconds: float = 2.0, chatter_hz: float = 0.0) -> float:
+    """Lock-step steps per second of one driver beside `observers` peers that ask for every stream
+    message at 1 MHz (SET_MESSAGE_INTERVAL 1 us) or, with chatter_hz, send HEARTBEATs at that rate."""
+    import multiprocessing
     sitl = Sitl()
+    stop = multiprocessing.Event()
     try:
-        crowd = [Peer(sitl.gcs_port) for _ in range(observers)]
-        for peer in crowd:
-            for msgid in (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                          mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                          mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
-                          mavlink2.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS):
-                peer.send(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                                msgid, 1, 0, 0, 0, 0, 0))
+        if chatter_hz:   # a process of its own, so that it does not share this one's interpreter
+            multiprocessing.Process(target=_chatter, args=([sitl.gcs_port] * observers, stop, chatter_hz),
+                                    daemon=True).start()
+        else:
+            for peer in [Peer(sitl.gcs_port) for _ in range(observers)]:
+                for msgid in STREAMS:
+                    peer.send(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                                    msgid, 1, 0, 0, 0, 0, 0))
         driver = Peer(sitl.gcs_port)
         driver.send(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_USER_1, 0, 0, 0, 0, 0, 0, 0, 0))
         driver.drain(0.2)
         t_us, steps, end = 0, 0, time.monotonic() + seconds
         while time.monotonic() < end:
-            driver.send(mavlink2.MAVLink_hil_actuator_controls_message(t_us, [0.2] * 16, 0, 0))
-            while select.select([driver.sock], [], [], 1.0)[0]:
-                msgs = driver.parser.parse_buffer(driver.sock.recv(65535)) or []
-                if any(m.get_type() == "HIL_STATE_QUATERNION" and m.time_usec > t_us for m in msgs):
-                    break
+            answered = False
+            while not answered and time.monotonic() < end:   # re-sent after 20 ms without an answer
+                driver.send(mavlink2.MAVLink_hil_actuator_controls_message(t_us, [0.2] * 16, 0, 0))
+                while not answered and select.select([driver.sock], [], [], 0.02)[0]:
+                    msgs = driver.parser.parse_buffer(driver.sock.recv(65535)) or []
+                    answered = any(m.get_type() == "HIL_STATE_QUATERNION" and m.time_usec > t_us for m in msgs)
             t_us += 10_000
-            steps += 1
+            steps += answered
         return steps / seconds
     finally:
+        stop.set()
         sitl.stop()
 
 
@@ -349,9 +372,10 @@ def main(argv=None) -> int:
     for name, (back, ratio, stall_s) in amplification().items():
         print(f"amplification, one datagram of {name}: {back} B of answers back, {ratio:.2f}x; another peer "
               f"answered {stall_s * 1e3:.0f} ms after it")
-    alone, crowded = driver_rate(0), driver_rate(31)
+    alone, crowded, chatty = driver_rate(0), driver_rate(31), driver_rate(31, chatter_hz=1000.0)
     print(f"driver: {alone:.0f} steps/s alone, {crowded:.0f} steps/s beside 31 observers asking every stream at "
-          f"1 MHz ({crowded / alone:.2f}x)")
+          f"1 MHz ({crowded / alone:.2f}x), {chatty:.0f} steps/s beside 31 observers sending HEARTBEATs at "
+          f"1 kHz each ({chatty / alone:.2f}x)")
     sent, size = tlog_flood()
     print(f"tlog flood: {sent / 1e6:.1f} MB of heartbeats sent in 3 s by an observer, tlog {size / 1e6:.2f} MB")
     return 0 if ok else 1

@@ -11,8 +11,9 @@ free-run step), never longer than sitl.datagrams.MAX_WAIT_S (so that a signal is
 What a peer may cost (docs/sitl.md, "Limits and trust"): a datagram longer than MAX_DATAGRAM_IN is
 dropped whole, at most MAX_MESSAGES_PER_DATAGRAM messages of one datagram are handled, and the
 answers to one datagram are at most ANSWER_BYTES_PER_DATAGRAM bytes and, per peer, at most
-PEER_ANSWER_BYTES_PER_S a second; the driver's lock-step bundles are not counted. An observer's
-stream sends at most STREAM_MESSAGES_PER_S messages a second. What is cut is counted in core.drops.
+PEER_ANSWER_BYTES_PER_S a second; the driver's lock-step bundles are not counted. An observer is
+read at most PEER_DATAGRAMS_PER_S datagrams a second, and its stream sends at most
+STREAM_MESSAGES_PER_S messages a second. What is cut is counted in core.drops.
 """
 from __future__ import annotations
 
@@ -51,6 +52,10 @@ PEER_ANSWER_BYTES_PER_S = 32768
 driver's steps aside; past it, answers are dropped ('answer_budget')."""
 STREAM_MESSAGES_PER_S = 100
 """Ground-station stream messages one observer is sent per second at most ('stream_budget')."""
+PEER_DATAGRAMS_PER_S = 50
+"""Datagrams of one known peer other than the driver read per second at most (twice that at
+once); the rest are dropped before they are parsed ('peer_rate'), so that observers cannot starve
+the driver (a handled datagram costs about 50 us, a dropped one a few)."""
 FREE_RUN_MAX_STEPS = 20
 """Free-run frames integrated in one turn at most; a loop that falls further behind drops time."""
 DEFAULT_SPIN_S = 300e-6
@@ -69,8 +74,11 @@ class Peer:
     """Answer bytes left to this peer (PEER_ANSWER_BYTES_PER_S)."""
     streamed: TokenBucket = field(init=False)
     """Stream messages left to this peer (STREAM_MESSAGES_PER_S)."""
+    heard: TokenBucket = field(init=False)
+    """Datagrams of this peer still read (PEER_DATAGRAMS_PER_S; not for the driver)."""
 
     def __post_init__(self):
+        self.heard = TokenBucket(PEER_DATAGRAMS_PER_S, 2 * PEER_DATAGRAMS_PER_S, self.last_seen_s)
         self.answers = TokenBucket(PEER_ANSWER_BYTES_PER_S, PEER_ANSWER_BYTES_PER_S, self.last_seen_s)
         self.streamed = TokenBucket(STREAM_MESSAGES_PER_S, STREAM_MESSAGES_PER_S, self.last_seen_s)
 
@@ -151,6 +159,10 @@ class UdpLink:
         drops = self.core.drops
         if len(data) > MAX_DATAGRAM_IN:
             drops["oversize_datagram"] += 1
+            return
+        known = self.peers.get(addr)
+        if known is not None and addr != self.lockstep.driver and not known.heard.take(1, now_s):
+            drops["peer_rate"] += 1
             return
         msgs = self.decoder.decode(data)
         if len(msgs) > MAX_MESSAGES_PER_DATAGRAM:
