@@ -175,3 +175,22 @@ def test_one_signed_frame_with_a_clock_a_day_ahead_locks_nobody_out(tmp_path):
         finally:
             early.close()
             late.close()
+
+
+def test_a_chattering_observer_is_read_at_a_bounded_rate_and_the_driver_is_not(sitl):
+    driver, chatter = Client(sitl.addr), Client(sitl.addr)
+    try:
+        driver.reset()
+        driver.step(0, C)                                  # the driver now
+        chatter.heartbeat()
+        chatter.bundle()
+        for _ in range(400):                               # 400 heartbeats at once: each asks for a bundle
+            chatter.heartbeat()
+        bundles = sum(m.get_type() == "HIL_STATE_QUATERNION" for m in chatter.messages(0.5))
+        assert bundles <= 2 * server.PEER_DATAGRAMS_PER_S + 5      # the burst, plus its refill
+        for k in range(1, 200):                            # the driver is never rate-limited
+            _alive(driver, k * DT_US)
+        assert driver.drops()["peer_rate"] > 0
+    finally:
+        driver.close()
+        chatter.close()
