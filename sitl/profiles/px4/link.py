@@ -143,12 +143,13 @@ class Px4Link:
             rlist = [self.server] + ([self.client.sock] if self.client else []) + ([self.gcs.sock] if self.gcs else [])
             wlist = [self.client.sock] if self.client and self.client.wants_write else []
             readable, writable = datagrams.wait(rlist, timeout, wlist)
-            if self.server in readable:
-                self._accept()
             if self.client is not None and self.client.sock in writable:
                 self.client.flush()
             if self.client is not None and self.client.sock in readable:
                 self._read_client()
+            self._drop_closed_client()
+            if self.server in readable:   # after the current PX4's input: a reconnecting PX4's close comes first
+                self._accept()
             if self.gcs is not None:
                 self.gcs.turn(0)
             self._drop_closed_client()
@@ -160,6 +161,8 @@ class Px4Link:
             sock, addr = self.server.accept()
         except OSError:
             return
+        if self.client is not None and self.client.hung_up():
+            self._drop_closed_client()
         if self.client is not None:
             silent_s = self.clock() - self._last_rx_s
             if silent_s < TAKEOVER_SILENCE_S:

@@ -63,6 +63,19 @@ class Connection:
         if len(self._outbox) > MAX_OUTBOX:
             self.close()
 
+    def hung_up(self) -> bool:
+        """Whether PX4 closed its side (an end of stream waits in the socket, nothing read before
+        it is lost: only peeked); closes this side too."""
+        try:
+            ended = self.sock.recv(1, socket.MSG_PEEK) == b""
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            ended = True
+        if ended:
+            self.close()
+        return ended
+
     @property
     def backlogged(self) -> bool:
         return len(self._outbox) > BACKLOG and not self.closed
