@@ -192,17 +192,35 @@ def fuzz_link(name: str, sitl: Sitl, sinks, rng: random.Random, rounds: int) -> 
             "internal_errors": log.count("internal error"), "ok": ok}
 
 
+SENDERS = 30
+"""Source sockets the fuzzer takes turns with: each peer but the driver is read at most 50
+datagrams a second (100 at once), and a fuzzer's messages must be handled, not dropped unread."""
+
+
+class Senders:
+    """SENDERS ground-station sockets towards one port, taking turns."""
+
+    def __init__(self, port: int):
+        self.peers = [Peer(port) for _ in range(SENDERS)]
+        self.n = 0
+
+    def send_raw(self, data: bytes) -> None:
+        peer = self.peers[self.n % SENDERS]
+        self.n += 1
+        peer.send_raw(data)
+        peer.drain(0.0)
+
+
 def fuzz_udp(rng, rounds):
     sitl = Sitl()
-    target = Peer(sitl.gcs_port)
-    return fuzz_link("udp", sitl, [target.send_raw], rng, rounds)
+    return fuzz_link("udp", sitl, [Senders(sitl.gcs_port).send_raw], rng, rounds)
 
 
 def fuzz_px4(rng, rounds):
     sitl = Sitl("--px4", "--px4-port", "0", "--realtime", "4")
     px4 = socket.create_connection(("127.0.0.1", sitl.ports[0]), timeout=5)
     px4.setblocking(False)
-    gcs = Peer(sitl.gcs_port)
+    gcs = Senders(sitl.gcs_port)
 
     def to_px4(frame: bytes) -> None:
         try:
@@ -222,7 +240,7 @@ def fuzz_px4(rng, rounds):
 
 def fuzz_ardupilot(rng, rounds):
     sitl = Sitl("--ardupilot", "--ardupilot-port", "0")
-    gcs = Peer(sitl.gcs_port)
+    gcs = Senders(sitl.gcs_port)
     json_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     json_addr = ("127.0.0.1", sitl.ports[0])
 
