@@ -30,7 +30,7 @@ def test_px4_modes_are_packed_as_px4_does():
         with pytest.raises(link.Refused, match="mode offboard refused: MAV_RESULT_TEMPORARILY_REJECTED"):
             ap.set_mode("offboard")  # no setpoints stream yet
         ap.conn.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0, *[0.0] * 11)
-        ap.pump(0.1)
+        # one socket to another on loopback: the setpoint arrives before the command that follows it
         ap.set_mode("offboard")
         assert fake.mode == 6 << 16
         ap.set_mode("mission")

@@ -3,11 +3,15 @@ Zenoh tcp/127.0.0.1:7447+N (N > 0 connecting to 7447), PX4 TCP 4560+N, sysid N+1
 
 These tests use the real default ports: each first checks that they are free (a developer's own
 SITL may hold them) and is skipped, saying which, if they are not. Every process is stopped.
+Another SITL instance on this machine (a developer's `--instance 9`) connects to 7447 as ours do:
+the tests' vehicles publish under a prefix of this run's own (PREFIX), so that a subscriber here
+sees only them.
 """
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import re
 import socket
 import subprocess
@@ -24,6 +28,7 @@ DEADLINE_S = 30.0
 DT_US = 10_000
 
 MAVLINK_PORT, ZENOH_PORT, PX4_PORT = 14560, 7447, 4560
+PREFIX = f"test-instances-{os.getpid()}"
 
 
 def require_free(*ports: tuple[int, int]) -> None:
@@ -57,11 +62,11 @@ def processes():
 def test_three_instances_with_default_ports_one_subscriber_sees_all():
     require_free(*(port for n in range(3) for port in instance_ports(n)))
     with processes() as start:
-        sitls = [start("-m", "sitl", "--instance", str(n)) for n in range(3)]
+        sitls = [start("-m", "sitl", "--instance", str(n), "--zenoh-prefix", PREFIX) for n in range(3)]
         for n, sitl in enumerate(sitls):
             assert sitl.line() == f"quadsitl: listening on udp:127.0.0.1:{MAVLINK_PORT + n} sysid {n + 1}\n"
         clients = [Client(("127.0.0.1", MAVLINK_PORT + n), sysid=255) for n in range(3)]
-        watcher = start("-m", "sitl.watch", "--json")  # connects to tcp/127.0.0.1:7447, instance 0's
+        watcher = start("-m", "sitl.watch", "--json", "--zenoh-prefix", PREFIX)  # connects to tcp/127.0.0.1:7447, instance 0's
         seen: set[str] = set()
         deadline = time.monotonic() + DEADLINE_S
         k = 0
@@ -73,7 +78,7 @@ def test_three_instances_with_default_ports_one_subscriber_sees_all():
             with contextlib.suppress(AssertionError):
                 while True:
                     seen.add(json.loads(watcher.line(timeout_s=0.05))["vehicle_id"])
-        query = subprocess.run([sys.executable, "-m", "sitl.watch", "--get"], capture_output=True, text=True,
+        query = subprocess.run([sys.executable, "-m", "sitl.watch", "--get", "--zenoh-prefix", PREFIX], capture_output=True, text=True,
                                timeout=DEADLINE_S)  # a fresh subscriber that knows instance 0 only
         assert sorted(json.loads(line)["vehicle_id"] for line in query.stdout.splitlines()) == ["1", "2", "3"]
         for client in clients:
@@ -87,7 +92,7 @@ def test_px4_profile_ports_of_an_instance():
     n = 57
     require_free(*instance_ports(n, px4=True))
     with processes() as start:
-        sitl = start("-m", "sitl", "--px4", "--instance", str(n))
+        sitl = start("-m", "sitl", "--px4", "--instance", str(n), "--zenoh-prefix", PREFIX)
         line = sitl.line()
         assert line == (f"quadsitl: PX4 link on tcp:127.0.0.1:{PX4_PORT + n}, ground stations on "
                         f"udp:127.0.0.1:{MAVLINK_PORT + n}, sysid {n + 1}\n")
@@ -97,7 +102,7 @@ def test_px4_profile_ports_of_an_instance():
         gcs.heartbeat()
         assert gcs.wait("HEARTBEAT").get_srcSystem() == n + 1
         reply = subprocess.run([sys.executable, "-m", "sitl.watch", "--zenoh-connect",
-                                f"tcp/127.0.0.1:{ZENOH_PORT + n}", "--get", "--vehicle", str(n + 1)],
+                                f"tcp/127.0.0.1:{ZENOH_PORT + n}", "--get", "--vehicle", str(n + 1), "--zenoh-prefix", PREFIX],
                                cwd=ROOT, capture_output=True, text=True, timeout=DEADLINE_S)
         assert json.loads(reply.stdout)["vehicle_id"] == str(n + 1)
         gcs.close()

@@ -29,6 +29,7 @@ def client(sitl):
     c.step(0, C)
     yield c
     c.close()
+    assert sitl.proc.poll() is None, "the SITL did not survive this case"
 
 
 def _time(client) -> int:
@@ -154,10 +155,6 @@ def test_drops_counted_by_reason(client):
     for reason in ("garbage", "truncated", "bad_crc", "rejected_controls"):
         assert drops.get(reason, 0) >= 1, drops
     _then_one_step(client)
-
-
-def test_process_survived(sitl):
-    assert sitl.proc.poll() is None
 
 
 def _cpu_s(pid: int) -> float:

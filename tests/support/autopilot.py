@@ -2,7 +2,8 @@
 
 It speaks as PX4 or ArduPilot (HEARTBEAT autopilot and custom_mode), answers arm, mode, take-off
 (param7 above sea level for PX4, above home for ArduPilot), mission start and message-interval
-commands (as PX4, OFFBOARD only while setpoints stream), serves the mission protocol (with dropped and
+commands (as PX4, OFFBOARD only once setpoints arrive: judged by the event, never by a time
+window, so that a loaded machine cannot fail a test), serves the mission protocol (with dropped and
 repeated messages on request; as PX4, an item without a position outside MAV_FRAME_MISSION is
 MAV_MISSION_UNSUPPORTED) and flies a kinematic point at `speed_mps` toward its target, sim
 time running `speedup` times the wall clock. A second port streams the true LOCAL_POSITION_NED,
@@ -49,7 +50,7 @@ class FakeAutopilot:
         self.expected = None
         self.current, self.running = 0, False
         self.t_s = 0.0
-        self.setpoint_s = -math.inf  # sim time of the last SET_POSITION_TARGET_LOCAL_NED
+        self.setpoints = 0  # SET_POSITION_TARGET_LOCAL_NED messages received
         self.received: list[str] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -133,7 +134,7 @@ class FakeAutopilot:
             self.mission = []
             self.send(self.mav.mission_ack_encode(255, 0, mavlink.MAV_MISSION_ACCEPTED, 0))
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            self.setpoint_s = self.t_s
+            self.setpoints += 1
             if self.mode == modes.custom_mode(self.autopilot, "offboard"):
                 self.target = np.array([m.x, m.y, m.z])
 
@@ -147,7 +148,7 @@ class FakeAutopilot:
             main, sub = int(m.param2), int(m.param3)
             mode = main << 16 | sub << 24 if self.autopilot == modes.PX4 else main
             if (self.autopilot == modes.PX4 and mode == modes.custom_mode(self.autopilot, "offboard")
-                    and self.t_s - self.setpoint_s > 0.5):  # PX4: OFFBOARD only once setpoints stream
+                    and not self.setpoints):  # PX4: OFFBOARD only once setpoints stream
                 return self._ack(m.command, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
             self.mode = mode
             if self.mode == modes.custom_mode(self.autopilot, "land"):
