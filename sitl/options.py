@@ -4,7 +4,8 @@ here, last, so that an unwritable path fails early too).
 
 `--instance N` (0..99) lets N SITLs share a machine: it shifts every port the process opens by N
 (MAVLink UDP 14560+N unless --listen gives one, which is taken as given; Zenoh
-tcp/127.0.0.1:7447+N, see sitl.telemetry; the PX4 profile's TCP 4560+N), and the default --sysid is
+tcp/127.0.0.1:7447+N, see sitl.telemetry; the PX4 profile's TCP 4560+N; the ArduPilot profile's
+UDP 9002+10N), and the default --sysid is
 N + 1, as PX4's MAV_SYS_ID, so that each vehicle has its own Zenoh id too.
 
 Every problem is an OptionError with a one-line message; `__main__` prints it and exits 2.
@@ -63,12 +64,13 @@ class Options:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2, in one of the profiles below.")
+    p = _Parser(prog="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2, in one of the profiles below: "
+                                                     "udp (the default), px4 or ardupilot.")
     p.add_argument("--instance", default="0", metavar="N",
                    help=f"instance N of several on this machine, 0..{MAX_INSTANCE} (default 0): every port "
                         f"+ N (MAVLink UDP {DEFAULT_PORT}+N unless --listen is given; Zenoh listens on "
                         f"tcp/127.0.0.1:7447+N and, without --zenoh-listen/-connect/-config/-mode, N > 0 "
-                        f"connects to 7447; PX4 TCP 4560+N), and --sysid N+1 unless given")
+                        f"connects to 7447; PX4 TCP 4560+N; ArduPilot UDP 9002+10N), and --sysid N+1 unless given")
     p.add_argument("--listen", default=None, metavar="udp:HOST:PORT",
                    help=f"where to bind, as given (default udp:{DEFAULT_HOST}:{DEFAULT_PORT}+N for "
                         f"--instance N; port 0 picks a free one)")
@@ -191,8 +193,12 @@ def parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> Options:
     realtime = None if args.realtime is None else speed_factor(args.realtime, "--realtime")
     spin_s = _int(args.spin_us, "--spin-us", 0, 100_000) * 1e-6
     key = _signing_key(args.signing_key) if args.signing_key else None
+    try:
+        profile = profiles.chosen(args)
+    except ValueError as e:
+        raise OptionError(str(e)) from None
     opts = Options(host, port, params, home, sysid, realtime, None, key, args.log_level, spin_s, instance, args,
-                   profiles.chosen(args))
+                   profile)
     opts.plan = opts.profile.prepare(opts)
     if args.tlog:
         try:

@@ -80,3 +80,18 @@ def test_px4_pace_is_realtime_else_px4_sim_speed_factor_else_real_time(monkeypat
         monkeypatch.setenv("PX4_SIM_SPEED_FACTOR", bad)
         with pytest.raises(OptionError, match=f"PX4_SIM_SPEED_FACTOR {bad!r}"):
             parse(build_parser(), ["--px4"])
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--px4-port", "5000"], "--px4-port is an option of the px4 profile: give --px4 too"),
+    (["--ardupilot", "--px4-wait-ms", "10"], "--px4-wait-ms is an option of the px4 profile: give --px4 too"),
+    (["--px4", "--ardupilot-frame", "x"], "--ardupilot-frame is an option of the ardupilot profile: give --ardupilot too"),
+])
+def test_a_profile_option_without_its_profile_is_a_usage_error(args, message):
+    with pytest.raises(OptionError, match=f"^{message}$"):
+        parse(build_parser(), args)
+
+
+def test_a_profiles_options_keep_their_defaults_when_not_given():
+    opts = parse(build_parser(), ["--px4"])
+    assert opts.args.px4_host == "127.0.0.1" and opts.args.sensor_seed == 0

@@ -13,7 +13,8 @@ siblings like ArduPilot's SITL backends. Every profile offers:
                           _sockets.bind)
 
 The profiles are the modules of this package (found with pkgutil; `_`-prefixed ones are their helpers):
-adding one touches no other. At most one selector may be given.
+adding one touches no other. At most one selector may be given, and a profile's own options
+only with its selector (`--px4-port 5000` without `--px4` is a usage error, not ignored).
 """
 from __future__ import annotations
 
@@ -34,12 +35,26 @@ def found() -> tuple[ModuleType, ...]:
     return tuple(sorted(modules, key=lambda m: (m.SELECTOR is not None, m.NAME)))
 
 
+class _Recording:
+    """An argparse group that notes, per option, its profile and default; the option itself is
+    declared with no default (argparse.SUPPRESS), so that the parsed namespace says whether the
+    command line gave it (`chosen` puts the defaults back)."""
+
+    def __init__(self, group, profile: str, defaults: dict):
+        self.group, self.profile, self.defaults = group, profile, defaults
+
+    def add_argument(self, *names, **kwargs):
+        action = self.group.add_argument(*names, **{**kwargs, "default": argparse.SUPPRESS})
+        self.defaults[action.dest] = (self.profile, action.option_strings[0], kwargs.get("default"))
+        return action
+
+
 def add_arguments(parser: argparse.ArgumentParser, profiles=None) -> None:
     """The selectors (mutually exclusive; `args.profile` is the chosen NAME) and each profile's
     own group of options."""
     profiles = found() if profiles is None else profiles
     default = profiles[0]
-    parser.set_defaults(profile=default.NAME)
+    parser.set_defaults(profile=default.NAME, profile_options={})
     group = parser.add_argument_group("profiles", f"default: {default.NAME}, {default.HELP}")
     selectors = group.add_mutually_exclusive_group()
     for profile in profiles:
@@ -48,9 +63,18 @@ def add_arguments(parser: argparse.ArgumentParser, profiles=None) -> None:
             selectors.add_argument(profile.SELECTOR, dest="profile", action="store_const", const=profile.NAME,
                                    help=profile.HELP)
             title += f" (with {profile.SELECTOR})"
-        profile.add_arguments(parser.add_argument_group(title))
+        profile.add_arguments(_Recording(parser.add_argument_group(title), profile.NAME,
+                                         parser.get_default("profile_options")))
 
 def chosen(args: argparse.Namespace, profiles=None) -> ModuleType:
-    """The profile the parsed options select."""
-    return next(p for p in (found() if profiles is None else profiles) if p.NAME == args.profile)
+    """The profile the parsed options select, its options' defaults filled in; ValueError (one
+    line) for an option of another profile."""
+    profiles = found() if profiles is None else profiles
+    for dest, (owner, option, default) in args.profile_options.items():
+        if hasattr(args, dest) and owner != args.profile:
+            selector = next(p.SELECTOR for p in profiles if p.NAME == owner)
+            raise ValueError(f"{option} is an option of the {owner} profile: give {selector} too")
+        if not hasattr(args, dest):
+            setattr(args, dest, default)
+    return next(p for p in profiles if p.NAME == args.profile)
 
