@@ -35,6 +35,7 @@ from wire import params as wire_params
 from vehicle import ParamError, load_params
 
 from . import physics_scenarios, report, runs, scenarios, zenoh_reference
+from .arguments import integer as _integer
 from .autopilot import commands as autopilot_commands
 from .autopilot.link import AutopilotError
 from .client import LockstepClient, SitlError, SitlProcess, parse_address
@@ -48,22 +49,7 @@ SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME[
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):
-        self.exit(2, f"gcs_scripts: error: {message} (see python -m gcs_scripts --help)\n")
-
-
-def _integer(lo: int, hi: int | None = None):
-    """An argparse type: an integer in [lo, hi] (hi None: no upper bound)."""
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if hi is None and n < lo:
-            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {n}")
-        if hi is not None and not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"must be in {lo}..{hi}, got {n}")
-        return n
-    return parse
+        self.exit(2, f"gcs_scripts: error: {message} (see {self.prog} --help)\n")
 
 
 def _address(text: str) -> str:
@@ -104,9 +90,7 @@ def _closed_loop_options(p, always: bool) -> None:
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0],
                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                                help=f"one of {', '.join(scenarios.SCENARIOS)}, takeoff, paper, montecarlo, demo, mission, "
-                                     "offboard")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
                                          "a scenario shorter than N flies whole)")
     seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
@@ -153,6 +137,7 @@ def _parser() -> argparse.ArgumentParser:
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
     identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
     autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
+    sub.help = f"one of {', '.join(sub.choices)}"
     return parser
 
 

@@ -27,11 +27,16 @@ from pathlib import Path
 import numpy as np
 
 from vehicle import Params, Simulation, hover_rotor_speed_radps, hover_voltage_v
+from wire import params as wire_params
+
+from .arguments import integer, number
 
 TURBULENCE_W20_KT = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
 """MIL-F-8785C's wind at 20 ft for each turbulence level; sigma_w = 0.1 W20."""
 KT = 0.514444
 DRAG = {"DRAG_CDA_X": 0.02, "DRAG_CDA_Y": 0.02, "DRAG_CDA_Z": 0.04}
+MAX_HOVER_S = 3600.0
+"""hover --seconds at most: an hour of frames through the SITL."""
 
 
 def sigma_w_mps(level: str) -> float:
@@ -230,25 +235,38 @@ def physics(args) -> int:
 
 
 def add_parsers(sub) -> None:
-    """Register hover and endurance on an argparse subparsers object."""
+    """Register hover, endurance and physics on an argparse subparsers object; every option's
+    range is the one of the SITL parameter it sets (wire.params), so a bad value is a usage error."""
+    ranges = wire_params.BY_NAME
+    seed = dict(type=integer(int(ranges["WIND_SEED"].lo), int(ranges["WIND_SEED"].hi)), default=0, metavar="N",
+                help=f"seed of the wind and turbulence, {ranges['WIND_SEED'].lo:.0f}..{ranges['WIND_SEED'].hi:.0f} (default 0)")
+    turbulence = dict(choices=tuple(TURBULENCE_W20_KT), default="moderate",
+                      help="MIL-F-8785C turbulence level of the air wind (default moderate)")
+    wind_speed = dict(type=number(ranges["WIND_SPD"].lo, ranges["WIND_SPD"].hi), default=5.0, metavar="M/S",
+                      help="mean air wind from the west, m/s (default 5)")
+    out = dict(type=Path, default=Path("out/physics"), metavar="DIR", help="output folder (default out/physics)")
     h = sub.add_parser("hover", help="open-loop hover in the paper's or the air-velocity wind")
-    h.add_argument("--wind-model", choices=("force", "air"), default="air")
-    h.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_KT), default="moderate")
-    h.add_argument("--wind-speed", type=float, default=5.0, metavar="M/S")
-    h.add_argument("--seconds", type=float, default=10.0)
-    h.add_argument("--seed", type=int, default=0)
-    h.add_argument("--out", type=Path, default=Path("out/physics"))
+    h.add_argument("--wind-model", choices=("force", "air"), default="air",
+                   help="force: the paper's wind force; air: air-velocity wind with drag (default air)")
+    h.add_argument("--turbulence", **turbulence)
+    h.add_argument("--wind-speed", **wind_speed)
+    h.add_argument("--seconds", type=number(0.0, MAX_HOVER_S, lo_open=True), default=10.0, metavar="S",
+                   help=f"duration of each hover, in (0, {MAX_HOVER_S:g}] s (default 10)")
+    h.add_argument("--seed", **seed)
+    h.add_argument("--out", **out)
     h.set_defaults(run=hover)
     e = sub.add_parser("endurance", help="battery hover until the pack's cutoff")
-    e.add_argument("--capacity", type=float, default=2200.0, metavar="MAH")
-    e.add_argument("--out", type=Path, default=Path("out/physics"))
+    e.add_argument("--capacity", type=number(ranges["BAT_CAPACITY"].lo, ranges["BAT_CAPACITY"].hi), default=2200.0,
+                   metavar="MAH", help=f"pack capacity, {ranges['BAT_CAPACITY'].lo:.0f}..{ranges['BAT_CAPACITY'].hi:.0f} "
+                                       "mAh (default 2200)")
+    e.add_argument("--out", **out)
     e.set_defaults(run=endurance)
     r = sub.add_parser("physics", help="report: what each model beyond the paper changes (closed-loop line and "
                                        "circle in air wind with drag and turbulence, ground effect, battery)")
-    r.add_argument("--turbulence", choices=tuple(TURBULENCE_W20_KT), default="moderate")
-    r.add_argument("--wind-speed", type=float, default=5.0, metavar="M/S")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--out", type=Path, default=Path("out/physics"))
+    r.add_argument("--turbulence", **turbulence)
+    r.add_argument("--wind-speed", **wind_speed)
+    r.add_argument("--seed", **seed)
+    r.add_argument("--out", **out)
     r.set_defaults(run=physics)
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from vehicle import ParamError, Params, load_params
 
+from ..arguments import integer
 from . import dynamics, fit, log, report
 from .excitation import DURATION_S, Excitation
 
@@ -52,7 +53,7 @@ def add_parser(sub, address_type, sysid_type) -> None:
     p = sub.add_parser("identify", help="system identification: fly an excitation, fit a log, replay it")
     cmds = p.add_subparsers(dest="identify_command", required=True, metavar="fly|fit|replay")
     fly = cmds.add_parser("fly", help="the excitation flight through a SITL, recorded as DIR/excitation.tlog")
-    fly.add_argument("--out", type=Path, required=True, metavar="DIR")
+    fly.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder of excitation.tlog (required)")
     fly.add_argument("--params", metavar="FILE.toml", type=_params_path,
                      help="the vehicle of the SITL started here (--sitl's --params; default the paper's)")
     fly.add_argument("--believed", type=_params, default=None, metavar="FILE.toml",
@@ -60,22 +61,27 @@ def add_parser(sub, address_type, sysid_type) -> None:
     fly.add_argument("--wind", action="store_true", help="the paper's wind on (WIND_ENABLE 1)")
     fly.add_argument("--seconds", type=_positive, default=DURATION_S, help=f"duration (default {DURATION_S:g} s)")
     fitp = cmds.add_parser("fit", help="identify the model's parameters from a tlog; write a TOML for --params")
-    fitp.add_argument("log", type=Path, metavar="LOG.tlog")
+    fitp.add_argument("log", type=Path, metavar="LOG.tlog", help="the flight log (identify fly's excitation.tlog)")
     fitp.add_argument("--mass", type=_positive, required=True, metavar="KG", help="the weighed mass, kg")
     fitp.add_argument("--arm-length", type=_positive, required=True, metavar="M", help="centre to rotor axis, m")
-    fitp.add_argument("--out", type=Path, required=True, metavar="params.toml")
-    fitp.add_argument("--frame", choices=("plus", "x"), default="plus")
-    fitp.add_argument("--gravity", type=_positive, default=Params().airframe.gravity_mps2, metavar="G")
-    fitp.add_argument("--substeps", type=int, default=1, metavar="N", help="RK4 steps per frame of the SITL (SIM_DT / SIM_H)")
+    fitp.add_argument("--out", type=Path, required=True, metavar="params.toml", help="the identified parameters (required)")
+    fitp.add_argument("--frame", choices=("plus", "x"), default="plus", help="rotor layout (default plus, the paper's)")
+    fitp.add_argument("--gravity", type=_positive, default=Params().airframe.gravity_mps2, metavar="G",
+                      help=f"gravity, m/s^2 (default {Params().airframe.gravity_mps2:g})")
+    fitp.add_argument("--substeps", type=integer(1, 1000), default=1, metavar="N",
+                      help="RK4 steps per frame of the SITL (SIM_DT / SIM_H), 1..1000 (default 1)")
     fitp.add_argument("--base", type=_params, default=None, metavar="FILE.toml",
                       help="the parameters not identified (Vmin, Vmax, Wmax, ...; default the paper's)")
     fitp.add_argument("--figures", type=Path, metavar="DIR", help="residual figures (default next to --out)")
     rep = cmds.add_parser("replay", help="fly a log's commands again on the vehicle of --params, compare positions")
-    rep.add_argument("log", type=Path, metavar="LOG.tlog")
-    rep.add_argument("--params", required=True, metavar="FILE.toml", type=_params_path)
+    rep.add_argument("log", type=Path, metavar="LOG.tlog", help="the flight log whose commands are flown again")
+    rep.add_argument("--params", required=True, metavar="FILE.toml", type=_params_path,
+                     help="the vehicle to replay them on, e.g. identify fit's --out (required)")
     for q in (fly, rep):
-        q.add_argument("--connect", metavar="ADDRESS", type=address_type, help="a running SITL instead of one started here")
-        q.add_argument("--sysid", metavar="N", type=sysid_type)
+        q.add_argument("--connect", metavar="ADDRESS", type=address_type,
+                       help="a running SITL instead of one started here (udpout:HOST:PORT)")
+        q.add_argument("--sysid", metavar="N", type=sysid_type,
+                       help="the SITL's MAVLink system id, 1..255 (default: its first HEARTBEAT's)")
     p.set_defaults(run=run)
 
 
