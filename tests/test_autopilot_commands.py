@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import socket
 
 import numpy as np
 import pytest
@@ -75,3 +76,23 @@ def test_an_item_reached_late_or_by_a_later_seq():
     events = {1: 1.0, 3: 2.0, 5: 3.0, 26: 4.0}  # ArduCopter: a waypoint before a DO command reports the DO's seq
     assert commands._reached(events, 2) == 2.0 and commands._reached(events, 26) == 4.0
     assert commands._reached(events, 27) == float("inf")
+
+
+@pytest.mark.parametrize("kind", ["mission", "offboard"])
+def test_no_autopilot_names_the_address_and_a_hint_and_timeout_bounds_the_heartbeat_wait(capsys, kind):
+    with FakeAutopilot(silent=True) as fake:
+        assert main([kind, "line", "--autopilot", fake.address, "--timeout", "0.3"]) == 1
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"gcs_scripts: error: no HEARTBEAT from the autopilot at {fake.address} before the "
+                           "run's bound of 0.3 s ran out; is the autopilot running"), line
+    assert "udp:127.0.0.1:18570" in line and "tcp:127.0.0.1:5760" in line
+
+
+def test_an_autopilot_port_refusing_tcp_is_one_line_naming_it(capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))   # bound, not listening: connections are refused
+        address = f"tcp:127.0.0.1:{s.getsockname()[1]}"
+        assert main(["mission", "line", "--autopilot", address]) == 1
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"gcs_scripts: error: cannot reach the autopilot at {address}: "), line
+    assert "is the autopilot running" in line

@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicle import Params
 
 from .. import metrics, plots, report, runs, scenarios
+from ..arguments import number
 from ..client import LockstepClient
 from ..flight import fly_offline
 from . import link, mission, modes, paths, plan_files, truth
@@ -71,8 +72,9 @@ def add_parsers(sub, address_type) -> None:
         p.add_argument("--wind", action="store_true", help="the paper's wind on the path (needs --truth)")
         p.add_argument("--out", type=Path, default=Path("out/autopilot"), metavar="DIR",
                        help="output folder (default out/autopilot)")
-        p.add_argument("--timeout", type=float, default=300.0, metavar="S",
-                       help="wall-clock bound of the whole flight (default 300 s)")
+        p.add_argument("--timeout", type=number(0.0, 86400.0, lo_open=True), default=300.0, metavar="S",
+                       help="wall-clock bound of the whole run, every wait in it included (the autopilot's "
+                            "HEARTBEAT, home, upload, arming, the flight), in (0, 86400] s (default 300)")
         p.set_defaults(run=run_mission if name == "mission" else run_offboard)
 
 
@@ -138,7 +140,7 @@ def _flight(args):
     if args.wind and not args.truth:
         raise ValueError("--wind needs --truth: the wind is our SITL's, set over its link")
     stack = contextlib.ExitStack()
-    ap = stack.enter_context(link.Autopilot(args.autopilot))
+    ap = stack.enter_context(link.Autopilot(args.autopilot, bound_s=args.timeout))
     name = ap.connect()
     print(f"autopilot: {name}, system {ap.system}, at {args.autopilot}", file=sys.stderr)
     tr = stack.enter_context(truth.Truth(args.truth)) if args.truth else None

@@ -4,12 +4,16 @@ Addresses: `udp:HOST:PORT` / `udpout:HOST:PORT` send to the autopilot first (the
 gcs_scripts.client.parse_address: PX4's 18570, a SITL's 14560), `udpin:HOST:PORT` listens where
 the autopilot sends (PX4's and ArduPilot's 14550), `tcp:HOST:PORT` connects (ArduPilot's 5760).
 
-Every wait is bounded by a timeout; a command is sent up to `retries` times until a COMMAND_ACK
-for it comes; a refusal raises `Refused` with the ACK's result and the autopilot's last STATUSTEXT.
+Every wait is bounded by its own timeout and by the run's bound (`bound_s`: every wait ends by
+then, with `TimeUp`, which no retry loop swallows); a command is sent up to `retries` times until a
+COMMAND_ACK for it comes; a refusal raises `Refused` with the ACK's result and the autopilot's last
+STATUSTEXT. An autopilot that cannot be reached or never sends a HEARTBEAT is a `NoAnswer` naming
+its address and where the usual autopilots listen (HINT).
 """
 from __future__ import annotations
 
 import collections
+import math
 import time
 
 from pymavlink import mavutil
@@ -29,6 +33,14 @@ class NoAnswer(AutopilotError):
 
 class Refused(AutopilotError):
     """The autopilot refused a request; the message carries its words."""
+
+
+class TimeUp(AutopilotError):
+    """The run's bound (Autopilot's bound_s) passed while waiting."""
+
+
+HINT = ("is the autopilot running, and is this its ground-station port? PX4's SITL: udp:127.0.0.1:18570, "
+        "ArduCopter's SITL: tcp:127.0.0.1:5760 (docs/missions.md)")
 
 
 def connection_string(address: str) -> str:
@@ -53,13 +65,19 @@ def result_name(result: int) -> str:
 class Autopilot:
     """One autopilot (the first vehicle HEARTBEAT heard). Not thread-safe.
 
-    timeout_s: how long one request waits for its answer; retries: how often it is sent."""
+    timeout_s: how long one request waits for its answer; retries: how often it is sent; bound_s:
+    wall-clock seconds from now after which every wait ends (TimeUp)."""
 
-    def __init__(self, address: str, timeout_s: float = 1.0, retries: int = 5, source_system: int = 245):
+    def __init__(self, address: str, timeout_s: float = 1.0, retries: int = 5, source_system: int = 245,
+                 bound_s: float = math.inf):
         self.address, self.timeout_s, self.retries = address, timeout_s, retries
-        self.conn = mavutil.mavlink_connection(connection_string(address), source_system=source_system,
-                                               source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER,
-                                               autoreconnect=False, dialect="common")
+        self.bound_s, self.deadline_s = bound_s, time.monotonic() + bound_s
+        try:
+            self.conn = mavutil.mavlink_connection(connection_string(address), source_system=source_system,
+                                                   source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER,
+                                                   autoreconnect=False, dialect="common", retries=0)
+        except OSError as e:
+            raise NoAnswer(f"cannot reach the autopilot at {address}: {e.strerror or e}; {HINT}") from None
         self.conn.mav.robust_parsing = True
         self.system = self.component = self.autopilot = None
         self.custom_mode, self.armed, self.landed_state = None, False, mavlink.MAV_LANDED_STATE_UNDEFINED
@@ -109,12 +127,16 @@ class Autopilot:
         return m
 
     def wait(self, match, timeout_s: float, what: str):
-        """The first message for which match(m) is true within timeout_s; NoAnswer naming `what`."""
-        deadline = time.monotonic() + timeout_s
+        """The first message for which match(m) is true within timeout_s; NoAnswer naming `what`,
+        or TimeUp if the run's bound comes first."""
+        deadline = min(time.monotonic() + timeout_s, self.deadline_s)
         while (left := deadline - time.monotonic()) > 0:
             m = self.recv(min(left, 0.2))
             if m is not None and match(m):
                 return m
+        if deadline == self.deadline_s:
+            raise TimeUp(f"no {what} from the autopilot at {self.address} before the run's bound of "
+                         f"{self.bound_s:g} s ran out{self._words()}")
         raise NoAnswer(f"no {what} from the autopilot at {self.address} within {timeout_s:g} s{self._words()}")
 
     def _words(self) -> str:
@@ -124,8 +146,11 @@ class Autopilot:
 
     def connect(self, timeout_s: float = 30.0) -> str:
         """Wait for the vehicle's HEARTBEAT, take its system/component and autopilot; its name."""
-        hb = self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.type != mavlink.MAV_TYPE_GCS
-                       and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID, timeout_s, "HEARTBEAT")
+        try:
+            hb = self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.type != mavlink.MAV_TYPE_GCS
+                           and m.autopilot != mavlink.MAV_AUTOPILOT_INVALID, timeout_s, "HEARTBEAT")
+        except (NoAnswer, TimeUp) as e:
+            raise type(e)(f"{e}; {HINT}") from None
         self.system, self.component, self.autopilot = hb.get_srcSystem(), hb.get_srcComponent(), hb.autopilot
         self.conn.target_system, self.conn.target_component = self.system, self.component
         modes.custom_mode(self.autopilot, "hold")  # refuse an autopilot whose modes are unknown
@@ -175,9 +200,9 @@ class Autopilot:
             try:
                 return self.arm(True)
             except Refused:
-                if time.monotonic() > deadline:
+                if time.monotonic() > min(deadline, self.deadline_s):
                     raise
-                self.pump(2.0)
+                self.pump(min(2.0, max(0.0, self.deadline_s - time.monotonic())))
 
     def pump(self, duration_s: float) -> None:
         """Receive (and note) everything for duration_s."""
