@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from wire import params as wire_params
+from wire.cli import Parser
 
 from vehicle import ParamError, load_params
 
@@ -42,14 +43,10 @@ from .client import LockstepClient, SitlError, SitlProcess, parse_address
 from .control import ControllerError, loader, robustness
 from .flatness import LimitError
 from .identify import cli as identify_cli
+from .shared_sitl import restoring
 
 DEFAULT_OUT = Path("out")
 SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME["WIND_SEED"].hi))
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):
-        self.exit(2, f"gcs_scripts: error: {message} (see {self.prog} --help)\n")
 
 
 def _address(text: str) -> str:
@@ -88,7 +85,7 @@ def _closed_loop_options(p, always: bool) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0],
+    parser = Parser(prog="python -m gcs_scripts", name="gcs_scripts", description=__doc__.split("\n\n")[0],
                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
@@ -153,31 +150,6 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
 
 
-def _value(v: float) -> str:
-    """A float32 parameter value as its shortest decimal."""
-    return repr(wire_params.from_float32(v))
-
-
-def _settle_params(client: LockstepClient, keep: bool) -> None:
-    """Restore (or, keep: report) what the run changed on a shared SITL, in one line on stderr;
-    nothing to say if it changed nothing."""
-    where = f"the SITL at {client.address}"
-    changed = client.changed_params
-    if not changed:
-        return
-    if keep:
-        kept = ", ".join(f"{n} {_value(before)} -> {_value(after)}" for n, (before, after) in changed.items())
-        print(f"gcs_scripts: kept the parameters this run changed on {where} (--keep-params): {kept}", file=sys.stderr)
-    else:
-        try:
-            restored = client.restore_params()
-        except SitlError as e:
-            raise SitlError(f"could not restore the parameters this run changed on {where} "
-                            f"({', '.join(client.changed_params)} still changed): {e}") from None
-        back = ", ".join(f"{n}={_value(v)}" for n, v in restored.items())
-        print(f"gcs_scripts: restored the parameters this run changed on {where}: {back}", file=sys.stderr)
-
-
 @contextlib.contextmanager
 def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess):
     """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
@@ -187,18 +159,9 @@ def _client(connect: str | None, sysid: int | None = None, keep_params: bool = F
         address = connect or stack.enter_context(start(sitl_args)).address
         client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
-        if not connect:
-            yield client
-            return
-        try:
-            yield client
-        except BaseException:
-            try:
-                _settle_params(client, keep_params)
-            except SitlError as e:  # the run's own error stays the one main reports
-                print(f"gcs_scripts: error: {e}", file=sys.stderr)
-            raise
-        _settle_params(client, keep_params)
+        if connect:
+            stack.enter_context(restoring(client, keep_params))
+        yield client
 
 
 def _print_scenario(result: dict) -> None:

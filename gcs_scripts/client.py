@@ -184,14 +184,19 @@ class LockstepClient:
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET, confirmed by PARAM_VALUE; returns the value the SITL holds (float32). Before
-        the first change of `name` it reads the value held then, for `changed_params`."""
-        before = self._before.get(name)
-        if before is None:
-            before = self.get_param(name)
+        the first change of `name` it reads the value held then, for `changed_params`; from the
+        moment the PARAM_SET is sent, `name` counts as changed to `value` (an interrupt before the
+        PARAM_VALUE still restores it) until the SITL answers what it holds."""
+        if name not in self._before:
+            self._before[name] = self._held[name] = self.get_param(name)
         wanted = float(np.float32(value))
         msg = self._mav.param_set_encode(self._target(), 0, name.encode(), wanted, mavlink.MAV_PARAM_TYPE_REAL32)
-        got = self._param_exchange(msg, name, f"PARAM_SET {name} = {value:g}", f"{name} = {value:g}", wanted)
-        self._before.setdefault(name, before)
+        held, self._held[name] = self._held[name], wanted
+        try:
+            got = self._param_exchange(msg, name, f"PARAM_SET {name} = {value:g}", f"{name} = {value:g}", wanted)
+        except Rejected:
+            self._held[name] = held   # refused: the SITL keeps what it held
+            raise
         self._held[name] = got
         return got
 

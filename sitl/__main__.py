@@ -16,6 +16,8 @@ import logging
 import signal
 import sys
 
+from wire.cli import fail
+
 from . import telemetry as telemetry_mod
 from .core import VehicleCore
 from .options import OptionError, build_parser, parse
@@ -26,8 +28,7 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _fail(message: str) -> int:
-    print(f"quadsitl: error: {message}", file=sys.stderr)
-    return 2
+    return fail("quadsitl", message)
 
 
 def _ignore_signals() -> None:

@@ -20,6 +20,7 @@ from types import ModuleType
 
 from vehicle import ParamError, Params, load_params
 from wire import params as wire_params
+from wire.cli import Parser
 
 from . import profiles
 from .geo import Home
@@ -36,8 +37,8 @@ class OptionError(ValueError):
     """A bad option or file; the message is one line."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # argparse would print usage and exit; we want one line
+class _Parser(Parser):
+    def error(self, message):  # argparse would print usage and exit; __main__ prints the one line
         raise OptionError(message)
 
 
@@ -64,7 +65,7 @@ class Options:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2, in one of the profiles below: "
+    p = _Parser(prog="quadsitl", name="quadsitl", description="Lock-step quadrotor SITL over MAVLink 2, in one of the profiles below: "
                                                      "udp (the default), px4 or ardupilot.")
     p.add_argument("--instance", default="0", metavar="N",
                    help=f"instance N of several on this machine, 0..{MAX_INSTANCE} (default 0): every port "

@@ -26,6 +26,8 @@ import time
 
 import zenoh
 
+from wire.cli import Parser, fail
+
 from .zenoh_publisher import TOPICS
 from .zenoh_session import DEFAULT_PREFIX, add_session_arguments, open_session, session_config
 
@@ -46,7 +48,7 @@ _HEADER = (f"{'vehicle':<10} {'t [s]':>9}  {'x':>8} {'y':>8} {'z [m ENU]':>10}  
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.watch", description=__doc__.split("\n")[0],
+    parser = Parser(prog="python -m sitl.watch", name=PROG, description=__doc__.split("\n")[0],
                                      epilog="exit status: 0 done, 1 no answer or --timeout reached, 2 usage error")
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
@@ -74,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         config = session_config(args, serves=False)
         session = open_session(config)
     except ValueError as e:
-        parser.exit(2, f"{parser.prog}: error: {e}\n")
+        return fail(PROG, str(e))
     key = f"{args.zenoh_prefix}/{args.vehicle}/{args.topic}"
     try:
         if args.get:
@@ -117,8 +119,7 @@ def _where(config: zenoh.Config) -> str:
 
 
 def _give_up(message: str) -> int:
-    sys.stderr.write(f"{PROG}: {message}\n")
-    return 1
+    return fail(PROG, message, status=1)
 
 
 def print_samples(session: zenoh.Session, key: str, count: int | None, timeout_s: float | None = None) -> int:

@@ -269,3 +269,31 @@ def test_a_sitl_with_another_model_is_refused():
         c.connect()
         with pytest.raises(SitlError, match="SIM_MASS"):
             fly_mavlink(scenarios.build("yaw"), c)
+
+
+def test_a_parameter_counts_as_changed_from_the_moment_its_param_set_is_sent():
+    """A SITL that applies a PARAM_SET but whose PARAM_VALUE never arrives (the window a SIGINT
+    falls in): the client still knows what to restore."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    seen = threading.Event()
+
+    def serve():
+        while not seen.is_set():
+            data, addr = sock.recvfrom(65535)
+            for m in mav.parse_buffer(data) or []:
+                if m.get_type() == "PARAM_REQUEST_READ":
+                    sock.sendto(mav.param_value_encode(b"INIT_Z", 0.5, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0).pack(mav), addr)
+                elif m.get_type() == "PARAM_SET":
+                    seen.set()   # applied, never answered
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    with LockstepClient(f"udpout:127.0.0.1:{sock.getsockname()[1]}", timeout_s=0.05, retries=2,
+                        target_system=1) as client:
+        with pytest.raises(NoAnswer):
+            client.set_param("INIT_Z", 1.0)
+        assert seen.is_set()
+        assert client.changed_params == {"INIT_Z": (0.5, 1.0)}
+    thread.join(2.0)
+    sock.close()

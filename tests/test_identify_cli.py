@@ -1,12 +1,13 @@
 """python -m gcs_scripts identify: usage errors, a bad log, and a short round trip through SITLs
 (fly a vehicle off the paper's, fit its log, replay the same commands on the identified one)."""
-import json
+import re
 import subprocess
 import sys
 
 import pytest
 
 from gcs_scripts.__main__ import main
+from support.sitl import running_sitl
 from vehicle import Params, load_params
 
 
@@ -48,5 +49,20 @@ def test_round_trip_through_the_sitl(tmp_path):
     assert abs(ident.motor_bm_radps2_per_v / (0.9 * a.motor_bm_radps2_per_v) - 1) < 1e-5
     rep = run("replay", str(tlog), "--params", str(tmp_path / "id.toml"))
     assert rep.returncode == 0, rep.stderr
-    diff = json.loads(rep.stdout.split("identify replay: ")[1])
-    assert diff["frames"] == 1000 and diff["max_2s_m"] < 1e-6
+    frames, max_2s_m = re.match(r"identify replay: (\d+) frames of .* (\S+) m over 2 s,", rep.stdout).groups()
+    assert int(frames) == 1000 and float(max_2s_m) < 1e-6
+
+
+def test_fly_on_a_shared_sitl_restores_its_parameters_or_says_it_keeps_them(tmp_path):
+    with running_sitl("--param", "INIT_Z=0.5") as sitl:
+        address = f"udpout:127.0.0.1:{sitl.port}"
+        run = lambda *argv: subprocess.run([sys.executable, "-m", "gcs_scripts", "identify", "fly", "--out",
+                                            str(tmp_path), "--seconds", "0.2", "--connect", address, *argv],
+                                           capture_output=True, text=True, timeout=120)
+        restored = run()
+        assert restored.returncode == 0, restored.stderr
+        assert "restored the parameters this run changed" in restored.stderr and "INIT_Z=0.5" in restored.stderr
+        assert "INIT_W1=0.0" in restored.stderr
+        kept = run("--keep-params")
+        assert kept.returncode == 0, kept.stderr
+        assert "kept the parameters this run changed" in kept.stderr and "INIT_Z 0.5 -> 2.0" in kept.stderr

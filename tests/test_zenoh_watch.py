@@ -37,9 +37,9 @@ def test_get_only_for_queryable_topics(capsys):
 
 
 def test_bad_endpoint_is_exit_2(capsys):
-    with pytest.raises(SystemExit) as done:
-        watch.main(["--zenoh-connect", "garbage"])
-    assert done.value.code == 2 and "garbage" in capsys.readouterr().err
+    assert watch.main(["--zenoh-connect", "garbage"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("quadsitl.watch: error: ") and "garbage" in err
 
 
 @pytest.mark.parametrize("argv, option", [
@@ -62,7 +62,7 @@ def test_get_without_a_sitl_says_so_and_exits_1(capsys):
     assert watch.main(["--zenoh-connect", endpoint, "--get", "--timeout", "0.5"]) == 1
     assert time.monotonic() - start < 5
     out = capsys.readouterr()
-    assert out.out == "" and out.err == f"quadsitl.watch: no vehicle answered on {endpoint} within 0.5 s\n"
+    assert out.out == "" and out.err == f"quadsitl.watch: error: no vehicle answered on {endpoint} within 0.5 s\n"
 
 
 def test_count_gives_up_after_the_timeout(capsys):
@@ -70,7 +70,7 @@ def test_count_gives_up_after_the_timeout(capsys):
     start = time.monotonic()
     assert watch.main(["--zenoh-connect", endpoint, "--json", "--count", "2", "--timeout", "0.5"]) == 1
     assert 0.5 <= time.monotonic() - start < 5
-    assert capsys.readouterr().err == (f"quadsitl.watch: 0 of 2 samples of quadsitl/*/state on {endpoint} "
+    assert capsys.readouterr().err == (f"quadsitl.watch: error: 0 of 2 samples of quadsitl/*/state on {endpoint} "
                                        "within 0.5 s\n")
 
 

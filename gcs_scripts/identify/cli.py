@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 import time
 from pathlib import Path
@@ -82,6 +81,9 @@ def add_parser(sub, address_type, sysid_type) -> None:
                        help="a running SITL instead of one started here (udpout:HOST:PORT)")
         q.add_argument("--sysid", metavar="N", type=sysid_type,
                        help="the SITL's MAVLink system id, 1..255 (default: its first HEARTBEAT's)")
+        q.add_argument("--keep-params", action="store_true",
+                       help="with --connect: leave the INIT_* (and WIND_ENABLE) values the run set (default: "
+                            "restore them at the end; stderr says which)")
     p.set_defaults(run=run)
 
 
@@ -118,7 +120,8 @@ def _fly(args) -> int:
             client = RecordingClient(args.connect, tlog, target_system=args.sysid)
         with client:
             client.connect()
-            env = fly_excitation(client, args.believed or Params(), Excitation(duration_s=args.seconds), args.wind)
+            with _restoring(client, args):
+                env = fly_excitation(client, args.believed or Params(), Excitation(duration_s=args.seconds), args.wind)
     print(f"identify fly: {args.seconds:g} s flown, max tilt {env['max_tilt_deg']:.1f} deg, altitude "
           f"{env['altitude_m'][0]:.3f}..{env['altitude_m'][1]:.3f} m; log {tlog}")
     return 0
@@ -146,14 +149,26 @@ def _replay(args) -> int:
         address = args.connect or stack.enter_context(SitlProcess(extra_args=["--params", args.params])).address
         with LockstepClient(address, target_system=args.sysid) as client:
             client.connect()
-            diff = replay(client, lg)
-    print("identify replay: " + json.dumps(diff))
+            with _restoring(client, args):
+                diff = replay(client, lg)
+    print(f"identify replay: {diff['frames']} frames of {args.log} flown again on {args.params}; position "
+          f"difference to the log: max {diff['max_1s_m']:.3g} m over the first 1 s, {diff['max_2s_m']:.3g} m over 2 s, "
+          f"{diff['max_5s_m']:.3g} m over 5 s, {diff['max_m']:.3g} m over the whole segment")
     return 0
+
+
+def _restoring(client, args):
+    """With --connect: the parameters the run changes go back at its end unless --keep-params
+    (gcs_scripts.shared_sitl); a SITL started here is stopped anyway."""
+    if args.connect is None:
+        return contextlib.nullcontext()
+    from ..shared_sitl import restoring
+    return restoring(client, args.keep_params)
 
 
 def run(args) -> int:
     try:
         return {"fly": _fly, "fit": _fit, "replay": _replay}[args.identify_command](args)
     except (log.LogError, fit.IdentificationError) as e:
-        print(f"gcs_scripts identify: error: {e}", file=sys.stderr)
+        print(f"gcs_scripts: error: {e}", file=sys.stderr)
         return 1

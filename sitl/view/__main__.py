@@ -16,6 +16,8 @@ import signal
 import sys
 import threading
 
+from wire.cli import Parser, fail
+
 from ..zenoh_publisher import lower_priority
 from ..zenoh_session import DEFAULT_PREFIX, PRIORITIES, add_session_arguments, open_session, session_config
 from . import feed
@@ -43,7 +45,7 @@ def _rate(text: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.view", description=__doc__.split("\n")[0],
+    parser = Parser(prog="python -m sitl.view", name=PROG, description=__doc__.split("\n")[0],
                                      epilog="exit status: 0 ended by Ctrl-C or SIGTERM, 2 usage error")
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
@@ -63,12 +65,12 @@ def main(argv: list[str] | None = None) -> int:
         server = ViewServer((args.host, args.port), fleet, args.rate_hz, stop)
     except OSError as e:
         hint = " (another view? give this one --port N, or --port 0 for a free one)" if e.errno == errno.EADDRINUSE else ""
-        parser.exit(2, f"{parser.prog}: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}\n")
+        return fail(PROG, f"cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}")
     try:
         session = open_session(session_config(args, serves=False))
     except ValueError as e:
         server.server_close()
-        parser.exit(2, f"{parser.prog}: error: {e}\n")
+        return fail(PROG, str(e))
     if args.priority == "idle":
         lower_priority()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))

@@ -12,7 +12,6 @@ ground-station link on UDP 14560+N), both stamped in sim time. Exit status 0 whe
 """
 from __future__ import annotations
 
-import argparse
 import math
 import subprocess
 import sys
@@ -21,10 +20,14 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from wire.cli import Parser, fail
+
 from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
 from .params_file import PARM_FILE
 
 ROOT = Path(__file__).resolve().parents[3]
+NAME = "quadsitl.ardupilot_flight_check"
+"""The program's name in its error lines (wire.cli)."""
 HOME = "47.397742,8.545594,488.0"
 """The SITL's default home (--home); ArduPilot is started there, heading 90 deg (INIT_YAW 0: east)."""
 GUIDED = 4
@@ -147,8 +150,10 @@ def fly(f: Flight, speedup: float) -> tuple[bool, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.ardupilot.flight_check",
-                                     description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m sitl.profiles.ardupilot.flight_check", name=NAME,
+                    description="The acceptance flight against an ArduCopter SITL build of your own (nothing of "
+                                "ArduPilot is in this repository): take-off to 2.5 m in GUIDED, hold, land; exit "
+                                "status 0 when every check passes (docs/ardupilot.md).")
     parser.add_argument("--arducopter", required=True, type=Path, help="ArduPilot's build/sitl/bin/arducopter")
     parser.add_argument("--defaults", type=Path, default=None,
                         help="ArduPilot's copter.parm (default: Tools/autotest/default_params/copter.parm of the "
@@ -158,11 +163,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workdir", type=Path, default=None, help="logs and ArduPilot's files (default /tmp/quadsitl-ardupilot-N)")
     args = parser.parse_args(argv)
     binary = args.arducopter.resolve()
-    defaults = args.defaults or binary.parents[3] / "Tools" / "autotest" / "default_params" / "copter.parm"
-    for path in (binary, defaults):
-        if not path.exists():
-            print(f"error: {path} not found", file=sys.stderr)
-            return 2
+    if not binary.is_file():
+        return fail(NAME, f"--arducopter {args.arducopter}: not found")
+    checkout = binary.parents[3] if len(binary.parents) > 3 else binary.parent
+    defaults = args.defaults or checkout / "Tools" / "autotest" / "default_params" / "copter.parm"
+    if not defaults.is_file():
+        return fail(NAME, f"--defaults {defaults}: not found (give ArduPilot's copter.parm)")
     workdir = args.workdir or Path(f"/tmp/quadsitl-ardupilot-{args.instance}")
     wall0 = time.monotonic()
     flight = Flight(binary, defaults.resolve(), args.instance, workdir, args.speedup)

@@ -17,7 +17,6 @@ the lock-step runs as fast as the two processes go; `--speed 1` flies in real ti
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import shutil
@@ -28,6 +27,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
+from wire.cli import Parser, fail
+
 from sitl.options import MAX_SPEED_FACTOR
 
 from .._flight import HOLD_S, SETTLE_S, TAKEOFF_ALT_M, Flight as FlightBase, Track, judge, passed
@@ -36,6 +37,8 @@ from .params_file import PARAMS_FILE
 from .qgc_params import parse_params
 
 ROOT = Path(__file__).resolve().parents[3]
+NAME = "quadsitl.px4_flight_check"
+"""The program's name in its error lines (wire.cli)."""
 class Flight(FlightBase):
     def __init__(self, build: Path, instance: int, workdir: Path, use_params: bool, sensor_seed: int,
                  speed: float):
@@ -141,8 +144,10 @@ def fly(f: Flight) -> tuple[bool, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.px4.flight_check",
-                                     description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m sitl.profiles.px4.flight_check", name=NAME,
+                    description="The acceptance flight against a PX4 SITL build of your own (nothing of PX4 is "
+                                "in this repository): commander takeoff, hold, land; exit status 0 when every check "
+                                "passes (docs/px4.md).")
     parser.add_argument("--px4-build", required=True, type=Path, help="PX4's build/px4_sitl_default folder")
     parser.add_argument("--instance", type=int, default=7, help="PX4 instance N (TCP 4560+N; default 7)")
     parser.add_argument("--workdir", type=Path, default=None, help="logs and PX4's files (default /tmp/quadsitl-px4-N)")
@@ -152,11 +157,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="PX4_SIM_SPEED_FACTOR of both processes, in (0, 1000] (default 20: as fast as they go)")
     args = parser.parse_args(argv)
     if not (args.px4_build / "bin" / "px4").exists():
-        print(f"error: {args.px4_build}/bin/px4 not found", file=sys.stderr)
-        return 2
+        return fail(NAME, f"--px4-build {args.px4_build}: no bin/px4 in it")
     if not 0 < args.speed <= MAX_SPEED_FACTOR:
-        print(f"error: --speed {args.speed:g}: must lie in (0, {MAX_SPEED_FACTOR:.0f}]", file=sys.stderr)
-        return 2
+        return fail(NAME, f"--speed {args.speed:g}: must lie in (0, {MAX_SPEED_FACTOR:.0f}]")
     workdir = args.workdir or Path(f"/tmp/quadsitl-px4-{args.instance}")
     flight = Flight(args.px4_build.resolve(), args.instance, workdir, not args.no_params, args.sensor_seed,
                     args.speed)

@@ -1,0 +1,33 @@
+"""Every entry point reads alike (wire.cli): `--version`, and a refusal is one line
+`NAME: error: ...` with exit status 2."""
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+from wire.cli import version
+
+PROGRAMS = {"sitl.__main__": "quadsitl", "sitl.watch": "quadsitl.watch", "sitl.view.__main__": "quadsitl.view",
+            "gcs_scripts.__main__": "gcs_scripts", "sitl.profiles.px4.flight_check": "quadsitl.px4_flight_check",
+            "sitl.profiles.ardupilot.flight_check": "quadsitl.ardupilot_flight_check"}
+
+
+def _main(module: str, argv: list[str]) -> int:
+    try:
+        return importlib.import_module(module).main(argv)
+    except SystemExit as e:
+        return e.code
+
+
+@pytest.mark.parametrize("module", PROGRAMS)
+def test_version(capsys, module):
+    assert _main(module, ["--version"]) == 0
+    assert capsys.readouterr().out == f"{PROGRAMS[module]} {version()}\n"
+
+
+@pytest.mark.parametrize("module", PROGRAMS)
+def test_an_unknown_option_is_one_line_with_the_programs_name(capsys, module):
+    assert _main(module, ["--no-such-option"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"{PROGRAMS[module]}: error: "), err
