@@ -8,6 +8,13 @@ its last one. It is put when the flight starts, put again when the first subscri
 (one that joined while this session was still finding its peers), and answered to every query
 until the command ends. `<id>` is the SITL's MAVLink system id (its default `--vehicle-id`).
 
+Where they meet (docs/view.md): with the default --zenoh-endpoint, the SITL started here listens on
+a free loopback port (it never collides with a SITL already running on 7447) and connects to a
+running view's VIEW_ENDPOINT and to 7447, so that a view running before the command shows the
+flight from its first frame, and a watch or view on 7447 finds it; with --zenoh-endpoint given, it
+listens there and connects nowhere. `--zenoh-connect ENDPOINT` (repeatable) names the places it
+connects to instead. The reference's session connects to the SITL's endpoint and the same places.
+
 Imports nothing of sitl/: the Zenoh session is opened here with eclipse-zenoh directly.
 """
 from __future__ import annotations
@@ -16,10 +23,12 @@ import contextlib
 import json
 
 from . import scenarios
-from .client import SitlProcess
+from .client import SitlError, SitlProcess
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """The SITL's default Zenoh endpoint (a default `python -m sitl` listens there)."""
+VIEW_ENDPOINT = "tcp/127.0.0.1:7440"
+"""Where a running `python -m sitl.view` listens (sitl.zenoh_session.VIEW_ENDPOINT)."""
 DEFAULT_PREFIX = "quadsitl"
 SCHEMA_VERSION = 1
 REFERENCE_STEP_S = 0.05
@@ -29,28 +38,55 @@ REFERENCE_STEP_S = 0.05
 def add_arguments(parser) -> None:
     """--zenoh, --zenoh-endpoint and --zenoh-prefix on a scenario's parser."""
     parser.add_argument("--zenoh", action="store_true",
-                        help="the SITL started here publishes on Zenoh (listening on --zenoh-endpoint), and the "
-                             "scenario's reference path is published on PREFIX/<sysid>/reference")
-    parser.add_argument("--zenoh-endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
-                        help=f"with --zenoh: where the started SITL listens, or with --connect where the running "
-                             f"SITL's Zenoh is (default {DEFAULT_ENDPOINT})")
+                        help="the SITL started here publishes on Zenoh (a running view shows it from its first "
+                             "frame), and the scenario's reference path is published on PREFIX/<sysid>/reference")
+    parser.add_argument("--zenoh-endpoint", default=None, metavar="ENDPOINT",
+                        help=f"with --zenoh: where the started SITL listens (default: a free loopback port, "
+                             f"connecting to a view's {VIEW_ENDPOINT} and to {DEFAULT_ENDPOINT}), or with --connect "
+                             f"where the running SITL's Zenoh is (default {DEFAULT_ENDPOINT})")
+    parser.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                        help=f"with --zenoh: the started SITL and the reference connect here, where a view or "
+                             f"watch listens (repeatable; default {VIEW_ENDPOINT} and {DEFAULT_ENDPOINT} without "
+                             f"--zenoh-endpoint, nowhere with it)")
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
                         help=f"with --zenoh: the key prefix (default {DEFAULT_PREFIX})")
 
 
 class ZenohSitlProcess(SitlProcess):
-    """SitlProcess with Zenoh on, listening on `endpoint` under `prefix`."""
+    """SitlProcess with Zenoh on under `prefix`: listening on `endpoint`, or with None on a free
+    loopback port, connected to a view's VIEW_ENDPOINT and to DEFAULT_ENDPOINT (module docstring)."""
 
-    def __init__(self, extra_args=(), endpoint: str = DEFAULT_ENDPOINT, prefix: str = DEFAULT_PREFIX):
-        super().__init__(("--zenoh-listen", endpoint, "--zenoh-prefix", prefix, *extra_args))
+    def __init__(self, extra_args=(), endpoint: str | None = None, prefix: str = DEFAULT_PREFIX,
+                 connect: list[str] | None = None):
+        connect = meeting_points(endpoint, connect or [])
+        session = ["--zenoh-listen", endpoint or "tcp/127.0.0.1:0", *(f"--zenoh-connect={e}" for e in connect)]
+        super().__init__((*session, "--zenoh-prefix", prefix, *extra_args))
         self._args.remove("--no-zenoh")
+        self.endpoint = endpoint
+
+    def __enter__(self):
+        try:
+            return super().__enter__()
+        except SitlError as e:
+            if "in use" not in str(e):
+                raise
+            raise SitlError(f"--zenoh-endpoint {self.endpoint}: the SITL started here cannot listen there, it is "
+                            "in use (another SITL?): give another --zenoh-endpoint, leave it out (a free port), or "
+                            "fly the running SITL with --connect") from None
 
 
 def sitl_starter(args):
     """What starts the SITL of a scenario command: SitlProcess, or ZenohSitlProcess with --zenoh."""
     if not getattr(args, "zenoh", False):
         return SitlProcess
-    return lambda extra_args=(): ZenohSitlProcess(extra_args, args.zenoh_endpoint, args.zenoh_prefix)
+    return lambda extra_args=(): ZenohSitlProcess(extra_args, args.zenoh_endpoint, args.zenoh_prefix,
+                                                  args.zenoh_connect)
+
+
+def meeting_points(endpoint: str | None, connect: list[str]) -> list[str]:
+    """Where the started SITL connects (module docstring): `connect` if given, else nowhere with an
+    endpoint of its own, else a view's VIEW_ENDPOINT and DEFAULT_ENDPOINT."""
+    return connect or ([] if endpoint else [VIEW_ENDPOINT, DEFAULT_ENDPOINT])
 
 
 def reference_sample(vehicle_id: str, scenario: str, dt_s: float, reference_enu_m) -> bytes:
@@ -82,14 +118,19 @@ def published(args, vehicle_id: str):
 
     config = zenoh.Config()
     for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False),
-                       ("connect/endpoints", [args.zenoh_endpoint]), ("listen/endpoints", ["tcp/127.0.0.1:0"])):
+                       ("connect/endpoints", list(dict.fromkeys([
+                           args.zenoh_endpoint or DEFAULT_ENDPOINT, *meeting_points(args.zenoh_endpoint,
+                                                                                    args.zenoh_connect)]))),
+                       ("listen/endpoints", ["tcp/127.0.0.1:0"]),
+                       ("scouting/delay", 50)):
         config.insert_json5(key, json.dumps(value))
     key = f"{args.zenoh_prefix}/{vehicle_id}/reference"
     payload = reference_sample(vehicle_id, plan.name, plan.params.integration.dt_s, plan.reference_enu_m)
     try:
         session = zenoh.open(config)
     except zenoh.ZError as e:
-        raise ValueError(f"--zenoh-endpoint {args.zenoh_endpoint}: cannot open the Zenoh session: {e}") from None
+        raise ValueError(f"--zenoh-endpoint {args.zenoh_endpoint or DEFAULT_ENDPOINT}: cannot open the Zenoh "
+                         f"session: {e}") from None
     try:
         session.declare_queryable(key, lambda query: query.reply(key, payload, encoding="application/json"))
         publisher = session.declare_publisher(key, encoding="application/json")

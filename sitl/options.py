@@ -25,11 +25,11 @@ from wire.cli import Parser
 from . import profiles
 from .geo import Home
 from .tlog import Tlog
+from .zenoh_session import MAX_INSTANCE
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 14560
 """MAVLink UDP port of instance 0; instance N listens on DEFAULT_PORT + N."""
-MAX_INSTANCE = 99
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 

@@ -8,7 +8,9 @@ Declaring the options imports no zenoh: with --no-zenoh the SITL runs without ec
 `--instance N` (sitl.options) moves the Zenoh defaults: in peer mode, without --zenoh-listen or
 --zenoh-config, instance N listens on tcp/127.0.0.1:7447+N; with no Zenoh session option at all,
 an instance N > 0 also connects to tcp/127.0.0.1:7447 (instance 0's), so that one subscriber
-there sees every instance (Zenoh peers tell each other whom they know).
+there sees every instance (Zenoh peers tell each other whom they know), and every instance
+connects to a view's VIEW_ENDPOINT (tcp/127.0.0.1:7440), so that a view already running has its
+samples from the first frame. Nothing listening there costs nothing but a retry now and then.
 """
 from __future__ import annotations
 
@@ -18,8 +20,8 @@ import os
 from typing import Protocol
 
 from .options import OptionError
-from .zenoh_session import (DEFAULT_PREFIX, LOCAL_ENDPOINT, PRIORITIES, add_session_arguments, local_endpoint,
-                            session_config)
+from .zenoh_session import (DEFAULT_PREFIX, LOCAL_ENDPOINT, PRIORITIES, VIEW_ENDPOINT, add_session_arguments,
+                            local_endpoint, session_config)
 
 log = logging.getLogger(__name__)
 
@@ -89,16 +91,14 @@ def from_args(args: argparse.Namespace, vehicle_id: int, instance: int = 0) -> T
 
 
 def instance_session(args: argparse.Namespace, instance: int) -> argparse.Namespace:
-    """The session options of instance N (module docstring): `args` for instance 0, else with the
-    endpoints it defaults to written out."""
-    if instance == 0:
-        return args
+    """The session options of instance N (module docstring), with the endpoints it defaults to
+    written out."""
     defaults = not (args.zenoh_listen or args.zenoh_connect or args.zenoh_config or args.zenoh_mode)
     peer_default_listen = not (args.zenoh_listen or args.zenoh_config) and args.zenoh_mode != "client"
     return argparse.Namespace(**{
         **vars(args),
         "zenoh_listen": [local_endpoint(instance)] if peer_default_listen else args.zenoh_listen,
-        "zenoh_connect": [LOCAL_ENDPOINT] if defaults else args.zenoh_connect})
+        "zenoh_connect": ([LOCAL_ENDPOINT] if instance else []) + [VIEW_ENDPOINT] if defaults else args.zenoh_connect})
 
 
 def session_argv(args: argparse.Namespace) -> list[str]:

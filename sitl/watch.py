@@ -29,7 +29,7 @@ import zenoh
 from wire.cli import Parser, fail
 
 from .zenoh_publisher import TOPICS
-from .zenoh_session import DEFAULT_PREFIX, add_session_arguments, open_session, session_config
+from .zenoh_session import DEFAULT_PREFIX, add_instance_argument, add_session_arguments, open_session, session_config
 
 QUERY_TIMEOUT_S = 5.0
 """The table's first query for the vehicles standing still."""
@@ -50,6 +50,7 @@ _HEADER = (f"{'vehicle':<10} {'t [s]':>9}  {'x':>8} {'y':>8} {'z [m ENU]':>10}  
 def main(argv: list[str] | None = None) -> int:
     parser = Parser(prog="python -m sitl.watch", name=PROG, description=__doc__.split("\n")[0],
                                      epilog="exit status: 0 done, 1 no answer or --timeout reached, 2 usage error")
+    add_instance_argument(parser)
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
                         help=f"the SITLs' key prefix (default {DEFAULT_PREFIX})")

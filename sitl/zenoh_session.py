@@ -26,6 +26,17 @@ def local_endpoint(instance: int = 0) -> str:
 
 
 LOCAL_ENDPOINT = local_endpoint()
+VIEW_ENDPOINT = "tcp/127.0.0.1:7440"
+"""Where a running view listens (`python -m sitl.view`), and where a SITL started with no Zenoh
+session option connects (sitl.telemetry): a SITL started while a view runs is connected to it
+before its first frame, so the view shows a flight from its start (docs/view.md)."""
+CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+"""How often an endpoint that does not answer is tried again (Zenoh's default: 1 s, growing to 4 s):
+a view or watch started before its SITL, or a SITL started before the view, meet within 1 s."""
+MAX_INSTANCE = 99
+SCOUTING_DELAY_MS = 50
+"""How long zenoh.open waits for connect endpoints that do not answer (Zenoh's default 500 ms);
+a reachable loopback endpoint connects, and its declarations arrive, well within it."""
 MODES = ("peer", "client")
 DEFAULT_PREFIX = "quadsitl"
 """The keys' prefix unless --zenoh-prefix says otherwise."""
@@ -51,11 +62,24 @@ def add_session_arguments(group) -> None:
                        help="a Zenoh JSON5 configuration file for everything else")
 
 
+def add_instance_argument(parser) -> None:
+    """--instance N of a subscriber (sitl.watch, sitl.view): the SITL instance it connects to."""
+    def instance(text: str) -> int:
+        if not text.isdigit() or int(text) > MAX_INSTANCE:
+            raise argparse.ArgumentTypeError(f"must be an integer in [0, {MAX_INSTANCE}], got {text!r}")
+        return int(text)
+    parser.add_argument("--instance", type=instance, default=0, metavar="N",
+                        help=f"connect to SITL instance N's endpoint, tcp/127.0.0.1:7447+N, 0..{MAX_INSTANCE} "
+                             "(default 0; instances N > 0 connect to instance 0, so 0 sees them all), unless "
+                             "--zenoh-connect or --zenoh-config says where")
+
+
 def session_config(args: argparse.Namespace, *, serves: bool) -> zenoh.Config:
     """The Zenoh configuration the options ask for.
 
     serves: True for the SITL (in peer mode it listens on LOCAL_ENDPOINT unless told otherwise),
-    False for a subscriber (it connects to LOCAL_ENDPOINT unless told otherwise, listens nowhere).
+    False for a subscriber (it connects to the endpoint of its --instance, LOCAL_ENDPOINT by
+    default, unless told otherwise, and listens nowhere unless told).
     """
     import zenoh
 
@@ -65,12 +89,17 @@ def session_config(args: argparse.Namespace, *, serves: bool) -> zenoh.Config:
     _insert(config, "mode", mode)
     if _configured(config, "scouting/multicast/enabled") is None:
         _insert(config, "scouting/multicast/enabled", False)
+    if _configured(config, "scouting/delay") is None:
+        _insert(config, "scouting/delay", SCOUTING_DELAY_MS)
+    if _configured(config, "connect/retry") is None:
+        _insert(config, "connect/retry", CONNECT_RETRY)
     for endpoint in (*args.zenoh_listen, *args.zenoh_connect):
         _check_endpoint(endpoint)
     listen = args.zenoh_listen or ([LOCAL_ENDPOINT] if serves and mode == "peer" else [])
     if args.zenoh_listen or not (from_file and _file_sets_listen(config)):
         _insert(config, "listen/endpoints", listen)
-    connect = args.zenoh_connect or ([] if serves and mode == "peer" else [LOCAL_ENDPOINT])
+    meeting = LOCAL_ENDPOINT if serves else local_endpoint(getattr(args, "instance", 0))
+    connect = args.zenoh_connect or ([] if serves and mode == "peer" else [meeting])
     if args.zenoh_connect or not (from_file and _configured(config, "connect/endpoints")):
         _insert(config, "connect/endpoints", connect)
     return config

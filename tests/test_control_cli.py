@@ -1,6 +1,7 @@
 """The closed-loop command line through a SITL it starts: a user's controller from a file flies,
 a controller answering NaN stops the flight with one line naming the frame, usage errors exit 2."""
 import json
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -37,17 +38,22 @@ def test_a_closed_loop_flight_with_zenoh_publishes_its_reference(tmp_path):
     import zenoh
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"   # where the SITL the command starts listens
+    meeting = f"tcp/127.0.0.1:{free_tcp_port()}"    # where this subscriber listens, as a view does
     config = zenoh.Config()
-    for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False), ("connect/endpoints", [endpoint])):
+    for key, value in (("mode", "peer"), ("scouting/multicast/enabled", False), ("listen/endpoints", [meeting])):
         config.insert_json5(key, json.dumps(value))
     seen: dict[str, dict] = {}
     with zenoh.open(config) as session:
         subscriber = session.declare_subscriber(  # kept: zenoh drops a subscriber nobody holds
             "quadsitl/*/reference", lambda s: seen.setdefault(str(s.key_expr), json.loads(s.payload.to_string())))
-        r = _run("circle", "--closed-loop", "--zenoh", "--zenoh-endpoint", endpoint, "--frames", "200",
-                 "--out", str(tmp_path))
+        states = session.declare_subscriber(  # the first sample is the first frame's: nothing lost at start
+            "quadsitl/*/state", lambda s: seen.setdefault("first state", json.loads(s.payload.to_string())))
+        r = _run("circle", "--closed-loop", "--zenoh", "--zenoh-endpoint", endpoint, "--zenoh-connect", meeting,
+                 "--frames", "200", "--out", str(tmp_path))
         subscriber.undeclare()
+        states.undeclare()
     assert r.returncode == 0, r.stderr
+    assert seen["first state"]["t_us"] == 0
     reference = seen["quadsitl/1/reference"]
     assert reference["scenario"] == "circle" and reference["points_enu_m"][0] == pytest.approx([0.8, 0.0, 1.2])
 
@@ -91,3 +97,14 @@ def test_montecarlo_controller_without_closed_loop_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as e:
         main(["montecarlo", "line", "--controller", "gcs_scripts.control.geometric:GeometricController"])
     assert e.value.code == 2 and "need --closed-loop" in capsys.readouterr().err
+
+
+def test_a_zenoh_endpoint_in_use_names_the_scenarios_options(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        r = _run("line", "--zenoh", "--zenoh-endpoint", f"tcp/127.0.0.1:{taken.getsockname()[1]}", "--frames", "1",
+                 "--out", str(tmp_path))
+    [line] = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and line.startswith("gcs_scripts: error: --zenoh-endpoint tcp/127.0.0.1:"), line
+    assert "--instance" not in line and "--zenoh-listen" not in line and "--connect" in line

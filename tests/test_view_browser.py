@@ -81,7 +81,8 @@ def rig():
         with lock:
             published[data["t_us"]] = data
     subscriber = session.declare_subscriber("quadsitl/1/state", record)
-    view, line = _started(["-m", "sitl.view", "--port", "0", "--zenoh-connect", sitl.endpoint], "serving http://")
+    view, line = _started(["-m", "sitl.view", "--port", "0", "--zenoh-connect", sitl.endpoint, "--zenoh-listen",
+                           "tcp/127.0.0.1:0"], "serving http://")  # not the default meeting point: only our SITL
     browser = Chromium(line.split("serving ")[1].strip())
     try:
         yield {"sitl": sitl, "session": session, "published": published, "lock": lock, "browser": browser}

@@ -44,7 +44,8 @@ def test_bad_numbers_are_usage_errors(option):
 
 def test_it_serves_its_assets_and_events_without_any_vehicle():
     proc = subprocess.Popen([sys.executable, "-m", "sitl.view", "--port", "0", "--zenoh-connect",
-                             f"tcp/127.0.0.1:{free_tcp_port()}"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                             f"tcp/127.0.0.1:{free_tcp_port()}", "--zenoh-listen", "tcp/127.0.0.1:0"], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True)
     try:
         url = proc.stdout.readline().split("serving ")[1].strip()
         with urllib.request.urlopen(url, timeout=5) as page:

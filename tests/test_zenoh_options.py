@@ -6,7 +6,7 @@ import pytest
 
 from support.processes import free_tcp_port
 from sitl import telemetry
-from sitl.zenoh_session import LOCAL_ENDPOINT, TX_QUEUE_BATCHES, deepen_tx_queue, open_session, session_config
+from sitl.zenoh_session import LOCAL_ENDPOINT, TX_QUEUE_BATCHES, VIEW_ENDPOINT, deepen_tx_queue, open_session, session_config
 
 
 def parse(*argv: str) -> argparse.Namespace:
@@ -33,17 +33,17 @@ def test_defaults_keep_everything_on_loopback():
     assert setting(client, "connect/endpoints") == [LOCAL_ENDPOINT]
 
 
-@pytest.mark.parametrize("argv, listen, connect", [
-    ([], ["tcp/127.0.0.1:7449"], [LOCAL_ENDPOINT]),
-    (["--zenoh-connect", "tcp/10.0.0.1:7447"], ["tcp/127.0.0.1:7449"], ["tcp/10.0.0.1:7447"]),
-    (["--zenoh-mode", "peer"], ["tcp/127.0.0.1:7449"], []),
-    (["--zenoh-listen", "tcp/127.0.0.1:7600"], ["tcp/127.0.0.1:7600"], []),
-    (["--zenoh-mode", "client"], [], [LOCAL_ENDPOINT]),
+@pytest.mark.parametrize("argv, instance, listen, connect", [
+    ([], 0, [LOCAL_ENDPOINT], [VIEW_ENDPOINT]),
+    ([], 2, ["tcp/127.0.0.1:7449"], [LOCAL_ENDPOINT, VIEW_ENDPOINT]),
+    (["--zenoh-connect", "tcp/10.0.0.1:7447"], 2, ["tcp/127.0.0.1:7449"], ["tcp/10.0.0.1:7447"]),
+    (["--zenoh-mode", "peer"], 2, ["tcp/127.0.0.1:7449"], []),
+    (["--zenoh-listen", "tcp/127.0.0.1:7600"], 0, ["tcp/127.0.0.1:7600"], []),
+    (["--zenoh-listen", "tcp/127.0.0.1:7600"], 2, ["tcp/127.0.0.1:7600"], []),
+    (["--zenoh-mode", "client"], 2, [], [LOCAL_ENDPOINT]),
 ])
-def test_an_instance_moves_the_default_endpoints(argv, listen, connect):
-    args = parse(*argv)
-    assert telemetry.instance_session(args, 0) is args
-    config = session_config(telemetry.instance_session(args, 2), serves=True)
+def test_an_instance_moves_the_default_endpoints_and_meets_a_view(argv, instance, listen, connect):
+    config = session_config(telemetry.instance_session(parse(*argv), instance), serves=True)
     assert (setting(config, "listen/endpoints"), setting(config, "connect/endpoints")) == (listen, connect)
 
 

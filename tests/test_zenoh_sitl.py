@@ -274,3 +274,33 @@ def test_no_zenoh_runs_without_zenoh(spawn):
                               "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"],
                              capture_output=True, text=True, timeout=DEADLINE_S)
     assert refused.returncode != 0 and "zenoh imported" in refused.stderr  # the wrapper does refuse it
+
+
+def _accepting(port: int) -> None:
+    """Until something listens on 127.0.0.1:port (bounded)."""
+    deadline = time.monotonic() + DEADLINE_S
+    while True:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        assert time.monotonic() < deadline, f"nothing listens on {port}"
+        time.sleep(0.05)
+
+
+def test_a_subscriber_listening_where_the_sitl_connects_has_its_first_frame(spawn):
+    """The view's meeting point (sitl.zenoh_session.VIEW_ENDPOINT, here a free port): a SITL that
+    connects there at start-up publishes its very first samples to the subscriber already there,
+    with no resets to synchronise on."""
+    meeting = free_tcp_port()
+    watcher = spawn("-m", "sitl.watch", "--zenoh-listen", f"tcp/127.0.0.1:{meeting}",
+                    "--zenoh-connect", f"tcp/127.0.0.1:{free_tcp_port()}", "--json")
+    _accepting(meeting)
+    _, driver = sitl(spawn, "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}",
+                     "--zenoh-connect", f"tcp/127.0.0.1:{meeting}")
+    driver.reset()
+    driver.bundle()
+    driver.step(0, [0.2] * 4)
+    seen = [json.loads(watcher.line())["t_us"]]   # the start-up frame and the reset's, both of t_0
+    while seen[-1] != DT_US:
+        seen.append(json.loads(watcher.line())["t_us"])
+    assert seen == [0] * (len(seen) - 1) + [DT_US] and len(seen) == 3

@@ -19,7 +19,8 @@ import threading
 from wire.cli import Parser, fail
 
 from ..zenoh_publisher import lower_priority
-from ..zenoh_session import DEFAULT_PREFIX, PRIORITIES, add_session_arguments, open_session, session_config
+from ..zenoh_session import (DEFAULT_PREFIX, PRIORITIES, VIEW_ENDPOINT, add_instance_argument, add_session_arguments,
+                             open_session, session_config)
 from . import feed
 from .fleet import Fleet
 from .server import ViewServer
@@ -44,9 +45,28 @@ def _rate(text: str) -> float:
     return value
 
 
+def _open(args: argparse.Namespace):
+    """The view's Zenoh session: it connects where the SITLs listen (--instance) and, unless told
+    where to listen, listens on VIEW_ENDPOINT, where SITLs started with the default options connect
+    before their first frame. A VIEW_ENDPOINT taken (another view) is said in one line, and this
+    view goes on without it (it still finds the SITLs it connects to)."""
+    if args.zenoh_listen or args.zenoh_config:
+        return open_session(session_config(args, serves=False))
+    try:
+        return open_session(session_config(argparse.Namespace(**{**vars(args), "zenoh_listen": [VIEW_ENDPOINT]}),
+                                           serves=False))
+    except ValueError as e:
+        if "in use" not in str(e):
+            raise
+        print(f"{PROG}: note: {VIEW_ENDPOINT} is taken (another view?): SITLs started from now on show up here "
+              "once this view connects to them, not from their first frame", file=sys.stderr)
+        return open_session(session_config(args, serves=False))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = Parser(prog="python -m sitl.view", name=PROG, description=__doc__.split("\n")[0],
                                      epilog="exit status: 0 ended by Ctrl-C or SIGTERM, 2 usage error")
+    add_instance_argument(parser)
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
                         help=f"the SITLs' key prefix (default {DEFAULT_PREFIX})")
@@ -67,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         hint = " (another view? give this one --port N, or --port 0 for a free one)" if e.errno == errno.EADDRINUSE else ""
         return fail(PROG, f"cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}")
     try:
-        session = open_session(session_config(args, serves=False))
+        session = _open(args)
     except ValueError as e:
         server.server_close()
         return fail(PROG, str(e))
