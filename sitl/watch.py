@@ -10,7 +10,9 @@ By default it joins the Zenoh network the way a default SITL offers it (it conne
 sitl.zenoh_session.LOCAL_ENDPOINT, no multicast); the connect options are the SITL's.
 
 In the table, a vehicle with no sample for 2 s of wall time (STALE_S) is marked `stale` (a
-lock-step SITL publishes only when it steps). Exit status: 0 done or interrupted; 1 when --get had
+lock-step SITL publishes only when it steps); the table asks every vehicle for its state every
+ALIVE_QUERY_S, and a vehicle that neither publishes nor answers for GONE_S (its SITL stopped) is
+dropped. With no vehicle at all, the table says so and where it listens for one. Exit status: 0 done or interrupted; 1 when --get had
 no answer or --count did not get its samples within --timeout (a line on stderr says which);
 2 for a usage error.
 """
@@ -38,6 +40,8 @@ GET_TIMEOUT_S = 2.0
 COUNT_TIMEOUT_S = 10.0
 """--count's default --timeout: the time allowed for N samples."""
 STALE_S = 2.0
+ALIVE_QUERY_S = 2.0
+GONE_S = 6.0
 SETTLE_S = 0.3
 """query_all asks again this long after a round that brought new answers."""
 PROG = "quadsitl.watch"
@@ -91,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                 return _give_up(f"{printed} of {args.count} samples of {key} on {_where(config)} "
                                 f"within {timeout_s:g} s")
         else:
-            show_table(session, f"{args.zenoh_prefix}/{args.vehicle}", 1.0 / args.refresh_hz)
+            show_table(session, f"{args.zenoh_prefix}/{args.vehicle}", 1.0 / args.refresh_hz, _where(config))
     except (KeyboardInterrupt, BrokenPipeError):
         pass
     finally:
@@ -169,28 +173,43 @@ def print_replies(session: zenoh.Session, key: str, timeout_s: float) -> int:
     return len(replies)
 
 
-def show_table(session: zenoh.Session, vehicles_key: str, period_s: float) -> None:
-    """The latest state and motors of every vehicle, redrawn every period_s until interrupted."""
+def show_table(session: zenoh.Session, vehicles_key: str, period_s: float, where: str = "the Zenoh network") -> None:
+    """The latest state and motors of every vehicle, redrawn every period_s until interrupted;
+    vehicles gone for GONE_S dropped (module docstring)."""
     latest: dict[str, dict[str, dict]] = {}
-    seen_s: dict[str, float] = {}
+    seen_s: dict[str, float] = {}    # last sample, wall time
+    alive_s: dict[str, float] = {}   # last sample or answer to a query, wall time
     lock = threading.Lock()
 
-    def keep(sample: zenoh.Sample) -> None:
+    def keep(sample: zenoh.Sample, answer: bool = False) -> None:
         data = json.loads(sample.payload.to_string())
         topic = str(sample.key_expr).rsplit("/", 1)[1]
         with lock:
-            latest.setdefault(data["vehicle_id"], {})[topic] = data
-            seen_s[data["vehicle_id"]] = time.monotonic()
+            vid = data["vehicle_id"]
+            if not answer or vid not in latest:
+                latest.setdefault(vid, {})[topic] = data
+                seen_s[vid] = time.monotonic()
+            alive_s[vid] = time.monotonic()
 
     for sample in query_all(session, f"{vehicles_key}/state", QUERY_TIMEOUT_S):  # vehicles standing still
         keep(sample)
     for topic in ("state", "motors"):
         session.declare_subscriber(f"{vehicles_key}/{topic}", keep)  # runs until the session closes
     clear = _CLEAR if sys.stdout.isatty() else ""
+    next_query_s = time.monotonic() + ALIVE_QUERY_S
     while True:
         now = time.monotonic()
+        if now >= next_query_s:   # who is still there (a lock-step SITL standing still publishes nothing)
+            for reply in session.get(f"{vehicles_key}/state", timeout=min(ALIVE_QUERY_S, 0.5)):
+                if reply.ok is not None:
+                    keep(reply.ok, answer=True)
+            next_query_s = time.monotonic() + ALIVE_QUERY_S
         with lock:
+            for vid in [v for v, t in alive_s.items() if now - t > GONE_S]:
+                del latest[vid], seen_s[vid], alive_s[vid]
             rows = [table_row(vid, topics, now - seen_s[vid]) for vid, topics in sorted(latest.items())]
+        if not rows:
+            rows = [f"(no vehicle answers on {where}: is a SITL running? python -m sitl, or --instance N)"]
         sys.stdout.write(clear + "\n".join([_HEADER, *rows]) + "\n")
         sys.stdout.flush()
         time.sleep(period_s)

@@ -122,3 +122,28 @@ def test_table_marks_an_idle_lockstep_vehicle_stale(zenoh_sitl):
         proc.stdout.close()
     vehicle_rows = [r for r in rows if r.startswith("1 ")]
     assert vehicle_rows and "stale" not in vehicle_rows[0] and "stale" in vehicle_rows[-1], rows[-5:]
+
+
+def test_table_drops_a_vehicle_whose_sitl_stopped_and_says_none_answers():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen", endpoint],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--refresh-hz", "5"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+    def until(text: str) -> None:
+        end = time.monotonic() + DEADLINE_S
+        while time.monotonic() < end:
+            if select.select([proc.stdout], [], [], 1.0)[0] and proc.stdout.readline().startswith(text):
+                return
+        raise AssertionError(f"no row starting {text!r}")
+    try:
+        assert "listening" in sitl.stdout.readline()
+        until("1 ")
+        stop_process(sitl)
+        until(f"(no vehicle answers on {endpoint}")
+    finally:
+        stop_process(proc)
+        stop_process(sitl)
+        proc.stdout.close()
+        sitl.stdout.close()
