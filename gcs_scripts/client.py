@@ -376,10 +376,13 @@ class SitlProcess:
     """`python -m sitl` on a loopback port the OS picks, as a child process; stopped on exit.
 
     The client imports nothing of sitl/: it starts the program as a user would, reads the one
-    line it prints ("quadsitl: listening on udp:127.0.0.1:PORT sysid N") and checks it answers."""
+    line it prints ("quadsitl: listening on udp:127.0.0.1:PORT sysid N") and checks it answers. The
+    SITL is the script's own: no Zenoh, no unasked ground-station stream (a QGroundControl on 14550
+    does not see it)."""
 
     def __init__(self, extra_args=(), start_timeout_s: float = 20.0):
-        self._args = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", *extra_args]
+        self._args = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", "--no-gcs-stream",
+                      *extra_args]
         self._start_timeout_s = start_timeout_s
         self.proc: subprocess.Popen | None = None
         self.address = ""

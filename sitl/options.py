@@ -62,6 +62,8 @@ class Options:
     """The chosen profile (sitl.profiles)."""
     plan: object = None
     """What its prepare(options) returned, for its run(core, plan)."""
+    gcs_stream: tuple[str, int] | None = None
+    """The udp profile's unasked ground-station stream (sitl.profiles.udp), None if off."""
 
 
 def build_parser() -> argparse.ArgumentParser:

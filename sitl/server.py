@@ -49,6 +49,8 @@ class Peer:
     stream: GcsStream
     last_seen_s: float
     next_heartbeat_s: float = 0.0
+    announced: bool = False
+    """The `announce_to` peer: served before it speaks, never forgotten nor evicted."""
 
 
 class Stop(BaseException):
@@ -58,7 +60,10 @@ class Stop(BaseException):
 
 class UdpLink:
     def __init__(self, core: VehicleCore, sock: socket.socket, signing_key: bytes | None = None, tlog=None,
-                 realtime: float | None = None, clock=time.monotonic, spin_s: float = DEFAULT_SPIN_S):
+                 realtime: float | None = None, clock=time.monotonic, spin_s: float = DEFAULT_SPIN_S,
+                 announce_to: tuple[str, int] | None = None):
+        """announce_to: an address (a ground station's usual port) served as a peer from the start,
+        whether or not it ever speaks (heartbeats and its ground-station stream)."""
         self.core = core
         self.sock = sock
         sock.setblocking(False)
@@ -75,6 +80,9 @@ class UdpLink:
         self._duty_due_s = 0.0
         self.spin_s = spin_s
         self._spin_until_s = -math.inf
+        if announce_to is not None:
+            now_s = clock()
+            self.peers[announce_to] = Peer(announce_to, GcsStream(now_s), now_s, now_s, announced=True)
 
     # --- loop --------------------------------------------------------------------------------------
 
@@ -114,7 +122,8 @@ class UdpLink:
         driver = self.lockstep.driver
         deadlines = [p.next_heartbeat_s for p in self.peers.values()]
         deadlines += [d for p in self.peers.values() if p.addr != driver
-                      for d in (p.stream.next_due_s(), p.last_seen_s + PEER_TIMEOUT_S) if d is not None]
+                      for d in (p.stream.next_due_s(), None if p.announced else p.last_seen_s + PEER_TIMEOUT_S)
+                      if d is not None]
         if self._free_running():
             deadlines.append(self._next_free_step_s or 0.0)
         return min(deadlines, default=math.inf)
@@ -142,7 +151,7 @@ class UdpLink:
         peer = self.peers.get(addr)
         if peer is None:
             if len(self.peers) >= MAX_PEERS:
-                oldest = min((p for p in self.peers.values() if p.addr != self.lockstep.driver),
+                oldest = min((p for p in self.peers.values() if p.addr != self.lockstep.driver and not p.announced),
                              key=lambda p: p.last_seen_s)
                 del self.peers[oldest.addr]
                 self.core.drops["peer_evicted"] += 1
@@ -225,7 +234,7 @@ class UdpLink:
         if self._free_running():
             self._free_run(now_s)
         for peer in list(self.peers.values()):
-            if now_s - peer.last_seen_s >= PEER_TIMEOUT_S and peer.addr != self.lockstep.driver:
+            if now_s - peer.last_seen_s >= PEER_TIMEOUT_S and peer.addr != self.lockstep.driver and not peer.announced:
                 del self.peers[peer.addr]
                 log.info("peer %s:%d forgotten", *peer.addr[:2])
                 continue

@@ -190,3 +190,23 @@ def test_mavproxy_first_screen_is_clean(sitl, tmp_path):
     assert time.monotonic() - start < 15, text   # a timed-out FTP download alone takes longer
     for bad in ("fence", "FTP", "timed out", "ftp open failed"):
         assert bad not in text, text
+
+
+def test_the_ground_station_port_gets_heartbeats_and_the_stream_unasked():
+    """QGroundControl's habit: it listens on UDP 14550 and finds the vehicle that sends there
+    (here a port of the test's own, given as --gcs-stream)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("127.0.0.1", 0))
+        gcs.settimeout(10)
+        proc = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh",
+                                 "--gcs-stream", f"udp:127.0.0.1:{gcs.getsockname()[1]}"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            mav = mavlink2.MAVLink(None)
+            seen: set[str] = set()
+            while not {"HEARTBEAT", "ATTITUDE"} <= seen:   # never a byte sent to the SITL
+                seen |= {m.get_type() for m in mav.parse_buffer(gcs.recv(65535)) or []}
+        finally:
+            stop_process(proc)

@@ -95,3 +95,14 @@ def test_a_profile_option_without_its_profile_is_a_usage_error(args, message):
 def test_a_profiles_options_keep_their_defaults_when_not_given():
     opts = parse(build_parser(), ["--px4"])
     assert opts.args.px4_host == "127.0.0.1" and opts.args.sensor_seed == 0
+
+
+def test_the_udp_profile_streams_to_14550_plus_the_instance_unless_told():
+    assert parse(build_parser(), []).gcs_stream == ("127.0.0.1", 14550)
+    assert parse(build_parser(), ["--instance", "3"]).gcs_stream == ("127.0.0.1", 14553)
+    assert parse(build_parser(), ["--gcs-stream", "udp:10.0.0.2:14551"]).gcs_stream == ("10.0.0.2", 14551)
+    assert parse(build_parser(), ["--no-gcs-stream"]).gcs_stream is None
+    with pytest.raises(OptionError, match="expected udp:HOST:PORT"):
+        parse(build_parser(), ["--gcs-stream", "tcp:1.2.3.4:5"])
+    with pytest.raises(OptionError, match="^--no-gcs-stream is an option of the udp profile: not with --px4$"):
+        parse(build_parser(), ["--px4", "--no-gcs-stream"])

@@ -73,6 +73,9 @@ def chosen(args: argparse.Namespace, profiles=None) -> ModuleType:
     for dest, (owner, option, default) in args.profile_options.items():
         if hasattr(args, dest) and owner != args.profile:
             selector = next(p.SELECTOR for p in profiles if p.NAME == owner)
+            if selector is None:
+                chosen_selector = next(p.SELECTOR for p in profiles if p.NAME == args.profile)
+                raise ValueError(f"{option} is an option of the {owner} profile: not with {chosen_selector}")
             raise ValueError(f"{option} is an option of the {owner} profile: give {selector} too")
         if not hasattr(args, dest):
             setattr(args, dest, default)

@@ -1,5 +1,7 @@
 """The default profile: the lock-step link over MAVLink 2 / UDP (sitl.server.UdpLink) on --listen,
-udp:127.0.0.1:14560+N (docs/sitl.md)."""
+udp:127.0.0.1:14560+N (docs/sitl.md), and a ground-station stream towards udp:127.0.0.1:14550+N
+(--gcs-stream; off with --no-gcs-stream), where QGroundControl listens by default, so that it finds
+the vehicle without being told an address, as it finds PX4's and ArduPilot's SITLs."""
 from __future__ import annotations
 
 import gc
@@ -7,7 +9,7 @@ import logging
 import socket
 
 from sitl.core import VehicleCore
-from sitl.options import Options
+from sitl.options import DEFAULT_HOST, OptionError, Options, check_host
 from sitl.server import UdpLink
 
 from ._sockets import bind
@@ -15,15 +17,38 @@ from ._sockets import bind
 NAME = "udp"
 HELP = "a driver steps the vehicle with HIL_ACTUATOR_CONTROLS over MAVLink 2 / UDP on --listen"
 SELECTOR = None
+GCS_STREAM_PORT = 14550
+"""Where QGroundControl (and MAVProxy's --out) listen by default; instance N streams to 14550+N."""
 log = logging.getLogger("sitl")
 
 
 def add_arguments(group) -> None:
-    """None of its own: --listen, --realtime, --spin-us, ... are everyone's."""
+    """The ground-station stream; --listen, --realtime, --spin-us, ... are everyone's."""
+    group.add_argument("--gcs-stream", default=None, metavar="udp:HOST:PORT",
+                       help=f"send heartbeats and the ground-station stream there unasked, as to any peer (default "
+                            f"udp:{DEFAULT_HOST}:{GCS_STREAM_PORT}+N for --instance N, where QGroundControl listens)")
+    group.add_argument("--no-gcs-stream", action="store_true", default=False,
+                       help="send nothing unasked: only peers that speak first get answers")
+
+
+def _gcs_stream(opts: Options) -> tuple[str, int] | None:
+    args = opts.args
+    if args.no_gcs_stream:
+        if args.gcs_stream is not None:
+            raise OptionError("--gcs-stream and --no-gcs-stream: give one of them")
+        return None
+    if args.gcs_stream is None:
+        return DEFAULT_HOST, GCS_STREAM_PORT + opts.instance
+    scheme, _, rest = args.gcs_stream.partition(":")
+    host, sep, port = rest.rpartition(":")
+    if scheme != "udp" or not sep or not port.isdigit() or not 0 < int(port) <= 65535:
+        raise OptionError(f"--gcs-stream {args.gcs_stream!r}: expected udp:HOST:PORT, PORT 1..65535")
+    return check_host(host, f"--gcs-stream {args.gcs_stream!r}"), int(port)
 
 
 def prepare(opts: Options) -> Options:
-    """Nothing more to check: the common options are its plan."""
+    """Checks the ground-station stream's address; the common options are the rest of its plan."""
+    opts.gcs_stream = _gcs_stream(opts)
     return opts
 
 
@@ -31,7 +56,8 @@ def run(core: VehicleCore, opts: Options) -> int:
     sock = bind(opts.host, opts.port, socket.SOCK_DGRAM, "--listen")
     host, port = sock.getsockname()[:2]
     print(f"quadsitl: listening on udp:{host}:{port} sysid {opts.sysid}", flush=True)
-    link = UdpLink(core, sock, opts.signing_key, opts.tlog, opts.realtime, spin_s=opts.spin_s)
+    link = UdpLink(core, sock, opts.signing_key, opts.tlog, opts.realtime, spin_s=opts.spin_s,
+                   announce_to=opts.gcs_stream)
     gc.freeze()   # start-up objects (numpy, pymavlink's tables) out of the collector's scans
     try:
         link.serve_forever()

@@ -34,7 +34,7 @@ def setup_signing(mav: mavlink2.MAVLink, key: bytes | None, sign_outgoing: bool)
 
 class SitlProcess:
     def __init__(self, *args: str):
-        cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", *args]
+        cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", "--no-gcs-stream", *args]
         self._err = None
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready, _, _ = select.select([self.proc.stdout], [], [], START_TIMEOUT_S)
