@@ -109,15 +109,21 @@ def _parser() -> argparse.ArgumentParser:
         if wind_help:
             p.add_argument("--wind", action="store_true", help=wind_help)
 
+    vehicle = dict(type=_params_file, metavar="FILE.toml",
+                   help="the vehicle: the SITL started here gets it (python -m sitl --params), and open-loop "
+                        "commands are computed for it (default the paper's; closed loop flies whatever vehicle "
+                        "the SITL holds, read back from it)")
     for name in scenarios.SCENARIOS:
         common(scenario := sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]),
                "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
                else "refused: the verdict compares the flight with the model's wind-free prediction")
+        scenario.add_argument("--params", **vehicle)
         zenoh_reference.add_arguments(scenario)
         if name in scenarios.REFERENCES:
             _closed_loop_options(scenario, always=False)
     takeoff = sub.add_parser("takeoff", help="closed loop from the ground: up to 1 m in 3 s, hold 5 s, land in 3 s")
     common(takeoff, "fly with the paper's wind (Table 6)")
+    takeoff.add_argument("--params", **vehicle)
     _closed_loop_options(takeoff, always=True)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, None)
@@ -151,11 +157,13 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
 
 
 @contextlib.contextmanager
-def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess):
+def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess,
+            params: str | None = None):
     """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
-    unless keep_params), or to one started here (with --sysid if given) and stopped after."""
+    unless keep_params), or to one started here (with --sysid and --params if given) and stopped
+    after."""
     with contextlib.ExitStack() as stack:
-        sitl_args = () if sysid is None else ("--sysid", str(sysid))
+        sitl_args = (() if sysid is None else ("--sysid", str(sysid))) + (() if params is None else ("--params", params))
         address = connect or stack.enter_context(start(sitl_args)).address
         client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
@@ -201,8 +209,8 @@ def _not_predicted(names) -> int:
 
 def cmd_closed_loop(args) -> int:
     cls = args.controller or loader.controller_class(loader.DEFAULT)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
-            zenoh_reference.published(args, str(client.target_system)):
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
+            as client, zenoh_reference.published(args, str(client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
                                          args.controller_params, args.frames)
     print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
@@ -217,9 +225,10 @@ def cmd_closed_loop(args) -> int:
 def cmd_scenario(args) -> int:
     if getattr(args, "closed_loop", False):
         return cmd_closed_loop(args)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
-            zenoh_reference.published(args, str(client.target_system)):
-        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
+            as client, zenoh_reference.published(args, str(client.target_system)):
+        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames,
+                                         load_params(args.params) if args.params else None)
     _print_scenario(result)
     print(f"files: {args.out}/{args.command}_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")
     return _not_predicted([] if result.get("as_predicted", True) else [args.command])

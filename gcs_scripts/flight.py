@@ -131,7 +131,18 @@ def apply_plan_params(params: Params, client) -> None:
             client.set_param(name, value)
         elif client.get_param(name) != float(np.float32(value)):
             raise SitlError(f"the SITL's {name} = {client.get_param(name):g} differs from the model the commands "
-                            f"were computed for ({value:g}); start it with the same parameters")
+                            f"were computed for ({value:g}): give the scenario that vehicle's file (--params FILE) "
+                            "or fly it --closed-loop (the controller is built for the vehicle the SITL holds)")
+
+
+def held_params(client, base: Params | None = None) -> Params:
+    """The vehicle the SITL behind client holds: every model and wind parameter read back over
+    PARAM_REQUEST_READ onto `base` (the paper's by default); INIT_* stay base's (a scenario sets them)."""
+    params = base or Params()
+    for name in wire_params.values(params):
+        if not name.startswith("INIT_"):
+            params = wire_params.with_value(params, name, wire_params.from_float32(client.get_param(name)))
+    return params
 
 
 def state_row(s) -> tuple:

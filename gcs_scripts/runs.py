@@ -17,7 +17,7 @@ from .control import missions, results, robustness
 from .control.flying import Flown
 from .control.flying import fly_mavlink as fly_closed
 from .control.loader import believed_params
-from .flight import History, Plan, fly_mavlink, fly_offline, wind_force_enu
+from .flight import History, Plan, fly_mavlink, fly_offline, held_params, wind_force_enu
 from .metrics import attitude_maxima_deg, tracking_metrics
 
 
@@ -32,11 +32,12 @@ def fly(plan: Plan, client) -> History:
         return fly_mavlink(plan, client, progress=bar.update)
 
 
-def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None
-                 ) -> tuple[dict, History, Plan]:
-    """Fly one scenario (its first `frames` frames if given); write its CSV, metrics JSON and
-    figures into out; return (metrics, history, plan)."""
-    plan = scenarios.build(name, wind=wind, seed=seed)
+def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None,
+                 params=None) -> tuple[dict, History, Plan]:
+    """Fly one scenario (its first `frames` frames if given) with the commands computed for the
+    vehicle `params` (the paper's by default); write its CSV, metrics JSON and figures into out;
+    return (metrics, history, plan)."""
+    plan = scenarios.build(name, params, wind=wind, seed=seed)
     if frames is not None:
         plan = plan.shortened(frames)
     h = fly(plan, client)
@@ -141,10 +142,12 @@ def run_robustness(n_seeds: int, frames: int | None = None) -> dict:
 
 def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, controller_cls, believed_path=None,
                     frames: int | None = None) -> tuple[dict, Flown]:
-    """Fly mission `name` closed loop through the SITL behind client with controller_cls(believed
-    params); write NAME_closed_loop_CASE.csv, _metrics.json and the figures even when the
-    controller fails (the metrics then say so, over the frames flown); return (metrics, flown)."""
-    mission = missions.build(name, wind=wind, seed=seed)
+    """Fly mission `name` closed loop through the SITL behind client, on the vehicle it holds (read
+    back, gcs_scripts.flight.held_params), with controller_cls(believed params: the file
+    believed_path, or that vehicle); write NAME_closed_loop_CASE.csv, _metrics.json and the figures
+    even when the controller fails (the metrics then say so, over the frames flown); return
+    (metrics, flown)."""
+    mission = missions.build(name, wind=wind, seed=seed, params=held_params(client))
     if frames is not None:
         mission = mission.shortened(frames)
     believed = believed_params(believed_path, mission.params)

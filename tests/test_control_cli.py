@@ -108,3 +108,31 @@ def test_a_zenoh_endpoint_in_use_names_the_scenarios_options(tmp_path):
     [line] = r.stderr.strip().splitlines()
     assert r.returncode == 1 and line.startswith("gcs_scripts: error: --zenoh-endpoint tcp/127.0.0.1:"), line
     assert "--instance" not in line and "--zenoh-listen" not in line and "--connect" in line
+
+
+def _heavier(tmp_path) -> Path:
+    vehicle = tmp_path / "my_vehicle.toml"
+    vehicle.write_text("[airframe]\nmass_kg = 0.6\n")
+    return vehicle
+
+
+def test_closed_loop_flies_the_vehicle_a_running_sitl_holds(tmp_path):
+    from support.sitl import running_sitl
+    vehicle = _heavier(tmp_path)
+    with running_sitl("--params", str(vehicle)) as sitl:
+        for believed in ([], ["--controller-params", str(vehicle)]):
+            r = _run("line", "--closed-loop", *believed, "--connect", f"udpout:127.0.0.1:{sitl.port}",
+                     "--frames", "150", "--out", str(tmp_path))
+            assert r.returncode == 0, r.stderr
+            m = json.loads((tmp_path / "line_closed_loop_no_wind_metrics.json").read_text())
+            assert m["error"] is None and m["max_m"] < 1e-3, m
+
+
+def test_scenarios_starting_their_own_sitl_take_params(tmp_path):
+    vehicle = _heavier(tmp_path)
+    closed = _run("line", "--closed-loop", "--params", str(vehicle), "--frames", "150", "--out", str(tmp_path))
+    assert closed.returncode == 0, closed.stderr
+    assert json.loads((tmp_path / "line_closed_loop_no_wind_metrics.json").read_text())["max_m"] < 1e-3
+    opened = _run("line", "--params", str(vehicle), "--frames", "150", "--out", str(tmp_path))
+    assert opened.returncode == 0, opened.stderr   # the commands computed for that vehicle: exact
+    assert json.loads((tmp_path / "line_no_wind_metrics.json").read_text())["max_m"] < 1e-5
