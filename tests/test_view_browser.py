@@ -85,7 +85,8 @@ def rig():
                            "tcp/127.0.0.1:0"], "serving http://")  # not the default meeting point: only our SITL
     browser = Chromium(line.split("serving ")[1].strip())
     try:
-        yield {"sitl": sitl, "session": session, "published": published, "lock": lock, "browser": browser}
+        yield {"sitl": sitl, "session": session, "published": published, "lock": lock, "browser": browser,
+               "url": line.split("serving ")[1].strip()}
     finally:
         browser.close()
         stop_process(view)
@@ -181,3 +182,25 @@ def test_two_sitls_are_two_vehicles_and_a_stopped_one_is_stale(rig):
     browser.wait_for(f"{ROWS}[1].classList.contains('stale')", timeout_s=6)
     assert _row(browser, "2")["cells"]["status"].startswith("stale")
     assert not _row(browser, "1")["stale"]
+
+
+@pytest.mark.parametrize("width, height", [(1280, 800), (1024, 768)])
+def test_the_layout_fits_small_screens_with_every_column_and_chart(rig, width, height):
+    rig["sitl"].step(5)
+    small = Chromium(rig["url"], width, height)
+    try:
+        small.wait_for(f"{ROWS}.length >= 1 && document.querySelectorAll('#charts canvas').length > 0")
+        fits = small.evaluate(
+            "(() => { const W = document.documentElement.clientWidth;"
+            " const parts = [...document.querySelectorAll('#vehicles th, #charts canvas, #scene')];"
+            " const out = parts.filter(e => { const r = e.getBoundingClientRect();"
+            "   return r.width < 1 || r.height < 1 || r.left < 0 || r.right > W + 0.5; });"
+            " return {W, scroll: document.documentElement.scrollWidth,"
+            " columns: document.querySelectorAll('#vehicles th').length,"
+            " charts: document.querySelectorAll('#charts canvas').length,"
+            "   out: out.map(e => e.textContent || e.id || e.title)}; })()")
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / f"layout_{width}x{height}.png").write_bytes(small.screenshot())
+    finally:
+        small.close()
+    assert fits["scroll"] <= fits["W"] and fits["out"] == [] and fits["columns"] == 10 and fits["charts"] == 5, fits
