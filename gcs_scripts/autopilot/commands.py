@@ -29,6 +29,7 @@ from vehicle import Params
 from .. import metrics, plots, report, runs, scenarios
 from ..arguments import number
 from ..client import LockstepClient
+from ..shared_sitl import settle
 from ..flight import fly_offline
 from . import link, mission, modes, paths, plan_files, truth
 
@@ -131,8 +132,9 @@ class _Wind:
             self.client.set_param("WIND_ENABLE", 1.0)
 
     def stop(self) -> None:
-        if self.client and self.client.changed_params:
-            self.client.restore_params()
+        """The SITL's wind parameters back as they were, saying so (gcs_scripts.shared_sitl)."""
+        if self.client:
+            settle(self.client, keep=False)
 
 
 def _flight(args):
