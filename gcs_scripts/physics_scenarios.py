@@ -20,13 +20,13 @@ voltage with ground effect over height; the battery endurance.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from vehicle import Params, Simulation, hover_rotor_speed_radps, hover_voltage_v
+from wire.cli import Parser
 from wire import params as wire_params
 
 from .arguments import integer, number
@@ -271,7 +271,7 @@ def add_parsers(sub) -> None:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gcs_scripts.physics_scenarios", description=__doc__.split("\n\n")[0])
+    parser = Parser(prog="python -m gcs_scripts.physics_scenarios", name="gcs_scripts", description=__doc__.split("\n\n")[0])
     add_parsers(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
     return args.run(args)

@@ -10,7 +10,11 @@ from wire.cli import version
 
 PROGRAMS = {"sitl.__main__": "quadsitl", "sitl.watch": "quadsitl.watch", "sitl.view.__main__": "quadsitl.view",
             "gcs_scripts.__main__": "gcs_scripts", "sitl.profiles.px4.flight_check": "quadsitl.px4_flight_check",
-            "sitl.profiles.ardupilot.flight_check": "quadsitl.ardupilot_flight_check"}
+            "sitl.profiles.ardupilot.flight_check": "quadsitl.ardupilot_flight_check",
+            "sitl.profiles.px4.params_file": "quadsitl.px4_params_file",
+            "sitl.profiles.px4.load_params": "quadsitl.px4_load_params",
+            "sitl.profiles.ardupilot.params_file": "quadsitl.ardupilot_params_file",
+            "gcs_scripts.physics_scenarios": "gcs_scripts"}
 
 
 def _main(module: str, argv: list[str]) -> int:

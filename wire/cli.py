@@ -2,8 +2,9 @@
 refusal is one line `NAME: error: MESSAGE` on stderr with exit status 2 (argparse's own usage
 errors included, followed by where the help is), NAME being the program's short name:
 
-    quadsitl (python -m sitl), quadsitl.watch, quadsitl.view, gcs_scripts,
-    quadsitl.px4_flight_check, quadsitl.ardupilot_flight_check
+    quadsitl (python -m sitl), quadsitl.watch, quadsitl.view, gcs_scripts (and its
+    gcs_scripts.physics_scenarios), quadsitl.px4_flight_check, quadsitl.ardupilot_flight_check,
+    quadsitl.px4_params_file, quadsitl.px4_load_params, quadsitl.ardupilot_params_file
 
 A run that fails later prints the same `NAME: error: ...` line (the exit status is the program's:
 1 for a failed run, 2 for a port in use).

@@ -7,11 +7,11 @@ A test checks that the shipped file is what the derivation gives.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from vehicle import ParamError, Params, load_params
+from wire.cli import Parser, fail
 
 from .tuning import ardupilot_params
 
@@ -44,7 +44,7 @@ def parm_text(p: Params, frame: str = "x") -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.ardupilot.params_file",
+    parser = Parser(prog="python -m sitl.profiles.ardupilot.params_file", name="quadsitl.ardupilot_params_file",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--params", help="vehicle TOML file (default: the paper's vehicle)")
     parser.add_argument("--frame", choices=("x", "plus"), default="x", help="frame (default x)")
@@ -53,8 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         p = load_params(args.params) if args.params else Params()
     except ParamError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail("quadsitl.ardupilot_params_file", str(e))
     Path(args.out).write_text(parm_text(p, args.frame))
     print(f"wrote {args.out}")
     return 0

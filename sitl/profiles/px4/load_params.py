@@ -11,12 +11,12 @@ PX4 encodes INT32 parameters byte-wise: the int's four bytes travel in the float
 """
 from __future__ import annotations
 
-import argparse
 import math
 import struct
 import sys
 
 from pymavlink import mavutil
+from wire.cli import Parser, fail
 
 from .params_file import PARAMS_FILE
 from .qgc_params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, parse_params
@@ -62,7 +62,7 @@ def upload(url: str, values: dict[str, float | int], timeout_s: float = 2.0, tri
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.px4.load_params",
+    parser = Parser(prog="python -m sitl.profiles.px4.load_params", name="quadsitl.px4_load_params",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--file", default=str(PARAMS_FILE), help="QGC .params file (default: %(default)s)")
     parser.add_argument("--url", default="udpout:127.0.0.1:18570", help="pymavlink URL of PX4's GCS link")
@@ -72,16 +72,14 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.file) as f:
             values = parse_params(f.read())
     except (OSError, ValueError) as e:
-        print(f"error: {args.file}: {e}", file=sys.stderr)
-        return 2
+        return fail("quadsitl.px4_load_params", f"{args.file}: {e}")
     if args.env:
         print("\n".join(env_lines(values)))
         return 0
     try:
         failed = upload(args.url, values)
     except TimeoutError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        return fail("quadsitl.px4_load_params", str(e), status=1)
     print(f"set {len(values) - len(failed)} of {len(values)} parameters" + (f"; not confirmed: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
 

@@ -6,11 +6,11 @@ shipped file is what the derivation gives.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 from vehicle import ParamError, Params, load_params
+from wire.cli import Parser, fail
 
 from .qgc_params import format_params
 from .tuning import px4_params
@@ -28,7 +28,7 @@ def params_text(p: Params) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.profiles.px4.params_file",
+    parser = Parser(prog="python -m sitl.profiles.px4.params_file", name="quadsitl.px4_params_file",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--params", help="vehicle TOML file (default: the paper's vehicle)")
     parser.add_argument("--out", default=str(PARAMS_FILE), help="output file (default: %(default)s)")
@@ -36,8 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         p = load_params(args.params) if args.params else Params()
     except ParamError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return fail("quadsitl.px4_params_file", str(e))
     Path(args.out).write_text(params_text(p))
     print(f"wrote {args.out}")
     return 0
