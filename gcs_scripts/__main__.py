@@ -210,7 +210,7 @@ def _not_predicted(names) -> int:
 def cmd_closed_loop(args) -> int:
     cls = args.controller or loader.controller_class(loader.DEFAULT)
     with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
-            as client, zenoh_reference.published(args, str(client.target_system)):
+            as client, zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
                                          args.controller_params, args.frames)
     print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
@@ -226,7 +226,7 @@ def cmd_scenario(args) -> int:
     if getattr(args, "closed_loop", False):
         return cmd_closed_loop(args)
     with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
-            as client, zenoh_reference.published(args, str(client.target_system)):
+            as client, zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
         result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames,
                                          load_params(args.params) if args.params else None)
     _print_scenario(result)

@@ -11,8 +11,10 @@ until the command ends. `<id>` is the SITL's MAVLink system id (its default `--v
 Where they meet (docs/view.md): with the default --zenoh-endpoint, the SITL started here listens on
 a free loopback port (it never collides with a SITL already running on 7447) and connects to a
 running view's VIEW_ENDPOINT and to 7447, so that a view running before the command shows the
-flight from its first frame, and a watch or view on 7447 finds it; with --zenoh-endpoint given, it
-listens there and connects nowhere. `--zenoh-connect ENDPOINT` (repeatable) names the places it
+flight from its first frame, and a watch or view on 7447 finds it; it then publishes as vehicle
+`<command>-<pid>` (circle-4711), so that it never shares keys with a SITL already running there
+(vehicle 1 of the README's first minute). With --zenoh-endpoint given, it listens there, connects
+nowhere and publishes as its system id. `--zenoh-connect ENDPOINT` (repeatable) names the places it
 connects to instead. The reference's session connects to the SITL's endpoint and the same places.
 
 Imports nothing of sitl/: the Zenoh session is opened here with eclipse-zenoh directly.
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 
 from . import scenarios
 from .client import SitlError, SitlProcess
@@ -52,15 +55,24 @@ def add_arguments(parser) -> None:
                         help=f"with --zenoh: the key prefix (default {DEFAULT_PREFIX})")
 
 
+def vehicle_id(args, system_id: int) -> str:
+    """The Zenoh vehicle id of the scenario's vehicle (module docstring): a running SITL's system id
+    with --connect or a started one's with --zenoh-endpoint, else `<command>-<pid>`."""
+    if args.connect or args.zenoh_endpoint:
+        return str(system_id)
+    return f"{args.command}-{os.getpid()}"
+
+
 class ZenohSitlProcess(SitlProcess):
     """SitlProcess with Zenoh on under `prefix`: listening on `endpoint`, or with None on a free
     loopback port, connected to a view's VIEW_ENDPOINT and to DEFAULT_ENDPOINT (module docstring)."""
 
     def __init__(self, extra_args=(), endpoint: str | None = None, prefix: str = DEFAULT_PREFIX,
-                 connect: list[str] | None = None):
+                 connect: list[str] | None = None, vehicle: str | None = None):
         connect = meeting_points(endpoint, connect or [])
         session = ["--zenoh-listen", endpoint or "tcp/127.0.0.1:0", *(f"--zenoh-connect={e}" for e in connect)]
-        super().__init__((*session, "--zenoh-prefix", prefix, *extra_args))
+        named = ["--vehicle-id", vehicle] if vehicle else []
+        super().__init__((*session, "--zenoh-prefix", prefix, *named, *extra_args))
         self._args.remove("--no-zenoh")
         self.endpoint = endpoint
 
@@ -80,7 +92,8 @@ def sitl_starter(args):
     if not getattr(args, "zenoh", False):
         return SitlProcess
     return lambda extra_args=(): ZenohSitlProcess(extra_args, args.zenoh_endpoint, args.zenoh_prefix,
-                                                  args.zenoh_connect)
+                                                  args.zenoh_connect, None if args.zenoh_endpoint else
+                                                  vehicle_id(args, 0))
 
 
 def meeting_points(endpoint: str | None, connect: list[str]) -> list[str]:

@@ -136,3 +136,16 @@ def test_scenarios_starting_their_own_sitl_take_params(tmp_path):
     opened = _run("line", "--params", str(vehicle), "--frames", "150", "--out", str(tmp_path))
     assert opened.returncode == 0, opened.stderr   # the commands computed for that vehicle: exact
     assert json.loads((tmp_path / "line_no_wind_metrics.json").read_text())["max_m"] < 1e-5
+
+
+def test_a_scenarios_own_sitl_on_the_default_network_has_a_vehicle_id_of_its_own():
+    import argparse
+    import os
+
+    from gcs_scripts import zenoh_reference
+    default = argparse.Namespace(connect=None, zenoh_endpoint=None, command="circle")
+    assert zenoh_reference.vehicle_id(default, 1) == f"circle-{os.getpid()}"  # never vehicle 1 of a SITL running
+    private = argparse.Namespace(connect=None, zenoh_endpoint="tcp/127.0.0.1:7600", command="circle")
+    assert zenoh_reference.vehicle_id(private, 1) == "1"
+    running = argparse.Namespace(connect="udpout:127.0.0.1:14560", zenoh_endpoint=None, command="line")
+    assert zenoh_reference.vehicle_id(running, 7) == "7"
