@@ -58,7 +58,7 @@ def add_arguments(parser) -> None:
 def vehicle_id(args, system_id: int) -> str:
     """The Zenoh vehicle id of the scenario's vehicle (module docstring): a running SITL's system id
     with --connect or a started one's with --zenoh-endpoint, else `<command>-<pid>`."""
-    if args.connect or args.zenoh_endpoint:
+    if args.connect or getattr(args, "zenoh_endpoint", None):
         return str(system_id)
     return f"{args.command}-{os.getpid()}"
 
