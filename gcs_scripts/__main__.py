@@ -31,10 +31,12 @@ import sys
 from pathlib import Path
 
 from wire import params as wire_params
+from wire.cli import Parser
 
 from vehicle import ParamError, load_params
 
 from . import physics_scenarios, report, runs, zenoh_reference
+from .arguments import integer as _integer
 from .autopilot import commands as autopilot_commands
 from .autopilot.link import AutopilotError
 from .campaign import cli as campaign_cli
@@ -43,29 +45,10 @@ from .control import ControllerError, loader, robustness
 from .identify import cli as identify_cli
 from .openloop import scenarios
 from .openloop.flatness import LimitError
+from .shared_sitl import restoring
 
 DEFAULT_OUT = Path("out")
 SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME["WIND_SEED"].hi))
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):
-        self.exit(2, f"gcs_scripts: error: {message} (see python -m gcs_scripts --help)\n")
-
-
-def _integer(lo: int, hi: int | None = None):
-    """An argparse type: an integer in [lo, hi] (hi None: no upper bound)."""
-    def parse(text: str) -> int:
-        try:
-            n = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if hi is None and n < lo:
-            raise argparse.ArgumentTypeError(f"must be at least {lo}, got {n}")
-        if hi is not None and not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"must be in {lo}..{hi}, got {n}")
-        return n
-    return parse
 
 
 def _address(text: str) -> str:
@@ -104,11 +87,9 @@ def _closed_loop_options(p, always: bool) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m gcs_scripts", description=__doc__.split("\n\n")[0],
+    parser = Parser(prog="python -m gcs_scripts", name="gcs_scripts", description=__doc__.split("\n\n")[0],
                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                                help=f"one of {', '.join(scenarios.SCENARIOS)}, takeoff, paper, montecarlo, demo, mission, "
-                                     "offboard")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
                                          "a scenario shorter than N flies whole)")
     seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
@@ -130,16 +111,22 @@ def _parser() -> argparse.ArgumentParser:
         if wind_help:
             p.add_argument("--wind", action="store_true", help=wind_help)
 
+    vehicle = dict(type=_params_file, metavar="FILE.toml",
+                   help="the vehicle: the SITL started here gets it (python -m sitl --params), and open-loop "
+                        "commands are computed for it (default the paper's; closed loop flies whatever vehicle "
+                        "the SITL holds, read back from it)")
     for name in scenarios.SCENARIOS:
         common(scenario := sub.add_parser(name, help=scenarios.DESCRIPTIONS[name]),
                "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
                else "refused: the verdict compares the flight with the model's wind-free prediction")
+        scenario.add_argument("--params", **vehicle)
         zenoh_reference.add_arguments(scenario)
         scenario.set_defaults(run=cmd_scenario)
         if name in scenarios.REFERENCES:
             _closed_loop_options(scenario, always=False)
     takeoff = sub.add_parser("takeoff", help="closed loop from the ground: up to 1 m in 3 s, hold 5 s, land in 3 s")
     common(takeoff, "fly with the paper's wind (Table 6)")
+    takeoff.add_argument("--params", **vehicle)
     _closed_loop_options(takeoff, always=True)
     takeoff.set_defaults(run=cmd_closed_loop)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
@@ -161,6 +148,7 @@ def _parser() -> argparse.ArgumentParser:
     identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
     autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
     campaign_cli.add_parser(sub)  # campaigns on the batch core, on Dask (docs/campaigns.md)
+    sub.help = f"one of {', '.join(sub.choices)}"
     return parser
 
 
@@ -176,52 +164,20 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
 
 
-def _value(v: float) -> str:
-    """A float32 parameter value as its shortest decimal."""
-    return repr(wire_params.from_float32(v))
-
-
-def _settle_params(client: LockstepClient, keep: bool) -> None:
-    """Restore (or, keep: report) what the run changed on a shared SITL, in one line on stderr;
-    nothing to say if it changed nothing."""
-    where = f"the SITL at {client.address}"
-    changed = client.changed_params
-    if not changed:
-        return
-    if keep:
-        kept = ", ".join(f"{n} {_value(before)} -> {_value(after)}" for n, (before, after) in changed.items())
-        print(f"gcs_scripts: kept the parameters this run changed on {where} (--keep-params): {kept}", file=sys.stderr)
-    else:
-        try:
-            restored = client.restore_params()
-        except SitlError as e:
-            raise SitlError(f"could not restore the parameters this run changed on {where} "
-                            f"({', '.join(client.changed_params)} still changed): {e}") from None
-        back = ", ".join(f"{n}={_value(v)}" for n, v in restored.items())
-        print(f"gcs_scripts: restored the parameters this run changed on {where}: {back}", file=sys.stderr)
-
-
 @contextlib.contextmanager
-def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess):
+def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess,
+            params: str | None = None):
     """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
-    unless keep_params), or to one started here (with --sysid if given) and stopped after."""
+    unless keep_params), or to one started here (with --sysid and --params if given) and stopped
+    after."""
     with contextlib.ExitStack() as stack:
-        sitl_args = () if sysid is None else ("--sysid", str(sysid))
+        sitl_args = (() if sysid is None else ("--sysid", str(sysid))) + (() if params is None else ("--params", params))
         address = connect or stack.enter_context(start(sitl_args)).address
         client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
-        if not connect:
-            yield client
-            return
-        try:
-            yield client
-        except BaseException:
-            try:
-                _settle_params(client, keep_params)
-            except SitlError as e:  # the run's own error stays the one main reports
-                print(f"gcs_scripts: error: {e}", file=sys.stderr)
-            raise
-        _settle_params(client, keep_params)
+        if connect:
+            stack.enter_context(restoring(client, keep_params))
+        yield client
 
 
 def _print_scenario(result: dict) -> None:
@@ -261,8 +217,8 @@ def _not_predicted(names) -> int:
 
 def cmd_closed_loop(args) -> int:
     cls = args.controller or loader.controller_class(loader.DEFAULT)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
-            zenoh_reference.published(args, str(client.target_system)):
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
+            as client, zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
                                          args.controller_params, args.frames)
     print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
@@ -277,9 +233,10 @@ def cmd_closed_loop(args) -> int:
 def cmd_scenario(args) -> int:
     if getattr(args, "closed_loop", False):
         return cmd_closed_loop(args)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
-            zenoh_reference.published(args, str(client.target_system)):
-        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
+            as client, zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
+        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames,
+                                         load_params(args.params) if args.params else None)
     _print_scenario(result)
     print(f"files: {args.out}/{args.command}_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")
     return _not_predicted([] if result.get("as_predicted", True) else [args.command])

@@ -187,14 +187,19 @@ class LockstepClient:
 
     def set_param(self, name: str, value: float) -> float:
         """PARAM_SET, confirmed by PARAM_VALUE; returns the value the SITL holds (float32). Before
-        the first change of `name` it reads the value held then, for `changed_params`."""
-        before = self._before.get(name)
-        if before is None:
-            before = self.get_param(name)
+        the first change of `name` it reads the value held then, for `changed_params`; from the
+        moment the PARAM_SET is sent, `name` counts as changed to `value` (an interrupt before the
+        PARAM_VALUE still restores it) until the SITL answers what it holds."""
+        if name not in self._before:
+            self._before[name] = self._held[name] = self.get_param(name)
         wanted = float(np.float32(value))
         msg = self._mav.param_set_encode(self._target(), 0, name.encode(), wanted, mavlink.MAV_PARAM_TYPE_REAL32)
-        got = self._param_exchange(msg, name, f"PARAM_SET {name} = {value:g}", f"{name} = {value:g}", wanted)
-        self._before.setdefault(name, before)
+        held, self._held[name] = self._held[name], wanted
+        try:
+            got = self._param_exchange(msg, name, f"PARAM_SET {name} = {value:g}", f"{name} = {value:g}", wanted)
+        except Rejected:
+            self._held[name] = held   # refused: the SITL keeps what it held
+            raise
         self._held[name] = got
         return got
 
@@ -370,10 +375,13 @@ class SitlProcess:
     """`python -m sitl` on a loopback port the OS picks, as a child process; stopped on exit.
 
     The client imports nothing of sitl/: it starts the program as a user would, reads the one
-    line it prints ("quadsitl: listening on udp:127.0.0.1:PORT sysid N") and checks it answers."""
+    line it prints ("quadsitl: listening on udp:127.0.0.1:PORT sysid N") and checks it answers. The
+    SITL is the script's own: no Zenoh, no unasked ground-station stream (a QGroundControl on 14550
+    does not see it)."""
 
     def __init__(self, extra_args=(), start_timeout_s: float = 20.0):
-        self._args = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", *extra_args]
+        self._args = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", "--no-gcs-stream",
+                      *extra_args]
         self._start_timeout_s = start_timeout_s
         self.proc: subprocess.Popen | None = None
         self.address = ""

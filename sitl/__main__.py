@@ -29,6 +29,7 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)   # inherited by the threads the imports start
 try:
     from wire import params as wire_params
+    from wire.cli import fail
 
     from . import telemetry as telemetry_mod
     from .core import VehicleCore
@@ -41,8 +42,7 @@ log = logging.getLogger("sitl")
 
 
 def _fail(message: str) -> int:
-    print(f"quadsitl: error: {message}", file=sys.stderr)
-    return 2
+    return fail("quadsitl", message)
 
 
 def _dump_params(opts) -> int:

@@ -72,6 +72,8 @@ class Peer:
     stream: GcsStream
     last_seen_s: float
     next_heartbeat_s: float = 0.0
+    announced: bool = False
+    """The `announce_to` peer: served before it speaks, never forgotten nor evicted."""
     answers: TokenBucket = field(init=False)
     """Answer bytes left to this peer (PEER_ANSWER_BYTES_PER_S)."""
     streamed: TokenBucket = field(init=False)
@@ -92,7 +94,10 @@ class Stop(BaseException):
 
 class UdpLink:
     def __init__(self, core: VehicleCore, sock: socket.socket, signing_key: bytes | None = None, tlog=None,
-                 realtime: float | None = None, clock=time.monotonic, spin_s: float = DEFAULT_SPIN_S):
+                 realtime: float | None = None, clock=time.monotonic, spin_s: float = DEFAULT_SPIN_S,
+                 announce_to: tuple[str, int] | None = None):
+        """announce_to: an address (a ground station's usual port) served as a peer from the start,
+        whether or not it ever speaks (heartbeats and its ground-station stream)."""
         self.core = core
         self.sock = sock
         sock.setblocking(False)
@@ -114,6 +119,9 @@ class UdpLink:
         """Bytes still allowed in answer to the datagram being handled."""
         self._answering: Peer | None = None
         """The peer whose datagram is being handled (its answer budget is charged)."""
+        if announce_to is not None:
+            now_s = clock()
+            self.peers[announce_to] = Peer(announce_to, GcsStream(now_s), now_s, now_s, announced=True)
 
     # --- loop --------------------------------------------------------------------------------------
 
@@ -146,7 +154,8 @@ class UdpLink:
         driver = self.lockstep.driver
         deadlines = [p.next_heartbeat_s for p in self.peers.values()]
         deadlines += [d for p in self.peers.values() if p.addr != driver
-                      for d in (p.stream.next_due_s(), p.last_seen_s + PEER_TIMEOUT_S) if d is not None]
+                      for d in (p.stream.next_due_s(), None if p.announced else p.last_seen_s + PEER_TIMEOUT_S)
+                      if d is not None]
         if self._free_running():
             deadlines.append(self._next_free_step_s or 0.0)
         return min(deadlines, default=math.inf)
@@ -190,7 +199,7 @@ class UdpLink:
         peer = self.peers.get(addr)
         if peer is None:
             if len(self.peers) >= MAX_PEERS:
-                oldest = min((p for p in self.peers.values() if p.addr != self.lockstep.driver),
+                oldest = min((p for p in self.peers.values() if p.addr != self.lockstep.driver and not p.announced),
                              key=lambda p: p.last_seen_s)
                 del self.peers[oldest.addr]
                 self.core.drops["peer_evicted"] += 1
@@ -290,7 +299,7 @@ class UdpLink:
         if self._free_running():
             self._free_run(now_s)
         for peer in list(self.peers.values()):
-            if now_s - peer.last_seen_s >= PEER_TIMEOUT_S and peer.addr != self.lockstep.driver:
+            if now_s - peer.last_seen_s >= PEER_TIMEOUT_S and peer.addr != self.lockstep.driver and not peer.announced:
                 del self.peers[peer.addr]
                 log.info("peer %s:%d forgotten", *peer.addr[:2])
                 continue

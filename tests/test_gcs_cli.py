@@ -1,6 +1,7 @@
 """The command line, run as a user runs it (each command starts and stops its own SITL, or flies
 one the test started)."""
 import json
+import re
 import os
 import signal
 import socket
@@ -75,9 +76,32 @@ def test_a_bad_connect_address_is_a_usage_error(capsys, address, reason):
     (("circle", "--seed", "-1"), "argument --seed: must be in 0..16777216, got -1"),
     (("yaw", "--sysid", "256"), "argument --sysid: must be in 1..255, got 256"),
     (("roll", "--wind"), "--wind: the roll verdict compares the flight with the model's prediction without wind"),
-    (("line", "--keep-params"), "--keep-params needs --connect")])
+    (("line", "--keep-params"), "--keep-params needs --connect"),
+    (("hover", "--seconds", "0"), "argument --seconds: must be in (0, 3600], got 0"),
+    (("hover", "--wind-speed", "nan"), "argument --wind-speed: must be in [0, 100], got nan"),
+    (("physics", "--seed", "-1"), "argument --seed: must be in 0..16777216, got -1"),
+    (("endurance", "--capacity", "0"), "argument --capacity: must be in [1, 1e+06], got 0"),
+    (("identify", "fit", "x.tlog", "--mass", "1", "--arm-length", "0.2", "--out", "p.toml", "--substeps", "0"),
+     "argument --substeps: must be in 1..1000, got 0")])
 def test_bad_options_are_usage_errors_naming_the_option(capsys, args, text):
     _usage_error(capsys, args, text)
+
+
+def test_help_lists_every_command_and_every_option_has_a_help_text(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    listed = capsys.readouterr().out
+    for command in ("hover", "endurance", "physics", "identify", "mission", "offboard", "takeoff", "demo"):
+        assert re.search(rf"^    {command}\b", listed, re.M), command
+    for command in (["hover"], ["endurance"], ["physics"], ["identify", "fly"], ["identify", "fit"],
+                    ["identify", "replay"]):
+        with pytest.raises(SystemExit):
+            main([*command, "--help"])
+        lines = capsys.readouterr().out.split("options:\n")[1].splitlines()
+        for i, line in enumerate(lines):  # names, then the help two spaces on or on the next line
+            if line.startswith("  -"):
+                below = lines[i + 1] if i + 1 < len(lines) else ""
+                assert re.search(r"\S  +\S", line) or re.match(r" {8,}\S", below), (command, line)
 
 
 def test_a_response_not_as_the_model_predicts_exits_1(tmp_path):

@@ -21,6 +21,11 @@ REFERENCE_TOPIC = "reference"
 LOCAL_PORT = 7447
 
 
+VIEW_ENDPOINT = "tcp/127.0.0.1:7440"
+"""Where a running `python -m sitl.view` listens; a SITL with no Zenoh session option, and a
+scenario's own SITL, connect there too, so that the view sees a flight from its first frame."""
+
+
 def local_endpoint(instance: int = 0) -> str:
     """The loopback endpoint of SITL instance N: tcp/127.0.0.1:7447+N."""
     return f"tcp/127.0.0.1:{LOCAL_PORT + instance}"

@@ -16,10 +16,11 @@ import signal
 import sys
 import threading
 
-from wire.zenoh import DEFAULT_PREFIX
+from wire.cli import Parser, fail
+from wire.zenoh import DEFAULT_PREFIX, VIEW_ENDPOINT
 
 from ..zenoh_publisher import lower_priority
-from ..zenoh_session import PRIORITIES, add_session_arguments, open_session, session_config
+from ..zenoh_session import PRIORITIES, add_instance_argument, add_session_arguments, open_session, session_config
 from . import feed
 from .fleet import Fleet
 from .server import ViewServer
@@ -51,9 +52,28 @@ def _vehicle_ids(text: str) -> frozenset[str]:
     return ids
 
 
+def _open(args: argparse.Namespace):
+    """The view's Zenoh session: it connects where the SITLs listen (--instance) and, unless told
+    where to listen, listens on VIEW_ENDPOINT, where SITLs started with the default options connect
+    before their first frame. A VIEW_ENDPOINT taken (another view) is said in one line, and this
+    view goes on without it (it still finds the SITLs it connects to)."""
+    if args.zenoh_listen or args.zenoh_config:
+        return open_session(session_config(args, serves=False))
+    try:
+        return open_session(session_config(argparse.Namespace(**{**vars(args), "zenoh_listen": [VIEW_ENDPOINT]}),
+                                           serves=False))
+    except ValueError as e:
+        if "in use" not in str(e):
+            raise
+        print(f"{PROG}: note: {VIEW_ENDPOINT} is taken (another view?): SITLs started from now on show up here "
+              "once this view connects to them, not from their first frame", file=sys.stderr)
+        return open_session(session_config(args, serves=False))
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sitl.view", description=__doc__.split("\n")[0],
-                                     epilog="exit status: 0 ended by Ctrl-C or SIGTERM, 2 usage error")
+    parser = Parser(prog="python -m sitl.view", name=PROG, description=__doc__.split("\n")[0],
+                    epilog="exit status: 0 ended by Ctrl-C or SIGTERM, 2 usage error")
+    add_instance_argument(parser)
     add_session_arguments(parser)
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, metavar="PREFIX",
                         help=f"the SITLs' key prefix (default {DEFAULT_PREFIX})")
@@ -75,12 +95,12 @@ def main(argv: list[str] | None = None) -> int:
         server = ViewServer((args.host, args.port), fleet, args.rate_hz, stop)
     except OSError as e:
         hint = " (another view? give this one --port N, or --port 0 for a free one)" if e.errno == errno.EADDRINUSE else ""
-        parser.exit(2, f"{parser.prog}: error: cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}\n")
+        return fail(PROG, f"cannot serve on {args.host}:{args.port}: {e.strerror or e}{hint}")
     try:
-        session = open_session(session_config(args, serves=False))
+        session = _open(args)
     except ValueError as e:
         server.server_close()
-        parser.exit(2, f"{parser.prog}: error: {e}\n")
+        return fail(PROG, str(e))
     if args.priority == "idle":
         lower_priority()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
