@@ -269,7 +269,7 @@ def test_a_sitl_with_another_model_is_refused():
     with SitlProcess(extra_args=("--param", "SIM_MASS=0.5")) as s, LockstepClient(s.address) as c:
         c.connect()
         with pytest.raises(SitlError, match="SIM_MASS"):
-            fly_mavlink(scenarios.build("yaw"), c)
+            fly_schedule_mavlink(scenarios.build("yaw"), c)
 
 
 def test_a_parameter_counts_as_changed_from_the_moment_its_param_set_is_sent():

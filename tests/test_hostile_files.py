@@ -114,7 +114,7 @@ def test_identify_fit_on_bad_logs_is_one_line_and_exit_2(tmp_path, capsys):
         capsys.readouterr()
         assert _fit(path) == 2, path
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("gcs_scripts identify: error:"), err
+        assert len(err) == 1 and err[0].startswith("gcs_scripts: error:"), err
     capsys.readouterr()
     assert _fit(tmp_path / "cut.tlog") in (1, 2)                # the few bundles left: refused, no traceback
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
