@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import re
 from typing import Protocol
 
 from .options import OptionError
@@ -67,12 +68,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--zenoh-priority", choices=PRIORITIES, default="idle",
                        help="CPU priority of the publisher process: idle (default: only CPU time the "
                             "simulation leaves over; samples are dropped on a saturated machine) or normal")
+    group.add_argument("--ros2", action="store_true",
+                       help="also publish standard ROS 2 topics, rmw_zenoh and zenoh-bridge-ros2dds style (docs/ros2.md)")
+    group.add_argument("--ros2-namespace", metavar="NS",
+                       help="the vehicle's ROS 2 namespace (default /PREFIX/vehicleID)")
+    group.add_argument("--ros2-domain-id", type=int, metavar="N",
+                       help="the ROS 2 domain id (default $ROS_DOMAIN_ID, else 0)")
 
 
 def from_args(args: argparse.Namespace, vehicle_id: int, instance: int = 0) -> Telemetry:
     """The telemetry the parsed options ask for, its Zenoh session open; raises OptionError with a
     one-line message (bad option, endpoint or config file, port in use, no router in client mode)."""
     if args.no_zenoh:
+        if args.ros2:
+            raise OptionError("--ros2 publishes on Zenoh: it cannot go with --no-zenoh")
         return NullTelemetry()
     from .zenoh_telemetry import ZenohTelemetry
 
@@ -81,7 +90,7 @@ def from_args(args: argparse.Namespace, vehicle_id: int, instance: int = 0) -> T
     try:
         session_config(session, serves=True)  # the options' mistakes found here, before a process starts
         telemetry = ZenohTelemetry(session_argv(session), args.zenoh_prefix, vid, args.zenoh_every,
-                                   args.zenoh_priority)
+                                   args.zenoh_priority, ros2_argv(args, vid))
     except ValueError as e:
         raise OptionError(str(e)) from None
     log.info("Zenoh telemetry on %s/%s/*: %s", args.zenoh_prefix, vid, telemetry.description)
@@ -109,3 +118,31 @@ def session_argv(args: argparse.Namespace) -> list[str]:
     if args.zenoh_config:
         argv.append(f"--zenoh-config={os.path.abspath(args.zenoh_config)}")
     return argv
+
+
+def ros2_namespace(args: argparse.Namespace, vehicle_id: str) -> str:
+    """--ros2-namespace, or /PREFIX/vehicleID ('/' chunks of the prefix kept, other characters
+    ROS 2 names refuse replaced by '_'); raises ValueError if it is no valid ROS 2 name."""
+    from .ros2_graph import check_name
+
+    if args.ros2_namespace is not None:
+        return check_name(args.ros2_namespace, "--ros2-namespace")
+    chunks = [re.sub(r"\W", "_", chunk) for chunk in args.zenoh_prefix.split("/")]
+    return check_name("/" + "/".join([*chunks, re.sub(r"\W", "_", f"vehicle{vehicle_id}")]),
+                      "the ROS 2 namespace from --zenoh-prefix (give --ros2-namespace)")
+
+
+def ros2_argv(args: argparse.Namespace, vehicle_id: str) -> list[str]:
+    """The publisher's ROS 2 options: none without --ros2."""
+    if not args.ros2:
+        return []
+    domain = args.ros2_domain_id
+    if domain is None:
+        text = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+        if not text.isdigit():
+            raise ValueError(f"ROS_DOMAIN_ID {text!r}: expected a number 0..232")
+        domain = int(text)
+    if not 0 <= domain <= 232:
+        raise ValueError(f"--ros2-domain-id {domain}: must lie in 0..232")
+    return ["--ros2-namespace", ros2_namespace(args, vehicle_id), "--ros2-domain-id", str(domain),
+            "--home", args.home]

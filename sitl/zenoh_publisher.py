@@ -23,6 +23,7 @@ kind's letter) and the body, a pickle of
   f  frame    a frame of vehicle.Simulation.frame() (not even unpickled while nobody subscribes)
   e  event    (t_us, kind, text)
   p  params   {name: value}
+With --ros2-namespace it also publishes every frame as ROS 2 topics (sitl.ros2_publisher).
 The publisher waits for a record, lets more gather for BURST_WINDOW_S (QUIET_WINDOW_S while
 nobody subscribes to frames), then handles them all in order. It runs at the lowest CPU priority
 unless told `--priority normal` (PRIORITIES). On stdout it writes one line: "ready <how it
@@ -73,8 +74,10 @@ log = logging.getLogger("sitl.zenoh")
 class Publisher:
     """Handles records on an open Zenoh session, which it owns and closes."""
 
-    def __init__(self, session: zenoh.Session, prefix: str, vehicle_id: str):
+    def __init__(self, session: zenoh.Session, prefix: str, vehicle_id: str, ros2=None):
+        """ros2: a sitl.ros2_publisher.Ros2Publisher on the same session, or None."""
         self.keys = {topic: f"{prefix}/{vehicle_id}/{topic}" for topic in TOPICS}
+        self._ros2 = ros2
         self._session = session
         self._id = vehicle_id
         self._model: Simulation | None = None
@@ -106,20 +109,24 @@ class Publisher:
 
     @property
     def window_s(self) -> float:
-        """How long to let records gather now (BURST_WINDOW_S, or QUIET_WINDOW_S)."""
-        return BURST_WINDOW_S if any(self._subscribed.values()) else QUIET_WINDOW_S
+        """How long to let records gather now (BURST_WINDOW_S, or QUIET_WINDOW_S without ROS 2)."""
+        return BURST_WINDOW_S if self._ros2 is not None or any(self._subscribed.values()) else QUIET_WINDOW_S
 
     def close(self) -> None:
+        if self._ros2 is not None:
+            self._ros2.close()
         if not self._session.is_closed():
             self._session.close()
 
     def _frame(self, body: bytes) -> None:
         self._latest = (self._model, body)
         topics = [topic for topic in FRAME_TOPICS if self._subscribed[topic]]
-        if topics:
+        if topics or self._ros2 is not None:
             view = self._model.showing(pickle.loads(body))
             for topic in topics:
                 self._put(topic, _BUILDERS[topic](view, self._id))
+            if self._ros2 is not None:
+                self._ros2.frame(view)
 
     def _put(self, topic: str, sample: dict) -> bytes:
         payload = encode(sample)
@@ -213,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--zenoh-prefix", required=True)
     parser.add_argument("--vehicle-id", required=True)
     parser.add_argument("--priority", choices=PRIORITIES, default="idle")
+    parser.add_argument("--ros2-namespace", help="publish the ROS 2 topics in this namespace (docs/ros2.md)")
+    parser.add_argument("--ros2-domain-id", type=int, default=0)
+    parser.add_argument("--home", default="47.397742,8.545594,488.0", help="LAT,LON,ALT of the GNSS model")
     args = parser.parse_args(argv)
     if args.priority == "idle":
         lower_priority()
@@ -224,7 +234,14 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error {e}", flush=True)
         return 2
-    publisher = Publisher(session, args.zenoh_prefix, args.vehicle_id)
+    ros2 = None
+    if args.ros2_namespace:
+        from .geo import Home
+        from .ros2_publisher import Ros2Publisher
+
+        ros2 = Ros2Publisher(session, args.ros2_namespace, args.ros2_domain_id,
+                             Home(*map(float, args.home.split(","))))
+    publisher = Publisher(session, args.zenoh_prefix, args.vehicle_id, ros2)
     print(f"ready {describe(config)}", flush=True)
     try:
         serve(publisher, sys.stdin.fileno())

@@ -51,9 +51,10 @@ class ZenohTelemetry:
     """A sitl.telemetry.Telemetry that runs a Zenoh publisher process and feeds it."""
 
     def __init__(self, session_argv: list[str], prefix: str = DEFAULT_PREFIX, vehicle_id: str = "1",
-                 every: int = 1, priority: str = "idle"):
+                 every: int = 1, priority: str = "idle", ros2_argv: list[str] = ()):
         """session_argv: the publisher's options for joining Zenoh (--zenoh-listen ..., as
-        sitl.zenoh_session reads them); priority: its CPU priority (sitl.zenoh_publisher.PRIORITIES).
+        sitl.zenoh_session reads them); priority: its CPU priority (sitl.zenoh_publisher.PRIORITIES);
+        ros2_argv: its ROS 2 options (--ros2-namespace ..., sitl.telemetry.ros2_argv), none for no ROS 2.
         Returns once the session is open; raises ValueError with a one-line message if it cannot
         be (bad endpoint or config file, port in use, ...)."""
         base = key_prefix(prefix, vehicle_id, every)
@@ -73,7 +74,7 @@ class ZenohTelemetry:
         self._backlog = bytearray()
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "sitl.zenoh_publisher", *session_argv,
-             "--zenoh-prefix", prefix, "--vehicle-id", vehicle_id, "--priority", priority],
+             "--zenoh-prefix", prefix, "--vehicle-id", vehicle_id, "--priority", priority, *ros2_argv],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
         try:
             self._await_ready()
