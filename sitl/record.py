@@ -5,8 +5,9 @@ What it records: every ROS 2 topic on rmw_zenoh data keys of the domain (`--ros2
 rmw_zenoh node): channel = the topic's fully qualified name, schema = its type's .msg definition
 (encoding ros2msg, rosbags' Jazzy type store), messages = the CDR bytes as they came; and the
 SITL's JSON samples under the key prefix (channel = the key, message encoding json). log_time is
-the simulated time of a ROS 2 message's stamp (header.stamp, Clock's clock; ns) and the time of
-reception for the others; publish_time the time of reception (ns since the Unix epoch). It stops
+the simulated time (ns) of a message: a ROS 2 message's stamp (header.stamp, Clock's clock), a
+JSON sample's t_us, else the last simulated time seen; publish_time the time of reception (ns
+since the Unix epoch), by which sitl.replay paces. It stops
 on Ctrl-C, SIGTERM or after --seconds, and closes the file whole.
 
 `python -m sitl.record --from-tlog F.tlog --out F.mcap` converts a telemetry log instead: its
@@ -73,9 +74,9 @@ class McapRecorder:
                     name=ros_type, encoding="ros2msg", data=msgdef(ros_type).encode())
             self._add(topic, "cdr", schema, cdr, log_time_ns, publish_time_ns)
 
-    def json(self, key: str, payload: bytes, time_ns: int) -> None:
+    def json(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         with self._lock:
-            self._add(key, "json", 0, payload, time_ns, time_ns)
+            self._add(key, "json", 0, payload, log_time_ns, publish_time_ns)
 
     def _add(self, topic, encoding, schema, data, log_time_ns, publish_time_ns):
         channel = self._channels.get(topic)
@@ -101,7 +102,12 @@ def stamp_ns(message) -> int | None:
 
 def record(session, recorder: McapRecorder, domain_id: int, prefix: str, stop: threading.Event) -> None:
     """Subscribes and writes until `stop` is set."""
+    import orjson
+
     from .ros2_messages import deserialize
+
+    latest = [0]
+    """The simulated time last seen, ns: the log_time of a JSON sample without t_us (params)."""
 
     def on_ros2(sample) -> None:
         parsed = parse_data_key(str(sample.key_expr))
@@ -115,12 +121,23 @@ def record(session, recorder: McapRecorder, domain_id: int, prefix: str, stop: t
         except Exception:  # a type this store lacks, or bytes that are not its CDR: kept as they came
             log_time = None
         try:
-            recorder.ros2(topic, ros_type, data, now if log_time is None else log_time, now)
+            if log_time is not None:
+                latest[0] = log_time
+            recorder.ros2(topic, ros_type, data, latest[0] if log_time is None else log_time, now)
         except Exception as e:  # noqa: BLE001 - one bad sample must not stop a recording
             print(f"sitl.record: {topic}: {e}", file=sys.stderr)
 
     def on_json(sample) -> None:
-        recorder.json(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+        if not str(sample.encoding).startswith("application/json"):
+            return  # the zenoh-bridge-ros2dds keys of ROS 2 topics under the prefix: recorded as ROS 2
+        data = sample.payload.to_bytes()
+        try:
+            t_us = orjson.loads(data).get("t_us")
+        except (orjson.JSONDecodeError, AttributeError):
+            t_us = None
+        if isinstance(t_us, int):
+            latest[0] = t_us * 1000
+        recorder.json(str(sample.key_expr), data, latest[0], time.time_ns())
 
     subscribers = [session.declare_subscriber(f"{domain_id}/**", on_ros2),
                    session.declare_subscriber(f"{prefix}/**", on_json)]

@@ -1,8 +1,8 @@
 """`python -m sitl.replay FLIGHT.mcap [--speed X]`: publishes a recording (sitl.record's) on Zenoh
 again, so that the view, `sitl.watch` and ROS 2 see the flight again (docs/ros2.md).
 
-Messages go out in the file's order, paced by their log_time (divided by --speed; a log_time that
-goes back, as after a reset, is not waited for). ROS 2 channels (message encoding cdr) are
+Messages go out in the file's order, paced by their publish_time (sitl.record's time of reception;
+gaps divided by --speed; a time that goes back is not waited for). ROS 2 channels (message encoding cdr) are
 published as sitl.ros2_publisher publishes them: on the rmw_zenoh data key with its attachment,
 under the liveliness tokens of a node REPLAY_NODE in the root namespace with one publisher per
 channel, and on the zenoh-bridge-ros2dds key; JSON channels on their key (encoding application/json).
@@ -72,12 +72,12 @@ def replay(path: str, replayer: Replayer, speed: float, sleep=time.sleep) -> int
     """Publishes every message of the file in order; returns how many."""
     from mcap.reader import make_reader
 
-    count, last_log_ns = 0, None
+    count, last_ns = 0, None
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            if last_log_ns is not None and message.log_time > last_log_ns:
-                sleep((message.log_time - last_log_ns) / 1e9 / speed)
-            last_log_ns = message.log_time
+            if last_ns is not None and message.publish_time > last_ns:
+                sleep((message.publish_time - last_ns) / 1e9 / speed)
+            last_ns = message.publish_time
             replayer.put(channel, schema, message.data)
             count += 1
     return count

@@ -222,6 +222,7 @@ def test_every_ros2_message_of_a_run_decodes_to_the_vehicles_state_and_is_record
                                      graph.Qos(depth=10)) in tokens
     assert deserialize(bridge.samples[-1][1], "nav_msgs/msg/Odometry").child_frame_id == "vehicle1/base_link"
 
+    time.sleep(2.0)  # the recorder, a process of its own, receives the same samples a moment later
     recorder.proc.send_signal(signal.SIGINT)
     recorder.proc.wait(timeout=DEADLINE_S)
     assert recorder.proc.returncode == 0
@@ -272,7 +273,8 @@ def test_a_tlog_converts_to_an_mcap_of_the_same_states(tmp_path, spawn):
     sitl = spawn("-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", "--tlog", str(tlog))
     driver = Driver(sitl)
     bundles = driver.run(20)
-    sitl.kill()
+    sitl.proc.send_signal(signal.SIGINT)  # a clean stop closes the tlog
+    assert sitl.proc.wait(timeout=DEADLINE_S) == 0
     done = subprocess.run([sys.executable, "-m", "sitl.record", "--from-tlog", str(tlog), "--out", str(out)],
                           capture_output=True, text=True, timeout=DEADLINE_S)
     assert done.returncode == 0, done.stderr
