@@ -135,7 +135,8 @@ def start_sitl(options: list[str], cpu: int, procs: list, zenoh: bool = False,
     os.sched_setaffinity(sitl.pid, {cpu % (os.cpu_count() or 1)})
     subscriber = None
     if topic:
-        key = f"quadsitl/*/{topic}"  # with topic '*', every sample of every topic is counted
+        # with topic '*', every sample of every topic is counted; a topic with '/' is a whole key
+        key = topic if "/" in topic else f"quadsitl/*/{topic}"
         subscriber = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--count", key,
                                        "--zenoh-connect", zenoh[1], "--priority", subscriber_priority],
                                       cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)

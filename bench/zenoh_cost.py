@@ -1,9 +1,10 @@
 """What Zenoh telemetry costs the lock-step loop, in detail, with bench/lockstep.py's method.
 
-Five SITLs (`python -m sitl`) run at once, their lock-step processes pinned to CPU 0: with
+Nine SITLs (`python -m sitl`) run at once, their lock-step processes pinned to CPU 0: with
 --no-zenoh; with Zenoh on and nobody listening; with a subscriber to the state; with a subscriber
 to every topic (bench/lockstep.py's counting subscriber); with a state subscriber and the
-publisher at --zenoh-priority normal. The driver
+publisher at --zenoh-priority normal; with --ros2 (docs/ros2.md) and nobody listening, with a
+state subscriber, and with a subscriber to every ROS 2 topic (rmw_zenoh keys). The driver
 (bench/lockstep.py's Driver, pymavlink) is pinned to CPU 1; the SITLs' Zenoh publisher processes
 and the subscribers are left to the scheduler. The driver steps the SITLs in turn in short
 slices, so that a change of the machine's load falls on all alike. Printed per kind: exchanges
@@ -30,7 +31,12 @@ KINDS = {  # name: (Zenoh on, subscriber topic or None, SITL options, subscriber
     "all-topics subscriber": (True, "*", [], "idle"),
     "state subscriber at normal priority": (True, "state", [], "normal"),
     "state, publisher at normal priority": (True, "state", ["--zenoh-priority", "normal"], "idle"),
+    "--ros2, no subscriber": (True, None, ["--ros2"], None),
+    "--ros2, state subscriber": (True, "quadsitl/*/state", ["--ros2"], "idle"),
+    "--ros2, every ROS 2 topic subscriber": (True, "0/**", ["--ros2"], "idle"),
 }
+ROS2_BASELINE = "state subscriber"
+"""What the --ros2 rows are compared with: Zenoh JSON alone (target >= 0.9)."""
 
 
 def main() -> int:
@@ -57,6 +63,9 @@ def main() -> int:
         print(f"  {kind:<38} {r.rate:7,.0f} exchanges/s  ratio to off {r.rate / off.rate:5.2f}   "
               f"SITL CPU {r.cpu_us:4.0f} us/exchange ({r.cpu_us - off.cpu_us:+4.0f}), "
               f"its publisher {r.helper_cpu_us:3.0f} us")
+    base = res[ROS2_BASELINE]
+    print("  --ros2 against Zenoh JSON alone (" + ROS2_BASELINE + "), target >= 0.9: " + ", ".join(
+        f"{kind} {r.rate / base.rate:.2f}" for kind, r in res.items() if kind.startswith("--ros2")))
     print(f"samples received for frames stepped: {delivered} (state, motors and wind for '*')")
     return 0
 

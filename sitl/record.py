@@ -23,76 +23,10 @@ import sys
 import threading
 import time
 
-from . import ros2_graph as graph
+from wire import ros2_graph as graph
+from wire.mcap_writer import McapWriter
+
 from .zenoh_session import DEFAULT_PREFIX, add_session_arguments
-
-PROFILE = "ros2"
-
-
-def ros_type_of(dds_type: str) -> str:
-    """'nav_msgs::msg::dds_::Odometry_' -> 'nav_msgs/msg/Odometry'; ValueError if not of that form."""
-    package, kind, dds, name = dds_type.split("::") if dds_type.count("::") == 3 else ("", "", "", "")
-    if dds != "dds_" or not name.endswith("_") or not package:
-        raise ValueError(f"not a ROS 2 DDS type name: {dds_type!r}")
-    return f"{package}/{kind}/{name[:-1]}"
-
-
-def parse_data_key(key: str) -> tuple[int, str, str, str] | None:
-    """(domain id, fully qualified topic, ROS 2 type, type hash) of an rmw_zenoh data key, or None."""
-    chunks = key.split("/")
-    if len(chunks) < 4 or not chunks[0].isdigit() or not chunks[-1].startswith("RIHS01_"):
-        return None
-    try:
-        ros_type = ros_type_of(chunks[-2])
-    except ValueError:
-        return None
-    return int(chunks[0]), "/" + "/".join(chunks[1:-2]), ros_type, chunks[-1]
-
-
-class McapRecorder:
-    """Writes ROS 2 (CDR) and JSON messages into an MCAP file, registering schemas and channels
-    as they first appear. Thread-safe (Zenoh calls back from its own threads)."""
-
-    def __init__(self, path: str):
-        from mcap.writer import Writer
-
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file)
-        self._writer.start(profile=PROFILE, library="quadsitl sitl.record")
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
-        self._lock = threading.Lock()
-        self.count = 0
-
-    def ros2(self, topic: str, ros_type: str, cdr: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        from .ros2_messages import msgdef
-
-        with self._lock:
-            schema = self._schemas.get(ros_type)
-            if schema is None:
-                schema = self._schemas[ros_type] = self._writer.register_schema(
-                    name=ros_type, encoding="ros2msg", data=msgdef(ros_type).encode())
-            self._add(topic, "cdr", schema, cdr, log_time_ns, publish_time_ns)
-
-    def json(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int) -> None:
-        with self._lock:
-            self._add(key, "json", 0, payload, log_time_ns, publish_time_ns)
-
-    def _add(self, topic, encoding, schema, data, log_time_ns, publish_time_ns):
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=encoding, schema_id=schema)
-        self._writer.add_message(channel_id=channel, log_time=log_time_ns, data=data,
-                                 publish_time=publish_time_ns, sequence=self.count)
-        self.count += 1
-
-    def close(self) -> None:
-        with self._lock:
-            if not self._file.closed:
-                self._writer.finish()
-                self._file.close()
-
 
 def stamp_ns(message) -> int | None:
     """The simulated time of a ROS 2 message, ns: its header.stamp, Clock's clock; else None."""
@@ -100,17 +34,17 @@ def stamp_ns(message) -> int | None:
     return None if stamp is None else stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def record(session, recorder: McapRecorder, domain_id: int, prefix: str, stop: threading.Event) -> None:
+def record(session, recorder: McapWriter, domain_id: int, prefix: str, stop: threading.Event) -> None:
     """Subscribes and writes until `stop` is set."""
     import orjson
 
-    from .ros2_messages import deserialize
+    from wire.ros2_messages import deserialize
 
     latest = [0]
     """The simulated time last seen, ns: the log_time of a JSON sample without t_us (params)."""
 
     def on_ros2(sample) -> None:
-        parsed = parse_data_key(str(sample.key_expr))
+        parsed = graph.parse_data_key(str(sample.key_expr))
         if parsed is None:
             return
         _, topic, ros_type, _ = parsed
@@ -168,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         from .zenoh_session import open_session, session_config
 
         session = open_session(session_config(args, serves=False))
-        recorder = McapRecorder(args.out)
+        recorder = McapWriter(args.out)
     except (ValueError, OSError) as e:
         print(f"sitl.record: error: {e}", file=sys.stderr)
         return 2

@@ -15,8 +15,8 @@ import signal
 import sys
 import time
 
-from . import ros2_graph as graph
-from .ros2_messages import type_hash
+from wire import ros2_graph as graph
+from wire.ros2_messages import type_hash
 from .zenoh_session import add_session_arguments
 
 REPLAY_NODE = "quadsitl_replay"

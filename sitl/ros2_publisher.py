@@ -15,8 +15,8 @@ import time
 
 import zenoh
 
-from . import ros2_graph as graph
-from .ros2_messages import TOPICS, Builder, serialize, topic_name, type_hash
+from wire import ros2_graph as graph
+from wire.ros2_messages import TOPICS, Builder, serialize, topic_name, type_hash
 from .sensors import SensorParams, SensorSuite
 from .sensors.noise import std_per_sample
 

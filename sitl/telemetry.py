@@ -123,7 +123,7 @@ def session_argv(args: argparse.Namespace) -> list[str]:
 def ros2_namespace(args: argparse.Namespace, vehicle_id: str) -> str:
     """--ros2-namespace, or /PREFIX/vehicleID ('/' chunks of the prefix kept, other characters
     ROS 2 names refuse replaced by '_'); raises ValueError if it is no valid ROS 2 name."""
-    from .ros2_graph import check_name
+    from wire.ros2_graph import check_name
 
     if args.ros2_namespace is not None:
         return check_name(args.ros2_namespace, "--ros2-namespace")

@@ -9,22 +9,32 @@ float32 precision for position and velocity (MAVLink's). log_time is the simulat
 from __future__ import annotations
 
 from vehicle import frames
+from wire.mcap_writer import write_states
 
-from .record import McapRecorder
-from .ros2_messages import TOPICS, Builder, serialize, topic_name
-
-_CONVERTED = ("clock", "odom", "pose", "tf")
+TOPICS = ("clock", "odom", "pose", "tf")
 
 
 class _State:
-    """The views sitl.ros2_messages.Builder reads, from MAVLink messages."""
+    """The views wire.ros2_messages.Builder reads, from MAVLink messages."""
 
-    def __init__(self, t_us: int, local, hil):
-        self.t_us = t_us
+    def __init__(self, local, hil):
+        self.t_us = hil.time_usec
         self.pos_enu_m = frames.ned_to_enu((local.x, local.y, local.z))
         self.vel_enu_mps = frames.ned_to_enu((local.vx, local.vy, local.vz))
         self.quat_wxyz_enu_flu = frames.quat_ned_frd_to_enu_flu(tuple(hil.attitude_quaternion))
         self.rates_radps_flu = frames.frd_to_flu((hil.rollspeed, hil.pitchspeed, hil.yawspeed))
+
+
+def _states(log):
+    local = None
+    while True:
+        msg = log.recv_match(type=["LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"])
+        if msg is None:
+            return
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            local = msg
+        elif local is not None:
+            yield _State(local, msg)
 
 
 def convert(tlog_path: str, mcap_path: str, namespace: str) -> int:
@@ -36,30 +46,10 @@ def convert(tlog_path: str, mcap_path: str, namespace: str) -> int:
         log = mavutil.mavlink_connection(tlog_path, dialect="common")
     except OSError as e:
         raise ValueError(f"{tlog_path}: {e.strerror or e}") from None
-    builder = Builder(namespace)
-    types = {what: ros_type for what, _, ros_type in TOPICS}
-    names = {what: topic_name(namespace, topic) for what, topic, _ in TOPICS}
-    recorder = McapRecorder(mcap_path)
-    local = None
     try:
-        while True:
-            msg = log.recv_match(type=["LOCAL_POSITION_NED", "HIL_STATE_QUATERNION"])
-            if msg is None:
-                break
-            if msg.get_type() == "LOCAL_POSITION_NED":
-                local = msg
-                continue
-            if local is None:
-                continue
-            state = _State(msg.time_usec, local, msg)
-            log_ns = state.t_us * 1000
-            for what in _CONVERTED:
-                message = builder.clock(state.t_us) if what == "clock" else getattr(builder, what)(state)
-                recorder.ros2(names[what], types[what], serialize(message, types[what]), log_ns,
-                              log_ns)
+        count = write_states(mcap_path, namespace, _states(log), TOPICS)
     finally:
-        recorder.close()
         log.close()
-    if recorder.count == 0:
+    if count == 0:
         raise ValueError(f"{tlog_path}: no LOCAL_POSITION_NED and HIL_STATE_QUATERNION frames to convert")
-    return recorder.count
+    return count

@@ -18,9 +18,9 @@ import pytest
 import zenoh
 
 from support.processes import Process, free_tcp_port
-from sitl import ros2_graph as graph
-from sitl.record import parse_data_key, ros_type_of
-from sitl.ros2_messages import ROS_TYPES, deserialize, type_hash
+from wire import ros2_graph as graph
+
+from wire.ros2_messages import ROS_TYPES, deserialize, type_hash
 from test_zenoh_sitl import DEADLINE_S, DT_US, Driver, f32
 from vehicle import frames
 
@@ -55,10 +55,10 @@ def test_keys_and_tokens_have_the_design_documents_form():
     assert graph.Qos(reliable=False, transient_local=True, depth=0).chunk() == "2:1:2,:,:,:,,"
     assert graph.Qos(depth=graph.DEFAULT_DEPTH).chunk() == "::,:,:,:,,"
     assert graph.bridge_key("/quadsitl/vehicle1/odom") == "quadsitl/vehicle1/odom"
-    assert parse_data_key(graph.data_key(3, NS + "/odom", "nav_msgs/msg/Odometry", "RIHS01_x")) == (
+    assert graph.parse_data_key(graph.data_key(3, NS + "/odom", "nav_msgs/msg/Odometry", "RIHS01_x")) == (
         3, NS + "/odom", "nav_msgs/msg/Odometry", "RIHS01_x")
-    assert parse_data_key("quadsitl/1/state") is None
-    assert ros_type_of("nav_msgs::msg::dds_::Odometry_") == "nav_msgs/msg/Odometry"
+    assert graph.parse_data_key("quadsitl/1/state") is None
+    assert graph.ros_type_of("nav_msgs::msg::dds_::Odometry_") == "nav_msgs/msg/Odometry"
     for bad in ("quadsitl/1", "/1abc", "/a//b", "/a-b", "/"):
         with pytest.raises(ValueError):
             graph.check_name(bad, "name")
@@ -112,7 +112,7 @@ def by_topic(samples) -> dict[str, list]:
     """rmw_zenoh samples decoded: topic -> [(message, attachment)] in arrival order."""
     out: dict[str, list] = {}
     for key, payload, attachment in samples:
-        parsed = parse_data_key(key)
+        parsed = graph.parse_data_key(key)
         if parsed is not None:
             out.setdefault(parsed[1], []).append((deserialize(payload, parsed[2]), attachment))
     return out

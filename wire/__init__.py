@@ -2,8 +2,11 @@
 
 - `wire.params`: the MAVLink parameter table (names, units, ranges, when a change acts), how a
   float32 PARAM_SET value is read, and the `--param NAME=VALUE` text of the command line;
-- `wire.controls`: HIL_ACTUATOR_CONTROLS' normalised float32 controls <-> motor voltages.
+- `wire.controls`: HIL_ACTUATOR_CONTROLS' normalised float32 controls <-> motor voltages;
+- `wire.ros2_messages`, `wire.ros2_graph`: the ROS 2 messages of a vehicle's state and how
+  rmw_zenoh and zenoh-bridge-ros2dds name them on Zenoh (docs/ros2.md);
+- `wire.mcap_writer`: MCAP files of those messages (the one module here that writes: a file).
 
-One definition, imported by both sides, holding no I/O; it stands on `vehicle/` (the parameters
-it names), and `vehicle/` knows nothing of MAVLink.
+One definition, imported by both sides, holding no network I/O; it stands on `vehicle/` (the
+parameters it names), and `vehicle/` knows nothing of MAVLink.
 """

@@ -114,3 +114,23 @@ def parse_attachment(data: bytes) -> tuple[int, int, bytes]:
         raise ValueError(f"not an rmw_zenoh attachment ({len(data)} bytes)")
     return (int.from_bytes(data[:8], "little", signed=True), int.from_bytes(data[8:16], "little", signed=True),
             bytes(data[17:]))
+
+
+def ros_type_of(dds_type: str) -> str:
+    """'nav_msgs::msg::dds_::Odometry_' -> 'nav_msgs/msg/Odometry'; ValueError if not of that form."""
+    package, kind, dds, name = dds_type.split("::") if dds_type.count("::") == 3 else ("", "", "", "")
+    if dds != "dds_" or not name.endswith("_") or not package:
+        raise ValueError(f"not a ROS 2 DDS type name: {dds_type!r}")
+    return f"{package}/{kind}/{name[:-1]}"
+
+
+def parse_data_key(key: str) -> tuple[int, str, str, str] | None:
+    """(domain id, fully qualified topic, ROS 2 type, type hash) of an rmw_zenoh data key, or None."""
+    chunks = key.split("/")
+    if len(chunks) < 4 or not chunks[0].isdigit() or not chunks[-1].startswith("RIHS01_"):
+        return None
+    try:
+        ros_type = ros_type_of(chunks[-2])
+    except ValueError:
+        return None
+    return int(chunks[0]), "/" + "/".join(chunks[1:-2]), ros_type, chunks[-1]
