@@ -67,13 +67,22 @@ def vehicle_frame(namespace: str, frame: str) -> str:
 
 
 class Builder:
-    """Builds the messages of one vehicle (namespace `namespace`) from views of its simulation."""
+    """Builds the messages of one vehicle (namespace `namespace`) from views of its simulation.
+
+    What several messages of one frame share (stamp, headers, pose) is made once per view: the
+    messages of a view are built from the same objects, which are never changed afterwards."""
 
     def __init__(self, namespace: str):
+        import numpy as np
+
         t = typestore().types
         self._t = t
         self.body = vehicle_frame(namespace, "base_link")
         self.gps = vehicle_frame(namespace, "gps")
+        self._zero9, self._zero36, self._none = np.zeros(9), np.zeros(36), np.zeros(0)
+        self._rotor_names: list[str] = []
+        self._view = None
+        self._shared: dict = {}
 
     def stamp(self, t_us: int):
         sec, usec = divmod(t_us, 1_000_000)
@@ -85,12 +94,24 @@ class Builder:
     def clock(self, t_us: int):
         return self._t["rosgraph_msgs/msg/Clock"](clock=self.stamp(t_us))
 
-    def _pose(self, sim):
+    def _of(self, sim, what: str):
+        """The shared part `what` ('map' header, 'body' header, 'pose') of the view `sim`."""
+        if sim is not self._view:
+            self._view, self._shared = sim, {}
+        part = self._shared.get(what)
+        if part is None:
+            part = self._shared[what] = self._make(sim, what)
+        return part
+
+    def _make(self, sim, what: str):
         t = self._t
-        x, y, z = map(float, sim.pos_enu_m)
-        w, qx, qy, qz = map(float, sim.quat_wxyz_enu_flu)
-        return t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=x, y=y, z=z),
-                                           orientation=self._quat(w, qx, qy, qz))
+        if what == "pose":
+            x, y, z = map(float, sim.pos_enu_m)
+            w, qx, qy, qz = map(float, sim.quat_wxyz_enu_flu)
+            return t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=x, y=y, z=z),
+                                               orientation=self._quat(w, qx, qy, qz))
+        stamp = self._shared.get("stamp") or self._shared.setdefault("stamp", self.stamp(sim.t_us))
+        return t["std_msgs/msg/Header"](stamp=stamp, frame_id=WORLD_FRAME if what == "map" else self.body)
 
     def _quat(self, w, x, y, z):
         return self._t["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
@@ -101,32 +122,29 @@ class Builder:
 
     def pose(self, sim):
         """geometry_msgs/PoseStamped: position (m) and attitude of base_link (FLU) in map (ENU)."""
-        return self._t["geometry_msgs/msg/PoseStamped"](header=self.header(sim.t_us, WORLD_FRAME), pose=self._pose(sim))
+        return self._t["geometry_msgs/msg/PoseStamped"](header=self._of(sim, "map"), pose=self._of(sim, "pose"))
 
     def odom(self, sim):
         """nav_msgs/Odometry: the pose in map, the twist in base_link (FLU: velocity m/s, rates
         rad/s), as REP 105 and nav_msgs say. Covariances zero (the truth)."""
-        import numpy as np
-
         t = self._t
         vel_flu = frames.quat_rotate_inverse(tuple(map(float, sim.quat_wxyz_enu_flu)),
                                              tuple(map(float, sim.vel_enu_mps)))
-        zero36 = np.zeros(36)
         return t["nav_msgs/msg/Odometry"](
-            header=self.header(sim.t_us, WORLD_FRAME), child_frame_id=self.body,
-            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(sim), covariance=zero36),
+            header=self._of(sim, "map"), child_frame_id=self.body,
+            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=self._of(sim, "pose"), covariance=self._zero36),
             twist=t["geometry_msgs/msg/TwistWithCovariance"](
                 twist=t["geometry_msgs/msg/Twist"](linear=self._vec(vel_flu), angular=self._vec(sim.rates_radps_flu)),
-                covariance=zero36))
+                covariance=self._zero36))
 
     def tf(self, sim):
         """tf2_msgs/TFMessage: map -> <name>/base_link."""
         t = self._t
-        pose = self._pose(sim)
+        pose = self._of(sim, "pose")
         p = pose.position
         transform = t["geometry_msgs/msg/Transform"](translation=self._vec((p.x, p.y, p.z)), rotation=pose.orientation)
         return t["tf2_msgs/msg/TFMessage"](transforms=[t["geometry_msgs/msg/TransformStamped"](
-            header=self.header(sim.t_us, WORLD_FRAME), child_frame_id=self.body, transform=transform)])
+            header=self._of(sim, "map"), child_frame_id=self.body, transform=transform)])
 
     def imu(self, sim, accel_mps2_frd, gyro_radps_frd, accel_var: float, gyro_var: float):
         """sensor_msgs/Imu in base_link (FLU): the models' accelerometer (specific force, m/s^2)
@@ -136,12 +154,11 @@ class Builder:
 
         w, x, y, z = map(float, sim.quat_wxyz_enu_flu)
         return self._t["sensor_msgs/msg/Imu"](
-            header=self.header(sim.t_us, self.body), orientation=self._quat(w, x, y, z),
-            orientation_covariance=np.zeros(9),
+            header=self._of(sim, "body"), orientation=self._quat(w, x, y, z), orientation_covariance=self._zero9,
             angular_velocity=self._vec(frames.frd_to_flu(gyro_radps_frd)),
-            angular_velocity_covariance=np.diag([gyro_var] * 3).ravel(),
+            angular_velocity_covariance=np.array([gyro_var, 0, 0, 0, gyro_var, 0, 0, 0, gyro_var]),
             linear_acceleration=self._vec(frames.frd_to_flu(accel_mps2_frd)),
-            linear_acceleration_covariance=np.diag([accel_var] * 3).ravel())
+            linear_acceleration_covariance=np.array([accel_var, 0, 0, 0, accel_var, 0, 0, 0, accel_var]))
 
     def navsat(self, t_us: int, fix):
         """sensor_msgs/NavSatFix of a sitl.sensors GpsReading: degrees, altitude m above mean sea
@@ -170,11 +187,11 @@ class Builder:
         volts, amps, soc = map(float, pack)
         capacity_ah = sim.params.battery.capacity_mah / 1000.0
         b = self._t["sensor_msgs/msg/BatteryState"]
-        return b(header=self.header(sim.t_us, self.body), voltage=volts, temperature=math.nan, current=-amps,
+        return b(header=self._of(sim, "body"), voltage=volts, temperature=math.nan, current=-amps,
                  charge=capacity_ah * soc, capacity=capacity_ah, design_capacity=capacity_ah,
                  percentage=min(1.0, max(0.0, soc)), power_supply_status=b.POWER_SUPPLY_STATUS_DISCHARGING,
                  power_supply_health=b.POWER_SUPPLY_HEALTH_GOOD, power_supply_technology=b.POWER_SUPPLY_TECHNOLOGY_LIPO,
-                 present=True, cell_voltage=_empty(), cell_temperature=_empty(), location="", serial_number="")
+                 present=True, cell_voltage=self._none, cell_temperature=self._none, location="", serial_number="")
 
     def motors(self, sim):
         """sensor_msgs/JointState: one joint per rotor ('rotor_<i>', the frame's numbering),
@@ -182,12 +199,8 @@ class Builder:
         import numpy as np
 
         speeds = np.asarray(sim.rotor_radps, dtype=float)
+        if len(self._rotor_names) != len(speeds):
+            self._rotor_names = [f"rotor_{i}" for i in range(len(speeds))]
         return self._t["sensor_msgs/msg/JointState"](
-            header=self.header(sim.t_us, self.body), name=[f"rotor_{i}" for i in range(len(speeds))],
-            position=_empty(), velocity=speeds, effort=np.asarray(sim.volts_v, dtype=float))
-
-
-def _empty():
-    import numpy as np
-
-    return np.zeros(0)
+            header=self._of(sim, "body"), name=self._rotor_names, position=self._none, velocity=speeds,
+            effort=np.asarray(sim.volts_v, dtype=float))
