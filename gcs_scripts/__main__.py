@@ -125,6 +125,7 @@ def _parser() -> argparse.ArgumentParser:
                        help="with --connect: leave the parameters the run set (default: restore them at the end; "
                             "restored INIT_* act at the SITL's next reset)")
         p.add_argument("--frames", **frames)
+        p.add_argument("--mcap", action="store_true", help="also write each run as MCAP beside its CSV (docs/ros2.md)")
         if wind_help:
             p.add_argument("--wind", action="store_true", help=wind_help)
 
@@ -256,7 +257,7 @@ def cmd_closed_loop(args) -> int:
     with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
             zenoh_reference.published(args, str(client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
-                                         args.controller_params, args.frames)
+                                         args.controller_params, args.frames, args.mcap)
     print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
         f"{k} {v:.3e}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items()
         if k.endswith(("_m", "_mps", "_deg", "_frames")) and not k.startswith("max_r")))
@@ -271,7 +272,8 @@ def cmd_scenario(args) -> int:
         return cmd_closed_loop(args)
     with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
             zenoh_reference.published(args, str(client.target_system)):
-        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
+        result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames,
+                                         args.mcap)
     _print_scenario(result)
     print(f"files: {args.out}/{args.command}_{runs.case_name(args.wind)}.csv, _metrics.json, *.png")
     return _not_predicted([] if result.get("as_predicted", True) else [args.command])
@@ -282,10 +284,11 @@ def cmd_paper(args) -> int:
     controller = loader.controller_class(loader.DEFAULT)
     with _client(args.connect, args.sysid, args.keep_params) as client:
         for name in scenarios.REFERENCES:
-            results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client, args.frames, controller)
+            results[name], figures[name] = runs.run_tracking_pair(name, args.seed, out, client, args.frames, controller,
+                                                                  args.mcap)
         results["natural"], figures["natural"] = {}, []
         for name in scenarios.NATURAL:
-            result, _, _ = runs.run_scenario(name, False, args.seed, out, client, args.frames)
+            result, _, _ = runs.run_scenario(name, False, args.seed, out, client, args.frames, args.mcap)
             results["natural"][name] = {"as_predicted": result["as_predicted"], "verdict": result["verdict"]}
             figures["natural"].append(Path(result["figures"][1]))
             print(result["verdict"])

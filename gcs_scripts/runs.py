@@ -25,6 +25,15 @@ def case_name(wind: bool) -> str:
     return "wind" if wind else "no_wind"
 
 
+def save_history(stem: Path, h: History, client, mcap: bool) -> None:
+    """STEM.csv of the flight, and with `mcap` STEM.mcap (gcs_scripts.mcap_export)."""
+    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    if mcap:
+        from .mcap_export import write_history
+
+        write_history(f"{stem}.mcap", h, client.target_system)
+
+
 def fly(plan: Plan, client) -> History:
     """Fly a plan through the SITL behind `client`, with a progress bar on stderr if it is a terminal."""
     label = f"{plan.name}{' wind' if plan.params.wind.enabled else ''}"
@@ -32,17 +41,17 @@ def fly(plan: Plan, client) -> History:
         return fly_mavlink(plan, client, progress=bar.update)
 
 
-def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None
-                 ) -> tuple[dict, History, Plan]:
-    """Fly one scenario (its first `frames` frames if given); write its CSV, metrics JSON and
-    figures into out; return (metrics, history, plan)."""
+def run_scenario(name: str, wind: bool, seed: int, out: Path, client, frames: int | None = None,
+                 mcap: bool = False) -> tuple[dict, History, Plan]:
+    """Fly one scenario (its first `frames` frames if given); write its CSV (and with `mcap` its
+    MCAP), metrics JSON and figures into out; return (metrics, history, plan)."""
     plan = scenarios.build(name, wind=wind, seed=seed)
     if frames is not None:
         plan = plan.shortened(frames)
     h = fly(plan, client)
     stem = out / f"{name}_{case_name(wind)}"
     out.mkdir(parents=True, exist_ok=True)
-    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    save_history(stem, h, client, mcap)
     result = {"scenario": name, "wind": wind, "seed": seed, "frames": plan.n_frames, **attitude_maxima_deg(h.euler_rad)}
     if plan.reference_enu_m is not None:
         result.update(tracking_metrics(h.pos_enu_m, plan.reference_enu_m), clamped_frames=plan.clamped_frames)
@@ -72,13 +81,13 @@ def _case_label(loop: str, wind: bool) -> str:
     return f"{loop}, {case_name(wind).replace('_', ' ')}"
 
 
-def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | None = None, controller_cls=None
-                      ) -> tuple[dict, list[Path]]:
+def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | None = None, controller_cls=None,
+                      mcap: bool = False) -> tuple[dict, list[Path]]:
     """Both cases of a tracking scenario open loop (and, given controller_cls, closed loop with it:
     under the key "closed_loop") and the combined figures of all the flights."""
     results, runs, plan = {}, {}, None
     for wind in (False, True):
-        result, h, plan = run_scenario(name, wind, seed, out, client, frames)
+        result, h, plan = run_scenario(name, wind, seed, out, client, frames, mcap)
         results[case_name(wind)] = _errors_only(result)
         runs[_case_label("open loop", wind)] = h
         if not wind:  # the same trajectory in float64: what the float32 telemetry cannot resolve
@@ -87,7 +96,7 @@ def run_tracking_pair(name: str, seed: int, out: Path, client, frames: int | Non
     if controller_cls is not None:
         results["closed_loop"] = {}
         for wind in (False, True):
-            result, flown = run_closed_loop(name, wind, seed, out, client, controller_cls, frames=frames)
+            result, flown = run_closed_loop(name, wind, seed, out, client, controller_cls, frames=frames, mcap=mcap)
             results["closed_loop"][case_name(wind)] = _errors_only(result)
             runs[_case_label("closed loop", wind)] = flown.history
     both = f"{name}, no wind and wind (seed {seed})"
@@ -140,7 +149,7 @@ def run_robustness(n_seeds: int, frames: int | None = None) -> dict:
 
 
 def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, controller_cls, believed_path=None,
-                    frames: int | None = None) -> tuple[dict, Flown]:
+                    frames: int | None = None, mcap: bool = False) -> tuple[dict, Flown]:
     """Fly mission `name` closed loop through the SITL behind client with controller_cls(believed
     params); write NAME_closed_loop_CASE.csv, _metrics.json and the figures even when the
     controller fails (the metrics then say so, over the frames flown); return (metrics, flown)."""
@@ -155,7 +164,7 @@ def run_closed_loop(name: str, wind: bool, seed: int, out: Path, client, control
     stem = out / f"{name}_closed_loop_{case_name(wind)}"
     out.mkdir(parents=True, exist_ok=True)
     h = flown.history
-    np.savetxt(f"{stem}.csv", h.table(), delimiter=",", header=",".join(History.COLUMNS), comments="", fmt="%.9g")
+    save_history(stem, h, client, mcap)
     result = {"scenario": name, "closed_loop": True, "wind": wind, "seed": seed, "frames": len(h.t_s) - 1,
               **results.flight_metrics(mission, flown), **attitude_maxima_deg(h.euler_rad), "error": flown.error}
     case = f"{name} closed loop, {case_name(wind).replace('_', ' ')}"

@@ -296,3 +296,28 @@ def test_a_tlog_converts_to_an_mcap_of_the_same_states(tmp_path, spawn):
                           capture_output=True, text=True, timeout=DEADLINE_S)
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
 
+
+
+def test_a_flown_history_writes_an_mcap_of_its_frames(tmp_path):
+    from mcap.reader import make_reader
+
+    from gcs_scripts import scenarios
+    from gcs_scripts.flight import fly_offline
+    from gcs_scripts.mcap_export import write_history
+
+    h = fly_offline(scenarios.build("line", wind=False, seed=0).shortened(30))
+    path = tmp_path / "line.mcap"
+    assert write_history(str(path), h, 3) == 5 * len(h.t_s)
+    got: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            got.setdefault(channel.topic, []).append((message.log_time, deserialize(message.data, schema.name)))
+    assert sorted(got) == ["/clock", "/quadsitl/vehicle3/motors", "/quadsitl/vehicle3/odom",
+                           "/quadsitl/vehicle3/pose", "/tf"]
+    for k, (log_time, odom) in enumerate(got["/quadsitl/vehicle3/odom"]):
+        assert log_time == stamp_us(odom.header.stamp) * 1000 == round(h.t_s[k] * 1e6) * 1000
+        p, q = odom.pose.pose.position, odom.pose.pose.orientation
+        assert (p.x, p.y, p.z) == tuple(h.pos_enu_m[k])
+        assert frames.quat_to_euler((q.w, q.x, q.y, q.z)) == pytest.approx(tuple(h.euler_rad[k]), abs=1e-12)
+        motors = got["/quadsitl/vehicle3/motors"][k][1]
+        assert list(motors.velocity) == list(h.rotor_radps[k]) and list(motors.effort) == list(h.volts_v[k])
