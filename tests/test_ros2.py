@@ -321,3 +321,23 @@ def test_a_flown_history_writes_an_mcap_of_its_frames(tmp_path):
         assert frames.quat_to_euler((q.w, q.x, q.y, q.z)) == pytest.approx(tuple(h.euler_rad[k]), abs=1e-12)
         motors = got["/quadsitl/vehicle3/motors"][k][1]
         assert list(motors.velocity) == list(h.rotor_radps[k]) and list(motors.effort) == list(h.volts_v[k])
+
+
+def test_the_namespace_follows_the_vehicle_and_bad_ros2_options_are_one_line_errors():
+    import argparse
+
+    from sitl import telemetry
+
+    parser = argparse.ArgumentParser()
+    telemetry.add_arguments(parser)
+    assert telemetry.ros2_namespace(parser.parse_args(["--ros2"]), "7") == "/quadsitl/vehicle7"
+    assert telemetry.ros2_namespace(parser.parse_args(["--zenoh-prefix", "fleet-a/sim"]), "x-1") == \
+        "/fleet_a/sim/vehiclex_1"
+    assert telemetry.ros2_namespace(parser.parse_args(["--ros2-namespace", "/uav/one"]), "1") == "/uav/one"
+    for argv, message in ((["--ros2", "--no-zenoh"], "--no-zenoh"),
+                          (["--ros2", "--ros2-namespace", "/1uav"], "--ros2-namespace"),
+                          (["--ros2", "--ros2-domain-id", "300"], "--ros2-domain-id")):
+        done = subprocess.run([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen",
+                               f"tcp/127.0.0.1:{free_tcp_port()}", *argv], capture_output=True, text=True,
+                              timeout=DEADLINE_S)
+        assert done.returncode == 2 and message in done.stderr and done.stderr.count("\n") == 1, done.stderr
