@@ -53,6 +53,11 @@ class Ros2Publisher:
             self._topics[what] = _Topic(session, keys, ros_type, graph.gid(token))
         self._liveliness = [session.liveliness().declare_token(token) for token in self.tokens]
 
+    @property
+    def wanted(self) -> bool:
+        """Whether anyone subscribes to any of the topics (else a frame need not even be shown)."""
+        return any(topic.wanted for topic in self._topics.values())
+
     def frame(self, sim) -> None:
         """Publishes the frame `sim` (a view of vehicle.Simulation) shows, topic by topic."""
         b, t_us = self._builder, sim.t_us

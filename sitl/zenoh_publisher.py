@@ -121,12 +121,13 @@ class Publisher:
     def _frame(self, body: bytes) -> None:
         self._latest = (self._model, body)
         topics = [topic for topic in FRAME_TOPICS if self._subscribed[topic]]
-        if topics or self._ros2 is not None:
+        ros2 = self._ros2 if self._ros2 is not None and self._ros2.wanted else None
+        if topics or ros2:
             view = self._model.showing(pickle.loads(body))
             for topic in topics:
                 self._put(topic, _BUILDERS[topic](view, self._id))
-            if self._ros2 is not None:
-                self._ros2.frame(view)
+            if ros2:
+                ros2.frame(view)
 
     def _put(self, topic: str, sample: dict) -> bytes:
         payload = encode(sample)
