@@ -18,6 +18,7 @@ import pytest
 import zenoh
 
 from support.processes import Process, free_tcp_port
+from sitl.geo import Home
 from wire import ros2_graph as graph
 
 from wire.ros2_messages import ROS_TYPES, deserialize, type_hash
@@ -212,6 +213,13 @@ def test_every_ros2_message_of_a_run_decodes_to_the_vehicles_state_and_is_record
         assert np.allclose((av.x, av.y, av.z), (w.x, w.y, w.z), atol=6 * gyro_sigma)
         assert 0.0 < battery.percentage <= 1.0 and battery.voltage > 0 and battery.current <= 0
         assert stamp_us(imu.header.stamp) == stamp_us(battery.header.stamp) == t_us
+
+    home = Home()
+    for fix, _ in runs[f"{NS}/navsat"]:  # the GNSS model: the true position plus errors of centimetres
+        lp = bundles[stamp_us(fix.header.stamp)]["LOCAL_POSITION_NED"]
+        lat, lon = home.projection.reproject(lp.x, lp.y)
+        assert (fix.latitude, fix.longitude) == pytest.approx((lat, lon), abs=0.2 / 111e3)
+        assert fix.altitude == pytest.approx(home.alt_m - lp.z, abs=0.3) and fix.header.frame_id == "vehicle1/gps"
 
     expected_tokens = {graph.node_token(0, tokens[0].split("/")[2], NS, "sitl")}
     assert expected_tokens <= set(tokens)
