@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--from-tlog", metavar="FILE.tlog", help="convert this telemetry log instead of recording")
     parser.add_argument("--ros2-namespace", default="/quadsitl/vehicle1",
                         help="with --from-tlog: the vehicle's namespace (default /quadsitl/vehicle1)")
-    parser.add_argument("--ros2-domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+    parser.add_argument("--ros2-domain-id", type=int, metavar="N", help="default $ROS_DOMAIN_ID, else 0")
     parser.add_argument("--zenoh-prefix", default=DEFAULT_PREFIX, help="the JSON samples' key prefix")
     parser.add_argument("--seconds", type=float, help="stop after this long (default: at Ctrl-C)")
     add_session_arguments(parser)
@@ -101,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .zenoh_session import open_session, session_config
 
+        domain = graph.domain_id(args.ros2_domain_id, os.environ)
         session = open_session(session_config(args, serves=False))
         recorder = McapWriter(args.out)
     except (ValueError, OSError) as e:
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         threading.Timer(args.seconds, stop.set).start()
     print(f"recording to {args.out}", flush=True)
     try:
-        record(session, recorder, args.ros2_domain_id, args.zenoh_prefix, stop)
+        record(session, recorder, domain, args.zenoh_prefix, stop)
     finally:
         recorder.close()
         session.close()

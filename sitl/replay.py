@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sitl.replay", description=__doc__.split("\n")[0])
     parser.add_argument("mcap", metavar="FLIGHT.mcap")
     parser.add_argument("--speed", type=float, default=1.0, help="times the recorded pace (default 1)")
-    parser.add_argument("--ros2-domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0") or 0))
+    parser.add_argument("--ros2-domain-id", type=int, metavar="N", help="default $ROS_DOMAIN_ID, else 0")
     parser.add_argument("--wait", type=float, default=1.0, metavar="S",
                         help="seconds to wait after joining Zenoh, for subscribers to be found (default 1)")
     add_session_arguments(parser)
@@ -101,11 +101,12 @@ def main(argv: list[str] | None = None) -> int:
 
         if not os.path.isfile(args.mcap):
             raise ValueError(f"{args.mcap}: no such file")
+        domain = graph.domain_id(args.ros2_domain_id, os.environ)
         session = open_session(session_config(args, serves=False))
     except ValueError as e:
         print(f"sitl.replay: error: {e}", file=sys.stderr)
         return 2
-    replayer = Replayer(session, args.ros2_domain_id)
+    replayer = Replayer(session, domain)
     try:
         time.sleep(args.wait)
         n = replay(args.mcap, replayer, args.speed)

@@ -136,13 +136,8 @@ def ros2_argv(args: argparse.Namespace, vehicle_id: str) -> list[str]:
     """The publisher's ROS 2 options: none without --ros2."""
     if not args.ros2:
         return []
-    domain = args.ros2_domain_id
-    if domain is None:
-        text = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
-        if not text.isdigit():
-            raise ValueError(f"ROS_DOMAIN_ID {text!r}: expected a number 0..232")
-        domain = int(text)
-    if not 0 <= domain <= 232:
-        raise ValueError(f"--ros2-domain-id {domain}: must lie in 0..232")
+    from wire.ros2_graph import domain_id
+
+    domain = domain_id(args.ros2_domain_id, os.environ)
     return ["--ros2-namespace", ros2_namespace(args, vehicle_id), "--ros2-domain-id", str(domain),
             "--home", args.home]

@@ -349,3 +349,16 @@ def test_the_namespace_follows_the_vehicle_and_bad_ros2_options_are_one_line_err
                                f"tcp/127.0.0.1:{free_tcp_port()}", *argv], capture_output=True, text=True,
                               timeout=DEADLINE_S)
         assert done.returncode == 2 and message in done.stderr and done.stderr.count("\n") == 1, done.stderr
+
+
+def test_record_and_replay_refuse_bad_input_in_one_line(tmp_path):
+    not_mcap = tmp_path / "not.mcap"
+    not_mcap.write_bytes(b"plain text, no MCAP magic\n")
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    for argv in (["sitl.replay", str(not_mcap), "--wait", "0", "--zenoh-connect", endpoint],
+                 ["sitl.replay", str(tmp_path / "missing.mcap")],
+                 ["sitl.replay", str(not_mcap), "--speed", "0"],
+                 ["sitl.record", "--out", str(tmp_path / "x.mcap"), "--ros2-domain-id", "999"],
+                 ["sitl.record", "--from-tlog", str(tmp_path / "missing.tlog"), "--out", str(tmp_path / "y.mcap")]):
+        done = subprocess.run([sys.executable, "-m", *argv], capture_output=True, text=True, timeout=DEADLINE_S)
+        assert done.returncode == 2 and done.stderr.count("\n") == 1 and "error" in done.stderr, (argv, done.stderr)

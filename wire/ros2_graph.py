@@ -49,6 +49,22 @@ class Qos:
         return f"{reliability}:{durability}:{history},{depth}:,:,:,,"
 
 
+MAX_DOMAIN_ID = 232
+"""The largest ROS 2 domain id (DDS's port mapping; rmw_zenoh keeps the same range in practice)."""
+
+
+def domain_id(given: int | None, environ) -> int:
+    """`given`, else $ROS_DOMAIN_ID of `environ`, else 0; ValueError unless in 0..MAX_DOMAIN_ID."""
+    if given is None:
+        text = environ.get("ROS_DOMAIN_ID", "") or "0"
+        if not text.isdigit():
+            raise ValueError(f"ROS_DOMAIN_ID {text!r}: expected a number 0..{MAX_DOMAIN_ID}")
+        return domain_id(int(text), environ)
+    if not 0 <= given <= MAX_DOMAIN_ID:
+        raise ValueError(f"--ros2-domain-id {given}: must lie in 0..{MAX_DOMAIN_ID}")
+    return given
+
+
 def check_name(name: str, what: str) -> str:
     """A fully qualified ROS 2 name ('/a/b_c'): tokens of letters, digits and '_', none starting
     with a digit. Returns it; raises ValueError naming `what` otherwise."""
