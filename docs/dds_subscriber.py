@@ -12,7 +12,8 @@ from dataclasses import dataclass
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, uint32
+from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
+from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
@@ -89,8 +90,32 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
     twist: TwistWithCovariance
 
 
-QOS = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
-"""The SITL's QoS (docs/ros2.md section 1): reliable, volatile, keep-last 10."""
+@dataclass
+class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: array[uint8, 16]
+
+
+@dataclass
+class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: str
+    node_name: str
+    reader_gid_seq: sequence[Gid]
+    writer_gid_seq: sequence[Gid]
+
+
+@dataclass
+class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+    gid: Gid
+    node_entities_info_seq: sequence[NodeEntitiesInfo]
+
+
+def gid(entity) -> Gid:
+    return Gid(list(entity.guid.bytes))
+
+
+QOS = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll)
+"""Reliable and keep-all: a lock-step SITL publishes frames in bursts faster than real time, which
+a keep-last reader (the SITL's own depth, 10) would thin to the last 10 of each burst."""
 
 
 def t_s(stamp: Time) -> float:
@@ -106,6 +131,13 @@ def main() -> int:
     participant = DomainParticipant(args.domain)
     clock = DataReader(participant, Topic(participant, "rt/clock", Clock), qos=QOS)
     odom = DataReader(participant, Topic(participant, f"rt{args.namespace}/odom", Odometry), qos=QOS)
+    # A ROS 2 node's announcement (ros_discovery_info, as every DDS RMW publishes it): the bridge
+    # routes a topic to the DDS readers of ROS 2 nodes only.
+    info = DataWriter(participant, Topic(participant, "ros_discovery_info", ParticipantEntitiesInfo),
+                      qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
+                              Policy.History.KeepLast(1)))
+    info.write(ParticipantEntitiesInfo(gid(participant), [NodeEntitiesInfo("/", "dds_subscriber",
+                                                                           [gid(clock), gid(odom)], [])]))
     end = time.monotonic() + args.seconds
     while time.monotonic() < end:
         for sample in clock.take(N=100):
