@@ -7,7 +7,10 @@
 - `wire.commands`: the SITL's own COMMAND_LONG commands (reset, drop report);
 - `wire.zenoh`: the Zenoh keys, topics, schema version and local endpoints;
 - `wire.tlog`: the telemetry log's record format.
+- `wire.ros2_messages`, `wire.ros2_graph`: the ROS 2 messages of a vehicle's state and how
+  rmw_zenoh and zenoh-bridge-ros2dds name them on Zenoh (docs/ros2.md);
+- `wire.mcap_writer`: MCAP files of those messages (the one module here that writes: a file).
 
-One definition, imported by both sides, holding no I/O; it stands on `vehicle/` (the parameters
-it names), and `vehicle/` knows nothing of MAVLink.
+One definition, imported by both sides, holding no network I/O; it stands on `vehicle/` (the
+parameters it names), and `vehicle/` knows nothing of MAVLink.
 """
