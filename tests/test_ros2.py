@@ -305,15 +305,14 @@ def test_a_tlog_converts_to_an_mcap_of_the_same_states(tmp_path, spawn):
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
 
 
-
 def test_a_flown_history_writes_an_mcap_of_its_frames(tmp_path):
     from mcap.reader import make_reader
 
-    from gcs_scripts import scenarios
-    from gcs_scripts.flight import fly_offline
     from gcs_scripts.mcap_export import write_history
+    from gcs_scripts.openloop import scenarios
+    from gcs_scripts.openloop.schedule import fly_schedule_offline
 
-    h = fly_offline(scenarios.build("line", wind=False, seed=0).shortened(30))
+    h = fly_schedule_offline(scenarios.build("line", wind=False, seed=0).shortened(30))
     path = tmp_path / "line.mcap"
     assert write_history(str(path), h, 3) == 5 * len(h.t_s)
     got: dict[str, list] = {}
