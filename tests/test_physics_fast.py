@@ -11,6 +11,7 @@ import pytest
 from vehicle import Params, hover_rotor_speed_radps
 from vehicle.battery import soc_rate_per_a
 from vehicle.extended import build
+from vehicle.faults import RotorFaults
 from vehicle.integrator import rk4_step
 from vehicle.model import FLOAT, NUMPY, make_battery_status, make_constraint, make_derivative
 from vehicle.state import initial_state, state_layout
@@ -50,18 +51,19 @@ def _random_states(p, rng, n):
     return [tuple(row) for row in states.tolist()]
 
 
-def _reference_substep(p):
+def _reference_substep(p, rotors=None):
     """RK4 of the reference derivative over one substep, then the constraint. With the battery its
     terminal voltage and current are held at their values at the substep's start (the reference
     status): the reference derivative of the vehicle without the battery, driven by
-    Bm clamp(c_i V_terminal), and the charge soc + h dsoc/dt of that current."""
+    Bm clamp(c_i V_terminal), and the charge soc + h dsoc/dt of that current. `rotors`: the rotor
+    faults acting (vehicle.faults.RotorFaults)."""
     h = p.integration.dt_s / p.integration.substeps
     if not p.battery.enabled:
-        f, constrain = make_derivative(p, FLOAT), make_constraint(p, FLOAT)
+        f, constrain = make_derivative(p, FLOAT, rotors=rotors), make_constraint(p, FLOAT)
         return lambda s, command, ext: constrain(rk4_step(f, s, h, command, ext))
     q = p.replace("battery", enabled=False)
-    f, constrain = make_derivative(q, FLOAT), make_constraint(q, FLOAT)
-    status, a, rate = make_battery_status(p, FLOAT), p.airframe, soc_rate_per_a(p.battery)
+    f, constrain = make_derivative(q, FLOAT, rotors=rotors), make_constraint(q, FLOAT)
+    status, a, rate = make_battery_status(p, FLOAT, rotors), p.airframe, soc_rate_per_a(p.battery)
 
     def substep(s, command, ext):
         vt, amps, soc = status(s)
@@ -70,9 +72,9 @@ def _reference_substep(p):
     return substep
 
 
-def _substep(p, is_float, in_place=True):
+def _substep(p, is_float, in_place=True, rotors=None):
     """The generated substep as substep(s, command, ext), with the battery given status(s)."""
-    substep, status, _ = build(p, is_float, in_place)
+    substep, status, _ = build(p, is_float, in_place, rotors)
     return (lambda s, command, ext: substep(s, command, ext, status(s))) if p.battery.enabled else substep
 
 
@@ -133,3 +135,34 @@ def test_batch_with_scalar_command_and_air_equals_its_members_and_leaves_them(ca
     for i, s in enumerate(states):
         assert substep(s, tuple(float(c) for c in command), ext) == tuple(float(c[i]) for c in batch)
     assert all((a == b).all() for a, b in zip(cols, kept))
+
+
+ROTOR_FAULTS = [  # thrust 0.7 on one rotor; one off and one slow; one stuck and one propeller gone
+    RotorFaults((1.0, 0.7, 1.0, 1.0), (1.0,) * 4, (1.0,) * 4, (1.0, 0.7, 1.0, 1.0)),
+    RotorFaults((1.0,) * 4, (0.0, 1.0, 1.0 / 3.0, 1.0), (1.0, 1.0, 1.0 / 3.0, 1.0), (0.0, 1.0, 1.0, 1.0)),
+    RotorFaults((1.0, 1.0, 0.0, 1.0), (1.0, 0.0, 1.0, 1.0), (1.0, 0.0, 1.0, 1.0), (1.0, 1.0, 0.0, 1.0)),
+]
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c[0] == "quaternion" and c[1] == c[2] == c[4]][:4],
+                         ids=lambda c: "-".join(("on" if x else "off") for x in c[1:]))
+@pytest.mark.parametrize("faults", range(len(ROTOR_FAULTS)))
+def test_generated_substep_with_rotor_faults_equals_the_model(case, faults):
+    """vehicle/faults.py's per-rotor factors, generated (vehicle/extended.py) and stated
+    (vehicle/model.py): equal to float rounding; a batch member equal to its float run bit for bit,
+    in both array forms."""
+    p, rotors = _params(*case), ROTOR_FAULTS[faults]
+    rng = np.random.default_rng(7 + faults)
+    states = _random_states(p, rng, 12)
+    ref_substep, substep = _reference_substep(p, rotors), _substep(p, True, rotors=rotors)
+    command = (0.2,) * 4 if p.battery.enabled else (2000.0,) * 4
+    ext = (0.5, -1.0, 0.2)
+    for s in states:
+        assert _close(substep(s, command, ext), ref_substep(s, command, ext))
+    cols = tuple(np.array(c) for c in zip(*states))
+    batch_command = tuple(np.full(len(states), c) for c in command)
+    batch_ext = tuple(np.full(len(states), x) for x in ext)
+    for in_place in (True, False):
+        batch = _substep(p, False, in_place, rotors)(cols, batch_command, batch_ext)
+        for i, s in enumerate(states):
+            assert substep(s, command, ext) == tuple(float(c[i]) for c in batch)

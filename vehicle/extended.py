@@ -43,6 +43,7 @@ import re
 import numpy as np
 
 from . import battery as battery_model
+from .faults import RotorFaults
 from .ground_effect import z_cap_m
 from .mixer import mixer_matrix, rotor_layout
 from .params import Params
@@ -111,7 +112,7 @@ def _terms(terms: list[tuple[str, str]]) -> str:
 
 
 def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[str], k: list,
-           halved: bool = False) -> list[float]:
+           halved: bool = False, rotors: RotorFaults | None = None) -> list[float]:
     """Emit the derivative's lines at the state names e (None: an entry it does not read) into the
     outputs k (None: not emitted); drive the rotors' drives Bm V_i [rad/s^2], ext the air's
     velocity [m/s, ENU] (air model) or the wind force per unit mass [m/s^2, ENU] (force model), both
@@ -119,8 +120,10 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
     acceleration at [m/s^2], the torques' angular accelerations u2..u4 [rad/s^2]), so that 1/m and
     1/I are constants of the build, not operations. Returns each output's scale: k_i = scale_i
     ds_i/dt, 1 except, when `halved`, the quaternion's rate, emitted without its factor +-1/2 (the
-    caller's RK4 weights take it, exactly: a power of two)."""
+    caller's RK4 weights take it, exactly: a power of two). `rotors`: the rotor faults acting
+    (vehicle/faults.py), None for none: the code is then the fault-free model's, unchanged."""
     a, g, d = params.airframe, params.ground, params.drag
+    faults = rotors
     air_model = params.air.model == "air"
     layout = state_layout(params)
     sl = layout.slices
@@ -143,11 +146,16 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
     def by_spin(names):  # (sum over the counter-clockwise rotors, over the clockwise ones)
         return tuple(" + ".join(x for x, ro in zip(names, rotors) if ro.spin == spin) for spin in (1, -1))
     em("sq_ccw, sq_cw = " + ", ".join(by_spin(sq)))
-    em(f"at = {_r(a.thrust_coeff_b * inv_m)} * (sq_ccw + sq_cw)")
     mix = mixer_matrix(rotors, a.thrust_coeff_b, a.drag_coeff_d)
+    if faults is None:
+        em(f"at = {_r(a.thrust_coeff_b * inv_m)} * (sq_ccw + sq_cw)")
+        em(f"u4 = {_r(a.drag_coeff_d / izz)} * (sq_cw - sq_ccw)")
+    else:  # each propeller's thrust and reaction torque times its factor
+        mix = mix * np.array(faults.thrust)
+        em(f"at = {_combination((mix[0] * inv_m).tolist(), sq)}")
+        em(f"u4 = {_combination((mix[3] / izz).tolist(), sq)}")
     em(f"u2 = {_combination((mix[1] / ixx).tolist(), sq)}")
     em(f"u3 = {_combination((mix[2] / iyy).tolist(), sq)}")
-    em(f"u4 = {_r(a.drag_coeff_d / izz)} * (sq_cw - sq_ccw)")
     em("w_ccw, w_cw = " + ", ".join(by_spin(w)))
     em("wr = w_ccw - w_cw")
     if params.ground_effect.enabled:  # T / T_inf = 1 / (1 - (R / 4 z_r)^2) = z_r^2 / (z_r^2 - R^2 / 16)
@@ -234,7 +242,7 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
         "rates_radps_flu": [f"{q} * ({_r((iyy - izz) / ixx)} * {r} - {_r(jr / ixx)} * wr) + u2",
                             f"{p} * ({_r((izz - ixx) / iyy)} * {r} + {_r(jr / iyy)} * wr) + u3",
                             f"{_r(i_xy)} * {p} * {q} + u4" if i_xy != 0.0 else "u4"],
-        "rotor_radps": [f"{dr} - {_r(a.motor_am2_per_rad)} * {x}" for dr, x in zip(drive, sq)],
+        "rotor_radps": _rotor_rates(drive, sq, a.motor_am2_per_rad, faults),
     }
     if params.battery.enabled:
         out["battery_soc"] = [f"{_r(battery_model.soc_rate_per_a(params.battery))} * current_a"]
@@ -245,6 +253,20 @@ def _stage(src: _Source, params: Params, e: list, drive: list[str], ext: list[st
     if quat and halved:
         scales[sl["attitude"]] = half
     return scales
+
+
+def _rotor_rates(drive: list[str], sq: list[str], am2: float, faults: RotorFaults | None) -> list[str]:
+    """dW_i/dt = drive_i - Am2 W_i^2, with the faults' factors of the drive and of the rotor's drag."""
+    if faults is None:
+        return [f"{dr} - {_r(am2)} * {x}" for dr, x in zip(drive, sq)]
+    out = []
+    for dr, x, fd, fa in zip(drive, sq, faults.drive, faults.drag):
+        drag = f"{_r(fa * am2)} * {x}"
+        if fd == 0.0:
+            out.append(f"{_r(-fa * am2)} * {x}" if fa != 0.0 else f"0.0 * {x}")
+        else:
+            out.append(f"{dr if fd == 1.0 else f'{_r(fd)} * {dr}'} - {drag}")  # fd != 0: not stuck, so fa != 0
+    return out
 
 
 def _held(src: _Source, params: Params, cmd: list[str], ext: list[str]) -> list[str]:
@@ -268,13 +290,18 @@ def _held(src: _Source, params: Params, cmd: list[str], ext: list[str]) -> list[
     return [f"dr{i}" for i in range(len(cmd))]
 
 
-def _status(src: _Source, params: Params, e: list[str]) -> None:
-    """Emit the pack's status at the state e: ocv_v [V], current_a [A], vt (the terminal voltage) [V]."""
+def _status(src: _Source, params: Params, e: list[str], rotors: RotorFaults | None = None) -> None:
+    """Emit the pack's status at the state e: ocv_v [V], current_a [A], vt (the terminal voltage) [V];
+    `rotors`' power factors scale each motor's power."""
     bat, a = params.battery, params.airframe
     sl = state_layout(params).slices
     w = e[sl["rotor_radps"]]
     _ocv(src, e[sl["battery_soc"].start], "ocv_v")
-    src.emit(f"power = {_r(a.drag_coeff_d / bat.efficiency)} * ({' + '.join(f'{x} * {x} * {x}' for x in w)})")
+    if rotors is None:
+        src.emit(f"power = {_r(a.drag_coeff_d / bat.efficiency)} * ({' + '.join(f'{x} * {x} * {x}' for x in w)})")
+    else:
+        cubes = [f"{x} * {x} * {x}" for x in w]
+        src.emit(f"power = {_combination([a.drag_coeff_d / bat.efficiency * f for f in rotors.power], cubes)}")
     _current(src, bat, "ocv_v", "power", "current_a")
     src.emit(f"vt = ocv_v - current_a * {_r(bat.r_int_ohm)}")
 
@@ -386,18 +413,19 @@ def _in_place(line: str) -> list[str]:
     return [indent + x for x in out] + [f"{indent}{names} = {', '.join(results)},"]
 
 
-def _reads(params: Params) -> set[int]:
+def _reads(params: Params, rotors: RotorFaults | None) -> set[int]:
     """The state entries the derivative reads (of the position only the height, and that only with
     ground contact or ground effect; not the charge, whose battery terms are held): the others need
     no RK4 stage values."""
     n = state_layout(params).size
     scratch = _Source(True)
     _stage(scratch, params, [f"e{i}" for i in range(n)], [f"dr{i}" for i in range(params.airframe.rotor_count)],
-           ["x0", "x1", "x2"], [f"k{i}" for i in range(n)])
+           ["x0", "x1", "x2"], [f"k{i}" for i in range(n)], rotors=rotors)
     return {int(i) for i in re.findall(r"\be(\d+)\b", "\n".join(scratch.lines))}
 
 
-def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list[str]) -> None:
+def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list[str],
+         rotors: RotorFaults | None) -> None:
     """The substep's body after `_held`: the four stages (each next stage's input s + c k only for
     the entries the derivative reads; the quaternion's rate without its factor 1/2, in c), y = s + h/6 (k1 + 2 (k2 + k3) + k4), the charge as
     s + h dsoc/dt of the held current, then the constraint (rotor speeds in [0, Wmax], the
@@ -407,11 +435,11 @@ def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list
     sl, n = layout.slices, layout.size
     h = params.integration.dt_s / params.integration.substeps
     soc = sl["battery_soc"].start if params.battery.enabled else None
-    reads = _reads(params)
+    reads = _reads(params, rotors)
     stage_in: list = e
     for j, c in enumerate((0.5 * h, 0.5 * h, h, None), start=1):
         ks = [None if i == soc else f"k{j}_{i}" for i in range(n)]
-        scales = _stage(src, params, stage_in, drive, ext, ks, halved=True)
+        scales = _stage(src, params, stage_in, drive, ext, ks, halved=True, rotors=rotors)
         if c is not None:
             stage_in = [f"a{j}_{i}" if i in reads else None for i in range(n)]
             for i in sorted(reads):
@@ -434,7 +462,7 @@ def _rk4(src: _Source, params: Params, e: list[str], drive: list[str], ext: list
 
 
 @functools.lru_cache(maxsize=32)
-def build(params: Params, is_float: bool, in_place: bool = True):
+def build(params: Params, is_float: bool, in_place: bool = True, rotors: RotorFaults | None = None):
     """(substep(s, command, ext[, pack]) -> the state after one RK4 step of h = dt_s / substeps and
     the constraint, status(s) -> pack = (terminal voltage [V], current [A], soc), applied(volts,
     pack) -> the voltages c_i V_terminal applied at a state of that status, clamped, for the
@@ -444,7 +472,8 @@ def build(params: Params, is_float: bool, in_place: bool = True):
     (air model) or the wind force [N, ENU]. For arrays, `in_place` writes each line's results into
     its temporaries (`_in_place`: the cheaper form from about a hundred vehicles on; below, numpy's
     out= costs more than the arrays it saves); both forms give the same bits. The code is compiled
-    once per structure (`_compiled`); a build of new values binds new constants to it."""
+    once per structure (`_compiled`); a build of new values binds new constants to it. `rotors`:
+    the rotor faults acting (vehicle/faults.py), None (no fault) for the fault-free model's code."""
     layout = state_layout(params)
     n = layout.size
     e = [f"e{i}" for i in range(n)]
@@ -457,12 +486,12 @@ def build(params: Params, is_float: bool, in_place: bool = True):
     em(f"{', '.join(e)}, = s")
     em(f"{', '.join(cmd)}, = command")
     em(f"{', '.join(ext)}, = ext")
-    _rk4(src, params, e, _held(src, params, cmd, ext), ext)
+    _rk4(src, params, e, _held(src, params, cmd, ext), ext, rotors)
     if battery_on:
         a = params.airframe
         em("def status(s):", 0)
         em(f"{', '.join(e)}, = s")
-        _status(src, params, e)
+        _status(src, params, e, rotors)
         em(f"return (vt, current_a, e{layout.slices['battery_soc'].start})")
         # the voltages applied at a state for the voltages asked: c_i V_terminal, clamped
         span = a.vmax_v - a.vmin_v

@@ -27,7 +27,7 @@ def rk4_step(f, s, h, command, ext):
     return tuple(x + c * (a + 2.0 * b + 2.0 * d + e) for x, a, b, d, e in zip(s, k1, k2, k3, k4))
 
 
-def make_frame_stepper(params: Params, be: Backend, in_place: bool = True):
+def make_frame_stepper(params: Params, be: Backend, in_place: bool = True, rotors=None):
     """step(s, volts, t_s, wind[, pack]) -> state after one frame of dt_s in equal substeps <= h_s.
 
     `volts` are the clamped motor voltages (one per rotor), held over the frame; `wind` is a
@@ -35,12 +35,13 @@ def make_frame_stepper(params: Params, be: Backend, in_place: bool = True):
     battery on the voltages are read as duty cycles c_i = (V_i - Vmin) / (Vmax - Vmin) of the
     pack's terminal voltage, and `pack` is its status at s if known; with the air model `wind` is a
     vehicle.air.AirField whose velocity at the substep's start (time and position) is held over
-    the substep. `in_place`: for arrays, the generated code's form (vehicle.extended.build)."""
+    the substep. `in_place`: for arrays, the generated code's form (vehicle.extended.build);
+    `rotors`: the rotor faults acting (vehicle.faults.RotorFaults, None: none)."""
     n = params.integration.substeps
     h = params.integration.dt_s / n
     air_model, _, battery_on, _ = extensions(params)
     a = params.airframe
-    substep, status, _ = build(params, be is FLOAT, in_place)
+    substep, status, _ = build(params, be is FLOAT, in_place, rotors)
     i_pos = state_layout(params).slices["pos_enu_m"]
     still = (0.0, 0.0, 0.0)
     duty = _duty_cycles(a.rotor_count, a.vmin_v, a.vmax_v - a.vmin_v)

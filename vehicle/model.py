@@ -134,13 +134,15 @@ def _euler_kinematics(att, p, q, r, be):
     return col, rate
 
 
-def make_derivative(params: Params, be: Backend = FLOAT, body: RigidBody | None = None):
+def make_derivative(params: Params, be: Backend = FLOAT, body: RigidBody | None = None, rotors=None):
     """f(state, command, ext) -> d(state)/dt: the paper's equations with the models beyond it that
     `params` switches on (each branch below is on a constant of the build).
 
     command: the drives Bm V_i [rad/s^2] (battery off) or the duty cycles c_i (battery on); ext:
     the wind force [N, ENU] (force model) or the air's velocity [m/s, ENU] (air model). `body`:
-    the rigid body's coefficients, `rigid_body(params)` unless given."""
+    the rigid body's coefficients, `rigid_body(params)` unless given. `rotors`: the rotor faults
+    acting (a vehicle.faults.RotorFaults; None: none): each propeller's thrust and reaction torque
+    times its factor, each motor's drive, own drag and electrical power times theirs."""
     from . import battery as battery_model
     from .drag import make_drag
     from .ground import make_contact
@@ -154,6 +156,9 @@ def make_derivative(params: Params, be: Backend = FLOAT, body: RigidBody | None 
     kinematics = _quat_kinematics if quat else _euler_kinematics
     rotation = quat_rotation if quat else euler_rotation
     thrust, (row_x, row_y, row_z), spins = body.thrust_per_mass, body.torque_rows, body.spins
+    n_rotors = len(spins)
+    f_thrust, f_drive, f_drag, f_power = ((rotors.thrust, rotors.drive, rotors.drag, rotors.power) if rotors
+                                          else ((1.0,) * n_rotors,) * 4)
     (j_x, j_y), (i_yz, i_zx, i_xy) = body.gyro, body.inertia_ratios
     inv_m, (inv_ixx, inv_iyy, inv_izz), grav, am2 = (body.inv_mass_per_kg, body.inv_inertia, body.gravity_mps2,
                                                      body.motor_am2_per_rad)
@@ -181,18 +186,19 @@ def make_derivative(params: Params, be: Backend = FLOAT, body: RigidBody | None 
         p, q, r = s[rates]
         w = s[rotors]
         sq = tuple(x * x for x in w)
+        thrust_sq = tuple(f * x for f, x in zip(f_thrust, sq))   # b f_i W_i^2 / b: each propeller's share
         extra = {}
         if battery_on:   # the pack's terminal voltage at this state drives the motors (section 15)
             ocv_v = ocv(s[i_soc])
-            current_a = current(ocv_v, d_coeff * sum(x * x * x for x in w) * inv_eta)
+            current_a = current(ocv_v, d_coeff * sum(f * x * x * x for f, x in zip(f_power, w)) * inv_eta)
             v_terminal = ocv_v - current_a * r_int
             drive = tuple(bm * minimum(maximum(c * v_terminal, vmin), vmax) for c in command)
             extra["battery_soc"] = (soc_per_a * current_a,)
         else:
             drive = command
         # rotors: thrust acceleration, angular accelerations of the rotor torques, Wr (section 2)
-        acc_thrust = thrust * sum(sq)
-        u_x, u_y, u_z = (sum(c * x for c, x in zip(row, sq)) for row in (row_x, row_y, row_z))
+        acc_thrust = thrust * sum(thrust_sq)
+        u_x, u_y, u_z = (sum(c * x for c, x in zip(row, thrust_sq)) for row in (row_x, row_y, row_z))
         wr = sum(spin * x for spin, x in zip(spins, w))
         if ge_on:   # section 16: the thrust, and so its torques, gain near the ground
             k = gain(z)
@@ -218,26 +224,30 @@ def make_derivative(params: Params, be: Backend = FLOAT, body: RigidBody | None 
                     rates_radps_flu=(i_yz * q * r - j_x * q * wr + u_x,
                                      i_zx * p * r + j_y * p * wr + u_y,
                                      i_xy * p * q + u_z),
-                    rotor_radps=tuple(d - am2 * x for d, x in zip(drive, sq)), **extra)
+                    rotor_radps=tuple(fd * d - fa * am2 * x for d, x, fd, fa in zip(drive, sq, f_drive, f_drag)),
+                    **extra)
 
     return derivative
 
 
-def make_battery_status(params: Params, be: Backend = FLOAT):
+def make_battery_status(params: Params, be: Backend = FLOAT, rotors=None):
     """status(state) -> (terminal voltage [V], current [A], state of charge) of a state with the
-    battery on, over vehicle/battery.py (the expressions the derivative uses, at that state)."""
+    battery on, over vehicle/battery.py (the expressions the derivative uses, at that state);
+    `rotors` as for make_derivative (each motor's power times its factor)."""
     from . import battery as battery_model
     layout = state_layout(params)
     bat, a = params.battery, params.airframe
     ocv = battery_model.make_ocv(bat, be is not FLOAT)
     current = battery_model.make_current(bat, be)
-    i_soc, rotors = layout.slices["battery_soc"].start, layout.slices["rotor_radps"]
+    i_soc = layout.slices["battery_soc"].start
     r_int, inv_eta, d_coeff = bat.r_int_ohm, 1.0 / bat.efficiency, a.drag_coeff_d
+    f_power = rotors.power if rotors else (1.0,) * a.rotor_count
+    i_rotors = layout.slices["rotor_radps"]
 
     def status(s):
         soc = s[i_soc]
         ocv_v = ocv(soc)
-        current_a = current(ocv_v, d_coeff * sum(x * x * x for x in s[rotors]) * inv_eta)
+        current_a = current(ocv_v, d_coeff * sum(f * x * x * x for f, x in zip(f_power, s[i_rotors])) * inv_eta)
         return ocv_v - current_a * r_int, current_a, soc
 
     return status

@@ -17,6 +17,7 @@ from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
 from .air import AirField
 from .extended import build as build_extended
+from .faults import NO_EFFECT, Timeline
 from .model import FLOAT, NUMPY, quat_rotation
 from .params import Params, validate
 from .state import initial_state, state_layout
@@ -28,17 +29,20 @@ numpy's out= costs more than the temporaries it saves (1.6x the time at N = 1)."
 
 
 class Simulation:
-    def __init__(self, params: Params, n: int | None = None, seeds=None):
+    def __init__(self, params: Params, n: int | None = None, seeds=None, faults=()):
         """n None: one vehicle (float components); n an int: a batch of n vehicles.
 
         seeds: the wind seed of each vehicle (default, read at each reset: params.wind.seed for one
-        vehicle, params.wind.seed + i for vehicle i of a batch).
+        vehicle, params.wind.seed + i for vehicle i of a batch). faults: vehicle.faults.Fault
+        records on the sim-time clock (vehicle/faults.py), the same for every member of a batch;
+        a fault that does not apply to these parameters is a vehicle.faults.FaultError.
         """
         validate(params)
         self.n = n
         self.params = params
         self._be = FLOAT if n is None else NUMPY
         self._seeds = seeds
+        self.faults = Timeline(faults, params)
         self.reset()
 
     # --- running -----------------------------------------------------------------------------
@@ -47,8 +51,12 @@ class Simulation:
         """Back to the initial state at t = 0, the wind generators reseeded."""
         if params is not None:
             validate(params)
+            self.faults = Timeline(self.faults.faults, params)
             self.params = params
         p = self.params
+        self._effect = NO_EFFECT
+        self._changes = list(self.faults.changes)
+        self._next_fault_k = self._changes.pop(0) if self._changes else -1
         self._build(p)
         self.layout = state_layout(p)
         self._slices = self.layout.slices
@@ -73,6 +81,7 @@ class Simulation:
         if (params.integration != old.integration or params.airframe.frame != old.airframe.frame
                 or params.air.model != old.air.model or params.battery.enabled != old.battery.enabled):
             raise ValueError("frame, dt, h, attitude form, wind model and battery on/off change only with reset(params)")
+        self.faults = Timeline(self.faults.faults, params)
         self.params = params
         self._build(params)
         h = params.integration.dt_s / params.integration.substeps
@@ -84,11 +93,34 @@ class Simulation:
     def _force_wind(p: Params):
         return dataclasses.replace(p.wind, enabled=False) if p.air.model == "air" and p.wind.enabled else p.wind
 
-    def _build(self, p: Params) -> None:
+    def set_faults(self, faults) -> None:
+        """Replace the fault timeline (vehicle.faults.Fault records, sim time) from frame k on: the
+        faults acting at t_k act from this frame; a FaultError changes nothing."""
+        timeline = Timeline(faults, self.params)
+        self.faults = timeline
+        self._changes = [k for k in timeline.changes if k > self.k]
+        self._next_fault_k = self._changes.pop(0) if self._changes else -1
+        self._apply_faults(self.k)
+
+    def _apply_faults(self, k: int) -> None:
+        """The faults' effect at frame k: the model rebuilt with it, stuck rotors set to their speed."""
+        self._effect = self.faults.effect(k)
+        self._build(self.params)
+        rotor0 = self._slices["rotor_radps"].start
+        if self._effect.stuck:
+            s = list(self.state)
+            for i, speed in self._effect.stuck:
+                if speed is not None:
+                    s[rotor0 + i] = speed if self.n is None else np.full(self.n, float(speed))
+            self.state = tuple(s)
+
+    def _build(self, params: Params) -> None:
+        p = self._effect.params(params)
         a = p.airframe
+        rotors = self._effect.rotors
         in_place = self.n is not None and self.n >= IN_PLACE_MIN_N
-        self._stepper = make_frame_stepper(p, self._be, in_place)
-        _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place)   # None, None: battery off
+        self._stepper = make_frame_stepper(p, self._be, in_place, rotors)
+        _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place, rotors)   # None, None: battery off
         self._pack = (None, None)  # (a state, the battery's status at it)
         self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
 
@@ -100,6 +132,9 @@ class Simulation:
         a = self.params.airframe
         lo, hi = self._be.maximum, self._be.minimum
         volts = tuple(hi(lo(v, a.vmin_v), a.vmax_v) for v in volts_v)
+        if self.k == self._next_fault_k:   # faults off: this comparison is all they cost
+            self._apply_faults(self.k)
+            self._next_fault_k = self._changes.pop(0) if self._changes else -1
         self._before = self.state
         if self._battery is None:
             self.state = self._stepper(self.state, volts, self.t_s, self.air or self.wind)
