@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(PY) bench/view_cost.py
 	$(PY) bench/identify.py
 	$(PY) bench/ardupilot.py
+	$(PY) bench/faults.py
 
 clean:
 	rm -rf $(VENV) out
