@@ -27,8 +27,9 @@ class Accelerometer:
         self.params = params
         self._rng = rng
 
-    def sample_mps2_frd(self, specific_force_mps2_flu, dt_s: float) -> tuple[float, float, float]:
-        """One reading from the true specific force (m/s^2, FLU) over a sample period of dt_s."""
+    def sample_mps2_frd(self, specific_force_mps2_flu, dt_s: float, noise_scale: float = 1.0) -> tuple[float, float, float]:
+        """One reading from the true specific force (m/s^2, FLU) over a sample period of dt_s, the
+        white noise times noise_scale."""
         p = self.params
         return measure(self._rng, frames.flu_to_frd(specific_force_mps2_flu), p.bias_mps2_frd,
-                       p.noise_density_mps2_rthz, dt_s)
+                       p.noise_density_mps2_rthz * noise_scale, dt_s)

@@ -63,10 +63,17 @@ class Barometer:
         self.params = params
         self._rng = rng
 
-    def sample(self, alt_amsl_m: float, dt_s: float) -> BaroReading:
-        """One reading at the true altitude above mean sea level (m)."""
+    def sample(self, alt_amsl_m: float, dt_s: float, noise_scale: float = 1.0, faulted=None) -> BaroReading:
+        """One reading at the true altitude above mean sea level (m), the white noise times
+        noise_scale; `faulted((pressure_hpa,)) -> (pressure_hpa,) or None` (sitl.sensors.faults)
+        applied to the pressure before the altitude is computed from it (None: no reading, None)."""
         p = self.params
-        (pressure_hpa,) = measure(self._rng, (isa_pressure_hpa(alt_amsl_m),), (p.bias_hpa,),
-                                  p.noise_density_hpa_rthz, dt_s)
+        pressure = measure(self._rng, (isa_pressure_hpa(alt_amsl_m),), (p.bias_hpa,),
+                           p.noise_density_hpa_rthz * noise_scale, dt_s)
+        if faulted is not None:
+            pressure = faulted(pressure)
+            if pressure is None:
+                return None
+        (pressure_hpa,) = pressure
         return BaroReading(pressure_hpa, isa_altitude_m(pressure_hpa),
                            isa_temperature_k(alt_amsl_m) - KELVIN_AT_0_DEGC)

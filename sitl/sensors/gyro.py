@@ -26,8 +26,9 @@ class Gyroscope:
         self.params = params
         self._rng = rng
 
-    def sample_radps_frd(self, rates_radps_flu, dt_s: float) -> tuple[float, float, float]:
-        """One reading from the true body rates (rad/s, FLU) over a sample period of dt_s."""
+    def sample_radps_frd(self, rates_radps_flu, dt_s: float, noise_scale: float = 1.0) -> tuple[float, float, float]:
+        """One reading from the true body rates (rad/s, FLU) over a sample period of dt_s, the
+        white noise times noise_scale."""
         p = self.params
         return measure(self._rng, frames.flu_to_frd(rates_radps_flu), p.bias_radps_frd,
-                       p.noise_density_radps_rthz, dt_s)
+                       p.noise_density_radps_rthz * noise_scale, dt_s)

@@ -32,9 +32,10 @@ class Magnetometer:
         self.params = params
         self._rng = rng
 
-    def sample_ga_frd(self, quat_wxyz_enu_flu, dt_s: float) -> tuple[float, float, float]:
-        """One reading for the attitude quaternion (w, x, y, z) body FLU -> world ENU."""
+    def sample_ga_frd(self, quat_wxyz_enu_flu, dt_s: float, noise_scale: float = 1.0) -> tuple[float, float, float]:
+        """One reading for the attitude quaternion (w, x, y, z) body FLU -> world ENU, the white
+        noise times noise_scale."""
         p = self.params
         q_ned_frd = frames.quat_enu_flu_to_ned_frd(quat_wxyz_enu_flu)
         field_frd = frames.quat_rotate_inverse(q_ned_frd, p.field_ga_ned)
-        return measure(self._rng, field_frd, p.bias_ga_frd, p.noise_density_ga_rthz, dt_s)
+        return measure(self._rng, field_frd, p.bias_ga_frd, p.noise_density_ga_rthz * noise_scale, dt_s)

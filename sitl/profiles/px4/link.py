@@ -118,7 +118,9 @@ class Px4Link:
         core, sim = self.core, self.core.sim
         out = [messages.hil_sensor(self.sensors.read_imu(sim), core.t_us)]
         if sim.k % self._gps_every == 0:
-            out.append(messages.hil_gps(self.sensors.read_gps(sim, self._utc0_us + core.t_us)))
+            fix = self.sensors.read_gps(sim, self._utc0_us + core.t_us)
+            if fix is not None:   # None: the GPS off or dropped by a fault (sitl.sensors.faults)
+                out.append(messages.hil_gps(fix))
         if self._state_every is not None and sim.k % self._state_every == 0:
             out.append(messages.hil_state_quaternion(core.state()))
         self._send(out)

@@ -25,11 +25,21 @@ COG_UNKNOWN = 65535
 
 
 def hil_sensor(r: ImuReading, time_usec: int):
-    """HIL_SENSOR id 0 (PX4's clock) with accelerometer, gyroscope, magnetometer and barometer."""
+    """HIL_SENSOR id 0 (PX4's clock) with accelerometer, gyroscope, magnetometer and barometer; a
+    sensor without a reading (a fault's) is left out of fields_updated, its fields zero."""
     b = r.baro
-    return mavlink2.MAVLink_hil_sensor_message(
-        time_usec, *r.accel_mps2_frd, *r.gyro_radps_frd, *r.mag_ga_frd,
-        b.pressure_hpa, 0.0, b.pressure_alt_m, b.temperature_degc, FIELDS_UPDATED, 0)
+    updated = FIELDS_UPDATED
+    vectors = []
+    for reading, bits in ((r.accel_mps2_frd, ACCEL_BITS), (r.gyro_radps_frd, GYRO_BITS), (r.mag_ga_frd, MAG_BITS)):
+        if reading is None:
+            updated &= ~bits
+        vectors += reading or (0.0, 0.0, 0.0)
+    if b is None:
+        updated &= ~BARO_BITS
+        baro = (0.0, 0.0, 0.0, 0.0)
+    else:
+        baro = (b.pressure_hpa, 0.0, b.pressure_alt_m, b.temperature_degc)
+    return mavlink2.MAVLink_hil_sensor_message(time_usec, *vectors, *baro, updated, 0)
 
 
 def hil_gps(g: GpsReading):
