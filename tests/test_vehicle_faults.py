@@ -68,6 +68,17 @@ def test_hover_with_one_propeller_at_80_percent_needs_w_h_over_sqrt_0_8():
         -A.thrust_coeff_b * A.arm_length_m * 0.2 * W_H ** 2 / A.iyy_kgm2, rel=1e-6)
 
 
+def test_sim_engine_fail_and_mul_are_a_thrust_fault_of_the_masked_motors():
+    """SIM_ENGINE_FAIL = 0b0100 (motor 3), SIM_ENGINE_MUL = 0.8: the same bits as the timeline's fault."""
+    p = P.replace("engine", fail_mask=0b0100, mul=0.8)
+    assert _flight(_hovering(p)) == _flight(_hovering(faults=[Fault("thrust", 0.0, rotor=2, value=0.8)]))
+    sim = _hovering()
+    _flight(sim, 10)
+    sim.set_params(p.replace("initial", pos_enu_m=(0.0, 0.0, 100.0), rotor_radps=(W_H,) * 4))
+    sim.step((V_H,) * 4)
+    assert sim.rates_radps_flu[1] < 0.0   # from the next frame on: the rear rotor's lost thrust
+
+
 def test_a_slower_motor_spins_up_as_tanh_over_its_longer_time_constant():
     """From rest at a constant voltage: W = W_inf tanh(Am2 W_inf t / s), s the time-constant factor."""
     p = P.replace("initial", pos_enu_m=(0.0, 0.0, 100.0))

@@ -104,6 +104,18 @@ class Effect:
 NO_EFFECT = Effect()
 
 
+def with_engine(rotors: RotorFaults | None, p: Params) -> RotorFaults | None:
+    """The rotor faults with the parameters' SIM_ENGINE_FAIL motors' thrust and torque (and so
+    power) times SIM_ENGINE_MUL (`p.engine`)."""
+    e, n = p.engine, p.airframe.rotor_count
+    if e.fail_mask == 0 or e.mul == 1.0:
+        return rotors
+    f = tuple(e.mul if e.fail_mask >> i & 1 else 1.0 for i in range(n))
+    base = rotors or RotorFaults((1.0,) * n, (1.0,) * n, (1.0,) * n, (1.0,) * n)
+    return RotorFaults(tuple(a * b for a, b in zip(base.thrust, f)), base.drive, base.drag,
+                       tuple(a * b for a, b in zip(base.power, f)))
+
+
 def frame_of(t_s: float, dt_s: float) -> int:
     """The first frame k whose start time k * dt_s (as the simulation computes it) is >= t_s."""
     k = max(0, math.ceil(t_s / dt_s))

@@ -180,6 +180,15 @@ class GroundEffect:
 
 
 @dataclass(frozen=True)
+class Engine:
+    """ArduPilot's SIM_ENGINE_FAIL and SIM_ENGINE_MUL (docs/faults.md): the motors of `fail_mask`
+    (bit i: rotor i + 1 in the wire order) give `mul` times their thrust and reaction torque."""
+
+    fail_mask: int = 0
+    mul: float = 1.0
+
+
+@dataclass(frozen=True)
 class Integration:
     """A frame of dt_s is integrated in ceil(dt_s / h_s) equal RK4 substeps (one when h_s >= dt_s)."""
 
@@ -213,6 +222,7 @@ class Params:
     drag: Drag = field(default_factory=Drag)
     battery: Battery = field(default_factory=Battery)
     ground_effect: GroundEffect = field(default_factory=GroundEffect)
+    engine: Engine = field(default_factory=Engine)
     integration: Integration = field(default_factory=Integration)
     initial: InitialState = field(default_factory=InitialState)
 
@@ -292,6 +302,8 @@ RANGES: dict[tuple[str, str], tuple[float, float]] = {
     ("ground_effect", "rotor_radius_m"): (1e-3, 5.0),
     ("ground_effect", "max_gain"): (1.01, 3.0),
     ("ground_effect", "rotor_height_m"): (0.0, 10.0),
+    ("engine", "fail_mask"): (0, 2 ** max(len(rotor_layout(f, 1.0)) for f in FRAMES) - 1),
+    ("engine", "mul"): (0.0, 2.0),
     ("integration", "dt_s"): (1e-4, 1.0),
     ("integration", "h_s"): (1e-5, 1.0),
     ("initial", "pos_enu_m"): (-1e6, 1e6),          # each component

@@ -17,7 +17,7 @@ from .integrator import make_frame_stepper
 from .mixer import mixer_matrix, rotor_layout
 from .air import AirField
 from .extended import build as build_extended
-from .faults import NO_EFFECT, Timeline
+from .faults import NO_EFFECT, Timeline, with_engine
 from .model import FLOAT, NUMPY, quat_rotation
 from .params import Params, validate
 from .state import initial_state, state_layout
@@ -117,7 +117,7 @@ class Simulation:
     def _build(self, params: Params) -> None:
         p = self._effect.params(params)
         a = p.airframe
-        rotors = self._effect.rotors
+        rotors = with_engine(self._effect.rotors, p)
         in_place = self.n is not None and self.n >= IN_PLACE_MIN_N
         self._stepper = make_frame_stepper(p, self._be, in_place, rotors)
         _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place, rotors)   # None, None: battery off
