@@ -18,6 +18,7 @@ import sys
 
 from wire import params as wire_params
 
+from . import faults as faults_mod
 from . import telemetry as telemetry_mod
 from .core import VehicleCore
 from .options import OptionError, build_parser, parse
@@ -62,9 +63,16 @@ def _on_signal(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     telemetry_mod.add_arguments(parser)
+    faults_mod.add_arguments(parser)
     try:
         opts = parse(parser, argv)
     except OptionError as e:
+        return _fail(str(e))
+    try:
+        fault_specs = faults_mod.specs_from_args(opts.args, opts.params)
+    except ValueError as e:   # a bad --fault or --fault-file: nothing started
+        if opts.tlog:
+            opts.tlog.close()
         return _fail(str(e))
     if opts.args.dump_params:
         return _dump_params(opts)
@@ -75,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         telemetry = telemetry_mod.from_args(opts.args, opts.sysid, opts.instance)
         core = VehicleCore(opts.params, opts.home, opts.sysid, telemetry)
+        core.faults.configure(fault_specs)
         return opts.profile.run(core, opts.plan)
     except Stop:
         return 0

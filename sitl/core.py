@@ -32,6 +32,7 @@ from wire.commands import MAV_CMD_REPORT_DROPS, MAV_CMD_RESET
 from wire.controls import volts_from_controls
 
 from . import bundle
+from .faults import FaultState
 from .gcs_stream import GcsStream
 from .geo import Home
 
@@ -75,6 +76,8 @@ class VehicleCore:
         """(the VehicleState it was packed from, the packed bundle): valid while that state is."""
         telemetry.params(wire_params.values(self.requested))
         telemetry.frame(self.sim)
+        self.faults = FaultState(self)
+        """The fault timeline and the injected faults (sitl/faults.py)."""
 
     # --- time and stepping -----------------------------------------------------------------------
 
@@ -97,6 +100,7 @@ class VehicleCore:
         self.sim.step(volts_v)
         self._state = None
         self.telemetry.frame(self.sim)
+        self.faults.frame()
 
     def require(self, vehicle) -> None:
         """The one hook through which a profile asks for the vehicle it needs: `vehicle(params)`
@@ -172,7 +176,7 @@ class VehicleCore:
 
     def stream_messages(self, stream: GcsStream, now_s: float) -> list:
         """The messages due for one peer (BATTERY_STATUS only while the vehicle has a battery)."""
-        return [m for m in map(self.message, stream.due(now_s)) if m is not None]
+        return [m for m in map(self.message, stream.due(now_s)) if m is not None] + self.faults.notices(stream)
 
     def _sys_status(self):
         """SYS_STATUS: the sensors, the drop count as errors_comm and, with the battery on, its
@@ -286,6 +290,8 @@ class VehicleCore:
         if cmd == MAV_CMD_RESET:
             self.reset()
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *self.bundle()]
+        if cmd == mavlink2.MAV_CMD_INJECT_FAILURE:
+            return self.faults.inject(msg)
         if cmd == MAV_CMD_REPORT_DROPS:
             lines = [f"DROP {reason} {n}" for reason, n in sorted(self.drops.items())]
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED),

@@ -186,7 +186,7 @@ class Timeline:
 
 def check(f: Fault, params: Params) -> None:
     """FaultError unless the fault applies to a vehicle of these parameters."""
-    where = f"fault {f.kind!r}"
+    where = f.kind
     if f.kind not in KINDS:
         raise FaultError(f"unknown fault {f.kind!r} (known: {', '.join(KINDS)})")
     if not (math.isfinite(f.start_s) and f.start_s >= 0.0):
@@ -199,7 +199,7 @@ def check(f: Fault, params: Params) -> None:
             shown = "none" if f.rotor is None else f.rotor + 1
             raise FaultError(f"{where}: motor {shown} is not one of this {n}-rotor frame's motors 1..{n}")
     elif f.rotor is not None:
-        raise FaultError(f"{where} names no motor")
+        raise FaultError(f"{where}: names no motor")
     v = f.value
     if v is not None and not math.isfinite(v):
         raise FaultError(f"{where}: value {v} must be finite")
@@ -208,11 +208,11 @@ def check(f: Fault, params: Params) -> None:
     if f.kind == "slow" and (v is None or not SLOW_FACTOR_RANGE[0] <= v <= SLOW_FACTOR_RANGE[1]):
         raise FaultError(f"{where}: factor {v} outside {SLOW_FACTOR_RANGE[0]:g}..{SLOW_FACTOR_RANGE[1]:g}")
     if f.kind == "off" and v is not None:
-        raise FaultError(f"{where} takes no value")
+        raise FaultError(f"{where}: takes no value")
     if f.kind == "stuck" and v is not None and not 0.0 <= v <= params.airframe.wmax_radps:
         raise FaultError(f"{where}: speed {v} rad/s outside 0..{params.airframe.wmax_radps:g}")
     if f.kind == "payload" and (v is None or not all(map(math.isfinite, f.inertia_kgm2))):
-        raise FaultError(f"{where} needs a finite mass [kg] (negative: a drop)")
+        raise FaultError(f"{where}: needs a finite mass [kg] (negative: a drop)")
     if f.kind == "cell":
         if not params.battery.enabled:
             raise FaultError(f"{where}: the battery model is off (battery.enabled)")

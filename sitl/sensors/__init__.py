@@ -47,10 +47,13 @@ class ImuReading:
 
 class SensorSuite:
     def __init__(self, params: SensorParams, home: Home, faults: SensorFaults | None = None):
-        """faults: the sensor faults to apply (kept by reference: who set them may change them)."""
+        """faults: the sensor faults to apply (kept by reference: who set them may change them),
+        restarted with the suite's seed."""
         self.params = params
         self.home = home
         self.faults = faults
+        if faults is not None:
+            faults.attach(params.seed)
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(params.seed).spawn(5)]
         self.accel = Accelerometer(params.accel, rngs[0])
         self.gyro = Gyroscope(params.gyro, rngs[1])

@@ -103,21 +103,33 @@ class SensorFaults:
     returns the reading as faulted, or None for nothing sent."""
 
     def __init__(self, faults=(), seed: int = 0):
+        self.attached = False
+        """Whether a sensor suite reads these faults (`attach`): only then are they applied."""
         self.set(faults, seed)
 
-    def set(self, faults, seed: int | None = None) -> None:
-        """Replace the faults (each checked first: a SensorFaultError changes nothing) and restart
-        what they remember."""
+    def attach(self, seed: int) -> None:
+        """A sensor suite of this seed reads these faults from now on (sitl.sensors.SensorSuite)."""
+        self.attached = True
+        self.restart(seed)
+
+    def set(self, faults, seed: int | None = None, restart: bool = True) -> None:
+        """Replace the faults (each checked first: a SensorFaultError changes nothing) and, with
+        `restart`, what they remember (else a reading held, the delay lines and the drop-outs'
+        generators go on)."""
         faults = tuple(faults)
         for f in faults:
             check(f)
         self.faults = faults
-        if seed is not None:
-            self.seed = seed
         self._by_sensor = {s: tuple(f for f in faults if f.sensor == s) for s in SENSORS}
+        if restart or seed is not None:
+            self.restart(self.seed if seed is None else seed)
+
+    def restart(self, seed: int) -> None:
+        """Forget what the faults remember; the drop-outs' generators from `seed`."""
+        self.seed = seed
         self._held: dict[str, object] = {}
         self._lines: dict[str, deque] = {}
-        self._rngs = {s: np.random.default_rng([self.seed, i]) for i, s in enumerate(SENSORS)}
+        self._rngs = {s: np.random.default_rng([seed, i]) for i, s in enumerate(SENSORS)}
 
     def __bool__(self) -> bool:
         return bool(self.faults)

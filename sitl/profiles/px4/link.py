@@ -216,7 +216,7 @@ class Px4Link:
         it), initial state, sensors reseeded, free-run; then one frame with the motors off (t = dt)."""
         core = self.core
         core.reset()
-        self.sensors = SensorSuite(self.sensor_params, core.home)
+        self.sensors = SensorSuite(self.sensor_params, core.home, core.faults.sensors)
         self.lockstep.reset()
         self._state_every = None
         self._utc0_us = int(self.utc_clock() * 1e6)
