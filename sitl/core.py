@@ -291,7 +291,7 @@ class VehicleCore:
             self.reset()
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *self.bundle()]
         if cmd == mavlink2.MAV_CMD_INJECT_FAILURE:
-            return self.faults.inject(msg)
+            return self.faults.inject(msg, stream)
         if cmd == MAV_CMD_REPORT_DROPS:
             lines = [f"DROP {reason} {n}" for reason, n in sorted(self.drops.items())]
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED),

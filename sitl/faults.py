@@ -145,8 +145,11 @@ class FaultState:
 
     # --- MAV_CMD_INJECT_FAILURE --------------------------------------------------------------------
 
-    def inject(self, msg) -> list:
-        """COMMAND_ACK (and a STATUSTEXT) for MAV_CMD_INJECT_FAILURE (module docstring)."""
+    def inject(self, msg, stream=None) -> list:
+        """COMMAND_ACK (and a STATUSTEXT) for MAV_CMD_INJECT_FAILURE (module docstring); `stream`,
+        the sender's ground-station stream, gets the fault's notice with the others' (from now on)."""
+        if stream is not None and stream not in self._cursors:
+            self._cursors[stream] = self._seq
         cmd = msg.command
         numbers = (msg.param1, msg.param2, msg.param3)
         if not all(math.isfinite(x) and x == int(x) and 0 <= x < 2 ** 16 for x in numbers):

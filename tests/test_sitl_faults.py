@@ -107,16 +107,18 @@ def test_each_start_and_end_is_an_event_and_a_statustext_for_the_ground_stations
     assert core.sim.rates_radps_flu[0] > 0.0       # the right rotor's lost thrust rolled it right
 
 
-def _inject(core, unit, kind, instance):
+def _inject(core, unit, kind, instance, stream=None):
     return core.handle(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_INJECT_FAILURE, 0,
-                                                             unit, kind, instance, 0, 0, 0, 0), GcsStream(0.0))
+                                                             unit, kind, instance, 0, 0, 0, 0), stream or GcsStream(0.0))
 
 
 def test_inject_failure_accepted_only_when_applied_and_cleared_by_ok():
     core = _core()
     _hover(core, 2)
-    (ack,) = _inject(core, mavlink2.FAILURE_UNIT_SYSTEM_MOTOR, mavlink2.FAILURE_TYPE_OFF, 3)
+    stream = GcsStream(0.0)   # the sender's, first seen with its command: it gets the notice too
+    (ack,) = _inject(core, mavlink2.FAILURE_UNIT_SYSTEM_MOTOR, mavlink2.FAILURE_TYPE_OFF, 3, stream)
     assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    assert [m.text for m in core.faults.notices(stream)] == ["fault start: motor 3 off"]
     _hover(core, 3)
     assert core.sim.rates_radps_flu[1] < 0.0       # the rear rotor off: nose up
     (ack,) = _inject(core, mavlink2.FAILURE_UNIT_SYSTEM_MOTOR, mavlink2.FAILURE_TYPE_OK, 3)
