@@ -79,10 +79,12 @@ class _Driver:
 
 
 def fly_mission_offline(mission: Mission, controller, seeds=None, delay_frames: int = 0, wire_state: bool = False,
-                progress=None) -> Flown:
-    """Fly on vehicle.Simulation: one vehicle (seeds None; wind seed of mission.params) or one per seed."""
+                progress=None, faults=()) -> Flown:
+    """Fly on vehicle.Simulation: one vehicle (seeds None; wind seed of mission.params) or one per seed;
+    `faults`: the vehicle's fault timeline (vehicle.faults.Fault records, docs/faults.md)."""
     n = None if seeds is None else len(seeds)
-    sim = Simulation(mission.params) if n is None else Simulation(mission.params, n=n, seeds=[int(s) for s in seeds])
+    sim = (Simulation(mission.params, faults=faults) if n is None
+           else Simulation(mission.params, n=n, seeds=[int(s) for s in seeds], faults=faults))
     observe = _wire_state if wire_state else exact_state
     driver = _Driver(mission, controller, n, delay_frames)
     pos, vel, quat, wanted, rows, error = [sim.pos_enu_m], [sim.vel_enu_mps], [sim.quat_wxyz_enu_flu], [], [], None
