@@ -16,6 +16,8 @@ from sitl.core import VehicleCore
 from sitl.gcs_stream import GcsStream
 from sitl.geo import Home
 from sitl.sensors import SensorParams, SensorSuite
+from support.profiles import Px4Sitl, running
+from support.px4 import FakePx4
 from support.sitl import Client, running_sitl
 from vehicle import Params, hover_rotor_speed_radps
 from vehicle.faults import frame_of
@@ -187,3 +189,24 @@ def test_a_live_sitl_runs_the_timeline_and_its_ground_station_sees_it_also_in_th
     while (m := log.recv_match(type="STATUSTEXT")) is not None:
         logged.append(m.text)
     assert "fault start: motor 2 off" in logged and "fault end: motor 2 off" in logged
+
+
+def test_a_fake_px4_sees_the_sensor_faults_of_the_timeline_and_of_inject_failure(tmp_path):
+    """The PX4 profile (free-running at 4x): the magnetometer off in [0.2, 0.4) s leaves its bits
+    out of HIL_SENSOR's fields_updated, the GPS lost sends fix type 1; INJECT_FAILURE of the gyro
+    from a ground station is ACCEPTED there (this profile sends sensors) and silences it."""
+    mag_bits, gyro_bits = 0b111 << 6, 0b111 << 3
+    with running(Px4Sitl, tmp_path, "--realtime", "4", "--fault", "0.2s mag off for 0.2s", "--fault", "0s gps lost") as sitl:
+        px4 = FakePx4(sitl.tcp_port)
+        msgs = px4.collect(150)
+        sensors = [m for m in msgs if m.get_type() == "HIL_SENSOR"]
+        assert all(m.fields_updated == (7167 & ~mag_bits if 200_000 <= m.time_usec < 400_000 else 7167)
+                   for m in sensors)
+        assert {m.fix_type for m in msgs if m.get_type() == "HIL_GPS"} == {1}
+        gcs = Client(("127.0.0.1", sitl.udp_port), sysid=254)
+        gcs.command(mavlink2.MAV_CMD_INJECT_FAILURE, mavlink2.FAILURE_UNIT_SENSOR_GYRO, mavlink2.FAILURE_TYPE_OFF, 0)
+        assert gcs.wait("COMMAND_ACK").result == mavlink2.MAV_RESULT_ACCEPTED
+        later = [m for m in px4.collect(40) if m.get_type() == "HIL_SENSOR"][-10:]   # past what was in flight
+        assert len(later) == 10 and all(m.fields_updated & gyro_bits == 0 for m in later)
+        gcs.close()
+        px4.close()
