@@ -31,6 +31,9 @@ import sys
 from pathlib import Path
 
 from wire import params as wire_params
+from wire.faults import FaultSpec
+from wire.faults import parse as parse_fault
+from wire.params import MAX_ROTORS
 
 from vehicle import ParamError, load_params
 
@@ -65,6 +68,14 @@ def _integer(lo: int, hi: int | None = None):
             raise argparse.ArgumentTypeError(f"must be in {lo}..{hi}, got {n}")
         return n
     return parse
+
+
+def _fault(text: str) -> FaultSpec:
+    """An argparse type: a fault line of the timeline grammar (wire.faults, docs/faults.md)."""
+    try:
+        return parse_fault(text, MAX_ROTORS)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _address(text: str) -> str:
@@ -112,6 +123,10 @@ def _parser() -> argparse.ArgumentParser:
                                          "a scenario shorter than N flies whole)")
     seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
 
+    fault = dict(action="append", default=[], type=_fault, metavar='"START TARGET KIND ..."',
+                 help='a fault on the timeline of the SITL started here, e.g. "2s motor 1 thrust 0.8" '
+                      "(repeatable; docs/faults.md); not with --connect")
+
     def common(p, wind_help: str | None):
         p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default out/)")
         p.add_argument("--seed", type=_integer(*SEED_RANGE), default=0, metavar="N",
@@ -134,12 +149,14 @@ def _parser() -> argparse.ArgumentParser:
                "fly with the paper's wind (Table 6)" if name in scenarios.REFERENCES
                else "refused: the verdict compares the flight with the model's wind-free prediction")
         zenoh_reference.add_arguments(scenario)
+        scenario.add_argument("--fault", **fault)
         scenario.set_defaults(run=cmd_scenario)
         if name in scenarios.REFERENCES:
             _closed_loop_options(scenario, always=False)
     takeoff = sub.add_parser("takeoff", help="closed loop from the ground: up to 1 m in 3 s, hold 5 s, land in 3 s")
     common(takeoff, "fly with the paper's wind (Table 6)")
     _closed_loop_options(takeoff, always=True)
+    takeoff.add_argument("--fault", **fault)
     takeoff.set_defaults(run=cmd_closed_loop)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, None)
@@ -172,6 +189,8 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--controller and --controller-params need --closed-loop")
     if getattr(args, "keep_params", False) and not args.connect:
         parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
+    if getattr(args, "fault", None) and args.connect:
+        parser.error("--fault needs the SITL started here: give a running SITL its faults with its own --fault")
 
 
 def _value(v: float) -> str:
@@ -200,11 +219,14 @@ def _settle_params(client: LockstepClient, keep: bool) -> None:
 
 
 @contextlib.contextmanager
-def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess):
+def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess,
+            faults=()):
     """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
-    unless keep_params), or to one started here (with --sysid if given) and stopped after."""
+    unless keep_params), or to one started here (with --sysid if given, and the `faults`,
+    wire.faults specifications, as its --fault options) and stopped after."""
     with contextlib.ExitStack() as stack:
-        sitl_args = () if sysid is None else ("--sysid", str(sysid))
+        sitl_args = (() if sysid is None else ("--sysid", str(sysid))) + tuple(
+            x for f in faults for x in ("--fault", f.text))
         address = connect or stack.enter_context(start(sitl_args)).address
         client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
@@ -259,7 +281,7 @@ def _not_predicted(names) -> int:
 
 def cmd_closed_loop(args) -> int:
     cls = args.controller or loader.controller_class(loader.DEFAULT)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.fault) as client, \
             zenoh_reference.published(args, str(client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
                                          args.controller_params, args.frames)
@@ -275,7 +297,7 @@ def cmd_closed_loop(args) -> int:
 def cmd_scenario(args) -> int:
     if getattr(args, "closed_loop", False):
         return cmd_closed_loop(args)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args)) as client, \
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.fault) as client, \
             zenoh_reference.published(args, str(client.target_system)):
         result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames)
     _print_scenario(result)

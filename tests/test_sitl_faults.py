@@ -210,3 +210,11 @@ def test_a_fake_px4_sees_the_sensor_faults_of_the_timeline_and_of_inject_failure
         assert len(later) == 10 and all(m.fields_updated & gyro_bits == 0 for m in later)
         gcs.close()
         px4.close()
+
+
+def test_gcs_scripts_commands_check_their_fault_lines_and_refuse_them_with_connect():
+    for args, message in [(["line", "--fault", "1s motor 7 off"], "motor 7 is not one of the motors 1..4"),
+                          (["takeoff", "--fault", "1s motor 1 off", "--connect", "udp:127.0.0.1:9"],
+                           "--fault needs the SITL started here")]:
+        r = subprocess.run([sys.executable, "-m", "gcs_scripts", *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and message in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
