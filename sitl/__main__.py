@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     except OptionError as e:
         return _fail(str(e))
     try:
-        fault_specs = faults_mod.specs_from_args(opts.args, opts.params)
+        fault_specs = faults_mod.specs_from_args(opts.args, opts.params, getattr(opts.profile, "SENDS_SENSORS", False))
     except ValueError as e:   # a bad --fault or --fault-file: nothing started
         if opts.tlog:
             opts.tlog.close()

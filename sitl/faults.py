@@ -24,6 +24,7 @@ from collections import deque
 from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicle.faults import Fault, FaultError, Timeline, frame_of
+from wire.faults import SENSORS as SENSOR_TARGETS
 from wire.faults import FaultSpec, FaultSpecError, load_toml, parse
 
 from .sensors.faults import SensorFault, SensorFaultError, SensorFaults
@@ -223,14 +224,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fault-file", metavar="FILE.toml", help='faults = ["10s gps lost for 10s", ...]')
 
 
-def specs_from_args(args: argparse.Namespace, params) -> list[FaultSpec]:
-    """The faults the options ask for, checked against the vehicle's parameters; ValueError with
-    a one-line message (FaultSpecError, FaultError, SensorFaultError) for a bad one."""
+def specs_from_args(args: argparse.Namespace, params, sends_sensors: bool) -> list[FaultSpec]:
+    """The faults the options ask for, checked against the vehicle's parameters and the profile
+    (sensor faults only where it sends sensors); ValueError with a one-line message
+    (FaultSpecError, FaultError, SensorFaultError) for a bad one."""
     n = params.airframe.rotor_count
     specs = load_toml(args.fault_file, n) if args.fault_file else []
     specs += [parse(text, n) for text in args.fault]
     for spec in specs:
         check(spec, params)
+        if spec.target in SENSOR_TARGETS and not sends_sensors:
+            raise FaultSpecError(f"fault {spec.text!r}: this profile sends no sensors (the PX4 profile, --px4, does)")
     Timeline(convert(specs)[0], params)   # together (payloads add up)
     return specs
 

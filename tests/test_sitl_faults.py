@@ -158,6 +158,7 @@ def _sitl_cli(*args):
 @pytest.mark.parametrize("line, message", [
     ("1s lidar off", "unknown target 'lidar'"), ("1s motor 5 off", "motor 5 is not one"),
     ("-2s motor 1 off", "negative"), ("5s motor 1 off until 1s", "not after its start"),
+    ("1s gps lost", "this profile sends no sensors"),
 ])
 def test_a_bad_fault_option_is_one_line_and_exit_2_and_nothing_runs(line, message, tmp_path):
     tlog = tmp_path / "run.tlog"

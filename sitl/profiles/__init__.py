@@ -4,6 +4,7 @@ siblings like ArduPilot's SITL backends. Every profile offers:
     NAME                  "udp", "px4", ...
     HELP                  one line, for --help
     SELECTOR              the flag that picks it ("--px4"); None for the one default profile
+    SENDS_SENSORS         optional, True where it sends sitl.sensors' readings (sensor faults act there)
     add_arguments(group)  its own options, in an argparse group of their own
     prepare(opts)         validates all its options (sitl.options.Options, the --tlog not yet
                           open) and returns its plan; raises OptionError with a one-line message;

@@ -27,6 +27,8 @@ from .profile import px4_vehicle
 NAME = "px4"
 HELP = "PX4 drives the vehicle: its simulator link on TCP 4560+N, sensors from the true state"
 SELECTOR = "--px4"
+SENDS_SENSORS = True
+"""It sends sitl.sensors' readings: the sensor faults act (sitl/faults.py)."""
 BASE_PORT = 4560
 MAX_WAIT_MS = 900.0
 log = logging.getLogger("sitl.profiles.px4")
