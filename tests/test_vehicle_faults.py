@@ -79,6 +79,15 @@ def test_sim_engine_fail_and_mul_are_a_thrust_fault_of_the_masked_motors():
     assert sim.rates_radps_flu[1] < 0.0   # from the next frame on: the rear rotor's lost thrust
 
 
+def test_the_rotor_inputs_view_counts_the_damage():
+    sim = _hovering(faults=[Fault("thrust", 0.0, rotor=2, value=0.8)])
+    sim.step((V_H,) * 4)
+    u1, u2, u3, u4 = sim.rotor_inputs()
+    w = sim.rotor_radps
+    assert u1 == pytest.approx(A.thrust_coeff_b * (w[0] ** 2 + w[1] ** 2 + 0.8 * w[2] ** 2 + w[3] ** 2), rel=1e-12)
+    assert u3 == pytest.approx(A.thrust_coeff_b * A.arm_length_m * (0.8 * w[2] ** 2 - w[0] ** 2), rel=1e-9)
+
+
 def test_a_slower_motor_spins_up_as_tanh_over_its_longer_time_constant():
     """From rest at a constant voltage: W = W_inf tanh(Am2 W_inf t / s), s the time-constant factor."""
     p = P.replace("initial", pos_enu_m=(0.0, 0.0, 100.0))

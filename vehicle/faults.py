@@ -28,7 +28,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from .params import Params
+from .params import Params, validate
 
 ROTOR_KINDS = ("thrust", "off", "stuck", "slow")
 VEHICLE_KINDS = ("payload", "cell")
@@ -221,7 +221,6 @@ def check(f: Fault, params: Params) -> None:
 
 
 def _checked_params(effect: Effect, params: Params) -> Params:
-    from .params import validate
     p = effect.params(params)
     try:
         validate(p, "faults")

@@ -122,7 +122,8 @@ class Simulation:
         self._stepper = make_frame_stepper(p, self._be, in_place, rotors)
         _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place, rotors)   # None, None: battery off
         self._pack = (None, None)  # (a state, the battery's status at it)
-        self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
+        mix = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d)
+        self._mixer = (mix if rotors is None else mix * np.array(rotors.thrust)).tolist()
 
     def step(self, volts_v) -> None:
         """Advance one frame with one motor voltage per rotor (each clamped to [Vmin, Vmax]), held over it.
@@ -248,7 +249,8 @@ class Simulation:
         return self._broadcast(air), self._broadcast(force)
 
     def rotor_inputs(self):
-        """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (docs/model.md section 2)."""
+        """(U1 [N], U2, U3, U4 [N m]) of the current rotor speeds (docs/model.md section 2), each
+        propeller's thrust and torque times its fault's factor (vehicle/faults.py)."""
         sq = [w * w for w in self.rotor_radps]
         return tuple(sum(map(operator.mul, row, sq)) for row in self._mixer)
 
