@@ -254,6 +254,7 @@ class VehicleCore:
         try:
             requested = wire_params.with_value(self.requested, name, value)
             active = wire_params.split_active(requested, self.sim.params)
+            self.faults.check_params(active)
         except ParamError as e:
             self.drops["param_refused"] += 1
             return False, [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]

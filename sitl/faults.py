@@ -23,6 +23,7 @@ from collections import deque
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from vehicle import ParamError
 from vehicle.faults import Fault, FaultError, Timeline, frame_of
 from wire.faults import SENSORS as SENSOR_TARGETS
 from wire.faults import FaultSpec, FaultSpecError, load_toml, parse
@@ -74,8 +75,9 @@ class FaultState:
         self.sensors = SensorFaults()
         """What the sensor suite of a profile that sends sensors reads (sitl.sensors.SensorSuite)."""
         self._configured: tuple[list, list] = ([], [])
-        self._injected: dict[tuple[int, int], list] = {}
-        """(failure_unit, instance) -> its faults, injected and not cleared."""
+        self._injected: dict[tuple[int, int, int], list] = {}
+        """(failure_unit, instance, failure_type) -> its faults, injected and not cleared (an
+        injection repeated replaces its own: what the network can make is bounded)."""
         self._edges: dict[int, list[str]] = {}
         self._notices: deque = deque(maxlen=NOTICES_KEPT)
         self._seq = 0
@@ -95,6 +97,14 @@ class FaultState:
         self._configured = (vehicle_faults, sensor_faults)
         self._apply(restart=True)
         self._report_edges(self.core.sim.k)
+
+    def check_params(self, params) -> None:
+        """ParamError unless the faults apply to a vehicle of these parameters too (a payload
+        dropped from a lighter vehicle than it weighs, a cell lost from a pack of one)."""
+        try:
+            Timeline(self._all()[0], params)
+        except FaultError as e:
+            raise ParamError(f"the fault timeline would not apply: {e}") from None
 
     def _all(self) -> tuple[list, list]:
         vehicle_faults, sensor_faults = list(self._configured[0]), list(self._configured[1])
@@ -186,7 +196,7 @@ class FaultState:
             faults = [Fault(ours, t_s, rotor=i, value=values[0] if values else None) for i in rotors]
         else:
             faults = [SensorFault(unit_name, ours, t_s, None, values)]
-        self._injected[(unit, instance)] = self._injected.get((unit, instance), []) + faults
+        self._injected[(unit, instance, kind)] = faults
         self._apply(restart=False)
         self._notify(f"fault start: {unit_name}" + (f" {instance}" if instance else "") + f" {type_name}")
         return [mavlink2.MAVLink_command_ack_message(cmd, mavlink2.MAV_RESULT_ACCEPTED)]

@@ -123,6 +123,9 @@ def test_inject_failure_accepted_only_when_applied_and_cleared_by_ok():
     assert [m.text for m in core.faults.notices(stream)] == ["fault start: motor 3 off"]
     _hover(core, 3)
     assert core.sim.rates_radps_flu[1] < 0.0       # the rear rotor off: nose up
+    for _ in range(3):   # repeated, it replaces itself
+        _inject(core, mavlink2.FAILURE_UNIT_SYSTEM_MOTOR, mavlink2.FAILURE_TYPE_OFF, 3)
+    assert len(core.sim.faults.faults) == 1
     (ack,) = _inject(core, mavlink2.FAILURE_UNIT_SYSTEM_MOTOR, mavlink2.FAILURE_TYPE_OK, 3)
     assert ack.result == mavlink2.MAV_RESULT_ACCEPTED and not core.sim.faults
     for unit, kind, instance, text in [
@@ -219,3 +222,11 @@ def test_gcs_scripts_commands_check_their_fault_lines_and_refuse_them_with_conne
                            "--fault needs the SITL started here")]:
         r = subprocess.run([sys.executable, "-m", "gcs_scripts", *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and message in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+
+
+def test_a_param_set_the_timeline_would_not_survive_is_refused_and_changes_nothing():
+    core = _core("5s payload -0.3")
+    msg = mavlink2.MAVLink_param_set_message(1, 1, b"SIM_MASS", 0.25, mavlink2.MAV_PARAM_TYPE_REAL32)
+    accepted, replies = core.set_param(msg)
+    assert not accepted and "fault timeline would not apply" in replies[1].text
+    assert core.sim.params.airframe.mass_kg == core.requested.airframe.mass_kg == 0.468
