@@ -6,7 +6,8 @@
 - `wire.bundle`: the lock-step state bundle's messages, layout and time rule, and its decoding;
 - `wire.commands`: the SITL's own COMMAND_LONG commands (reset, drop report);
 - `wire.zenoh`: the Zenoh keys, topics, schema version and local endpoints;
-- `wire.tlog`: the telemetry log's record format.
+- `wire.tlog`: the telemetry log's record format;
+- `wire.faults`: the fault timeline's grammar (`--fault`, TOML fault files, docs/faults.md).
 
 One definition, imported by both sides, holding no I/O; it stands on `vehicle/` (the parameters
 it names), and `vehicle/` knows nothing of MAVLink.

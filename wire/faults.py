@@ -17,8 +17,9 @@ START, DURATION and END are times of the simulation: a number with an optional u
     mag interference X Y Z     baro drift MPS
 
 SENSOR is accel, gyro, mag, baro or gps (values in the units of docs/faults.md). Motors count
-from 1, in the vehicle's wire order. Pure: parsing opens nothing and knows no simulator; a
-`FaultSpec` is plain data that the SITL turns into its vehicle and sensor faults.
+from 1, in the vehicle's wire order. `parse` is pure (`load_toml` reads the one file named) and
+knows no simulator: a `FaultSpec` is plain data that the SITL turns into its vehicle and sensor
+faults (sitl/faults.py), and that gcs_scripts passes on to the SITL it starts.
 """
 from __future__ import annotations
 
