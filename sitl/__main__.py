@@ -65,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     telemetry_mod.add_arguments(parser)
     faults_mod.add_arguments(parser)
     try:
+        faults_mod.check_lines(parser, argv)   # before parse opens the --tlog: a bad line changes nothing
+    except ValueError as e:
+        return _fail(str(e))
+    try:
         opts = parse(parser, argv)
     except OptionError as e:
         return _fail(str(e))

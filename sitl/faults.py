@@ -27,6 +27,7 @@ from vehicle import ParamError
 from vehicle.faults import Fault, FaultError, Timeline, frame_of
 from wire.faults import SENSORS as SENSOR_TARGETS
 from wire.faults import FaultSpec, FaultSpecError, load_toml, parse
+from wire.params import MAX_ROTORS
 
 from .sensors.faults import SensorFault, SensorFaultError, SensorFaults
 
@@ -234,6 +235,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fault-file", metavar="FILE.toml", help='faults = ["10s gps lost for 10s", ...]')
 
 
+def check_lines(parser: argparse.ArgumentParser, argv) -> None:
+    """The --fault lines and --fault-file of argv parsed (for any frame of vehicle.mixer: motors
+    1..MAX_ROTORS), before the options are acted on; FaultSpecError for a bad one. Other options
+    are left to the full parse (an error among them here is not this check's to report)."""
+    try:
+        args, _ = parser.parse_known_args(argv)
+    except ValueError:
+        return
+    if args.fault_file:
+        load_toml(args.fault_file, MAX_ROTORS)
+    for text in args.fault:
+        parse(text, MAX_ROTORS)
+
+
 def specs_from_args(args: argparse.Namespace, params, sends_sensors: bool) -> list[FaultSpec]:
     """The faults the options ask for, checked against the vehicle's parameters and the profile
     (sensor faults only where it sends sensors); ValueError with a one-line message
@@ -260,4 +275,4 @@ def check(spec: FaultSpec, params) -> None:
 
 
 __all__ = ["FaultError", "FaultSpecError", "FaultState", "INJECTABLE", "SensorFaultError", "add_arguments",
-           "check", "convert", "specs_from_args"]
+           "check", "check_lines", "convert", "specs_from_args"]

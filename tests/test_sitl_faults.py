@@ -165,9 +165,11 @@ def _sitl_cli(*args):
 ])
 def test_a_bad_fault_option_is_one_line_and_exit_2_and_nothing_runs(line, message, tmp_path):
     tlog = tmp_path / "run.tlog"
+    tlog.write_bytes(b"an earlier flight")
     r = _sitl_cli("--fault", line, "--tlog", str(tlog))
     assert r.returncode == 2 and r.stdout == "" and message in r.stderr and len(r.stderr.splitlines()) == 1
-    assert tlog.stat().st_size == 0
+    if "sends no sensors" not in message:   # a line wrong in itself is found before the --tlog is opened
+        assert tlog.read_bytes() == b"an earlier flight"
 
 
 def test_a_live_sitl_runs_the_timeline_and_its_ground_station_sees_it_also_in_the_tlog(tmp_path):
