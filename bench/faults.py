@@ -64,12 +64,16 @@ def main() -> None:
     rev = sys.argv[1] if len(sys.argv) > 1 else "main"
     with tempfile.TemporaryDirectory() as tmp:
         archive = Path(tmp) / "rev.tar"
-        subprocess.run(["git", "-C", str(ROOT), "archive", "-o", str(archive), rev, "vehicle"], check=True)
-        with tarfile.open(archive) as t:
-            t.extractall(tmp, filter="data")
+        got = subprocess.run(["git", "-C", str(ROOT), "archive", "-o", str(archive), rev, "vehicle"],
+                             capture_output=True, text=True)
         print(f"Simulation.step, CPU time per frame, median of {ROUNDS} alternating rounds:")
-        for n in ("1", "1000"):
-            compare("faults off vs " + rev, (rev, Path(tmp), "off"), ("this tree", ROOT, "off"), n)
+        if got.returncode != 0:
+            print(f"  faults off vs {rev}: skipped, git archive {rev} failed: {got.stderr.strip()}")
+        else:
+            with tarfile.open(archive) as t:
+                t.extractall(tmp, filter="data")
+            for n in ("1", "1000"):
+                compare("faults off vs " + rev, (rev, Path(tmp), "off"), ("this tree", ROOT, "off"), n)
         for n in ("1", "1000"):
             compare("faults on vs off", ("off", ROOT, "off"), ("on", ROOT, "on"), n)
 
