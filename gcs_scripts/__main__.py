@@ -32,11 +32,14 @@ from pathlib import Path
 
 from wire import params as wire_params
 from wire.cli import Parser
+from wire.faults import FaultSpec
+from wire.faults import parse as parse_fault
+from wire.params import MAX_ROTORS
 
 from vehicle import ParamError, load_params
 
 from . import physics_scenarios, report, runs, zenoh_reference
-from .arguments import integer as _integer
+from .arguments import integer
 from .autopilot import commands as autopilot_commands
 from .autopilot.link import AutopilotError
 from .campaign import cli as campaign_cli
@@ -49,6 +52,14 @@ from .shared_sitl import restoring
 
 DEFAULT_OUT = Path("out")
 SEED_RANGE = (int(wire_params.BY_NAME["WIND_SEED"].lo), int(wire_params.BY_NAME["WIND_SEED"].hi))
+
+
+def _fault(text: str) -> FaultSpec:
+    """An argparse type: a fault line of the timeline grammar (wire.faults, docs/faults.md)."""
+    try:
+        return parse_fault(text, MAX_ROTORS)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _address(text: str) -> str:
@@ -90,18 +101,22 @@ def _parser() -> argparse.ArgumentParser:
     parser = Parser(prog="python -m gcs_scripts", name="gcs_scripts", description=__doc__.split("\n\n")[0],
                      epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    frames = dict(type=_integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
+    frames = dict(type=integer(1), metavar="N", help="fly only the first N >= 1 frames of each scenario (quick checks; "
                                          "a scenario shorter than N flies whole)")
-    seeds = dict(type=_integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
+    seeds = dict(type=integer(1), default=1000, metavar="N", help="Monte Carlo seeds 0..N-1, N >= 1 (default 1000)")
+
+    fault = dict(action="append", default=[], type=_fault, metavar='"START TARGET KIND ..."',
+                 help='a fault on the timeline of the SITL started here, e.g. "2s motor 1 thrust 0.8" '
+                      "(repeatable; docs/faults.md); not with --connect")
 
     def common(p, wind_help: str | None):
         p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="output folder (default out/)")
-        p.add_argument("--seed", type=_integer(*SEED_RANGE), default=0, metavar="N",
+        p.add_argument("--seed", type=integer(*SEED_RANGE), default=0, metavar="N",
                        help=f"wind seed, {SEED_RANGE[0]}..{SEED_RANGE[1]} (default 0)")
         p.add_argument("--connect", metavar="ADDRESS", type=_address,
                        help="a running SITL instead of starting one: udpout:HOST:PORT, or udp:HOST:PORT (the same "
                             "here: the SITL's --listen address; pymavlink's udp: would listen instead)")
-        p.add_argument("--sysid", metavar="N", type=_integer(1, 255),
+        p.add_argument("--sysid", metavar="N", type=integer(1, 255),
                        help="the SITL's MAVLink system id, 1..255 (default: its first HEARTBEAT's; without "
                             "--connect the SITL started here gets it)")
         p.add_argument("--keep-params", action="store_true",
@@ -122,6 +137,7 @@ def _parser() -> argparse.ArgumentParser:
                else "refused: the verdict compares the flight with the model's wind-free prediction")
         scenario.add_argument("--params", **vehicle)
         zenoh_reference.add_arguments(scenario)
+        scenario.add_argument("--fault", **fault)
         scenario.set_defaults(run=cmd_scenario)
         if name in scenarios.REFERENCES:
             _closed_loop_options(scenario, always=False)
@@ -129,6 +145,7 @@ def _parser() -> argparse.ArgumentParser:
     common(takeoff, "fly with the paper's wind (Table 6)")
     takeoff.add_argument("--params", **vehicle)
     _closed_loop_options(takeoff, always=True)
+    takeoff.add_argument("--fault", **fault)
     takeoff.set_defaults(run=cmd_closed_loop)
     paper = sub.add_parser("paper", help="every scenario and the Markdown report")
     common(paper, None)
@@ -146,7 +163,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--frames", **frames)
     demo.set_defaults(run=cmd_demo)
     physics_scenarios.add_parsers(sub)  # hover, endurance: the models beyond the paper
-    identify_cli.add_parser(sub, _address, _integer(1, 255))  # system identification (docs/identification.md)
+    identify_cli.add_parser(sub, _address, integer(1, 255))  # system identification (docs/identification.md)
     autopilot_commands.add_parsers(sub, _address)  # mission, offboard through a real autopilot (docs/missions.md)
     campaign_cli.add_parser(sub)  # campaigns on the batch core, on Dask (docs/campaigns.md)
     sub.help = f"one of {', '.join(sub.choices)}"
@@ -163,16 +180,19 @@ def _check(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--controller and --controller-params need --closed-loop")
     if getattr(args, "keep_params", False) and not args.connect:
         parser.error("--keep-params needs --connect: a SITL started here is stopped at the end")
+    if getattr(args, "fault", None) and args.connect:
+        parser.error("--fault needs the SITL started here: give a running SITL its faults with its own --fault")
 
 
 @contextlib.contextmanager
 def _client(connect: str | None, sysid: int | None = None, keep_params: bool = False, start=SitlProcess,
-            params: str | None = None):
+            params: str | None = None, faults=()):
     """A connected LockstepClient: to --connect's SITL (whose parameters it restores at the end,
-    unless keep_params), or to one started here (with --sysid and --params if given) and stopped
-    after."""
+    unless keep_params), or to one started here (with --sysid and --params if given, and the
+    `faults`, wire.faults specifications, as its --fault options) and stopped after."""
     with contextlib.ExitStack() as stack:
-        sitl_args = (() if sysid is None else ("--sysid", str(sysid))) + (() if params is None else ("--params", params))
+        sitl_args = ((() if sysid is None else ("--sysid", str(sysid))) + (() if params is None else ("--params", params))
+                     + tuple(x for f in faults for x in ("--fault", f.text)))
         address = connect or stack.enter_context(start(sitl_args)).address
         client = stack.enter_context(LockstepClient(address, timeout_s=0.5, retries=6, target_system=sysid))
         client.connect()
@@ -218,8 +238,9 @@ def _not_predicted(names) -> int:
 
 def cmd_closed_loop(args) -> int:
     cls = args.controller or loader.controller_class(loader.DEFAULT)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
-            as client, zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params,
+                 args.fault) as client, \
+            zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
         result, _ = runs.run_closed_loop(args.command, args.wind, args.seed, args.out, client, cls,
                                          args.controller_params, args.frames, args.mcap)
     print(f"{args.command} closed loop ({runs.case_name(args.wind).replace('_', ' ')}): " + ", ".join(
@@ -234,8 +255,9 @@ def cmd_closed_loop(args) -> int:
 def cmd_scenario(args) -> int:
     if getattr(args, "closed_loop", False):
         return cmd_closed_loop(args)
-    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params) \
-            as client, zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
+    with _client(args.connect, args.sysid, args.keep_params, zenoh_reference.sitl_starter(args), args.params,
+                 args.fault) as client, \
+            zenoh_reference.published(args, zenoh_reference.vehicle_id(args, client.target_system)):
         result, _, _ = runs.run_scenario(args.command, args.wind, args.seed, args.out, client, args.frames,
                                          load_params(args.params) if args.params else None, mcap=args.mcap)
     _print_scenario(result)

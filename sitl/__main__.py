@@ -31,6 +31,7 @@ try:
     from wire import params as wire_params
     from wire.cli import fail
 
+    from . import faults as faults_mod
     from . import telemetry as telemetry_mod
     from .core import VehicleCore
     from .options import OptionError, build_parser, parse
@@ -102,9 +103,20 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None, signals: _Signals) -> int:
     parser = build_parser()
     telemetry_mod.add_arguments(parser)
+    faults_mod.add_arguments(parser)
+    try:
+        faults_mod.check_lines(parser, argv)   # before parse opens the --tlog: a bad line changes nothing
+    except ValueError as e:
+        return _fail(str(e))
     try:
         opts = parse(parser, argv)
     except OptionError as e:
+        return _fail(str(e))
+    try:
+        fault_specs = faults_mod.specs_from_args(opts.args, opts.params, getattr(opts.profile, "SENDS_SENSORS", False))
+    except ValueError as e:   # a bad --fault or --fault-file: nothing started
+        if opts.tlog:
+            opts.tlog.close()
         return _fail(str(e))
     if opts.args.dump_params:
         return _dump_params(opts)
@@ -113,6 +125,7 @@ def _main(argv: list[str] | None, signals: _Signals) -> int:
     try:
         telemetry = telemetry_mod.from_args(opts.args, opts.sysid, opts.instance)
         core = VehicleCore(opts.params, opts.home, opts.sysid, telemetry)
+        core.faults.configure(fault_specs)
         return opts.profile.run(core, opts.plan)
     except Stop:
         return 0

@@ -41,6 +41,7 @@ from wire.commands import MAV_CMD_REPORT_DROPS, MAV_CMD_RESET
 from wire.controls import rotor_count, volts_from_controls
 
 from . import bundle
+from .faults import FaultState
 from .gcs_stream import GcsStream
 from .geo import Home
 
@@ -90,6 +91,8 @@ class VehicleCore:
         """(the VehicleState it was packed from, the packed bundle): valid while that state is."""
         telemetry.params(wire_params.values(self.requested))
         telemetry.frame(self.sim)
+        self.faults = FaultState(self)
+        """The fault timeline and the injected faults (sitl/faults.py)."""
 
     # --- time and stepping -----------------------------------------------------------------------
 
@@ -131,6 +134,7 @@ class VehicleCore:
             sim.k += 1
         self._state = None
         self.telemetry.frame(sim)
+        self.faults.frame()
 
     def _hold(self, why: str) -> None:
         self.held = why
@@ -215,7 +219,7 @@ class VehicleCore:
 
     def stream_messages(self, stream: GcsStream, now_s: float) -> list:
         """The messages due for one peer (BATTERY_STATUS only while the vehicle has a battery)."""
-        return [m for m in map(self.message, stream.due(now_s)) if m is not None]
+        return [m for m in map(self.message, stream.due(now_s)) if m is not None] + self.faults.notices(stream)
 
     def _sys_status(self):
         """SYS_STATUS: the sensors, the drop count as errors_comm and, with the battery on, its
@@ -293,6 +297,7 @@ class VehicleCore:
         try:
             requested = wire_params.with_value(self.requested, name, value)
             active = wire_params.split_active(requested, self.sim.params)
+            self.faults.check_params(active)
         except ParamError as e:
             self.drops["param_refused"] += 1
             return False, [self._param_value(name), self.statustext(f"refused {e}", kind="rejected")]
@@ -329,6 +334,8 @@ class VehicleCore:
         if cmd == MAV_CMD_RESET:
             self.reset()
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *self.bundle()]
+        if cmd == mavlink2.MAV_CMD_INJECT_FAILURE:
+            return self.faults.inject(msg, stream)
         if cmd == MAV_CMD_REPORT_DROPS:
             lines = [f"DROP {reason} {n}" for reason, n in sorted(self.drops.items())]
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED),

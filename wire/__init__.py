@@ -6,7 +6,8 @@
 - `wire.bundle`: the lock-step state bundle's messages, layout and time rule, and its decoding;
 - `wire.commands`: the SITL's own COMMAND_LONG commands (reset, drop report);
 - `wire.zenoh`: the Zenoh keys, topics, schema version and local endpoints;
-- `wire.tlog`: the telemetry log's record format.
+- `wire.tlog`: the telemetry log's record format;
+- `wire.faults`: the fault timeline's grammar (`--fault`, TOML fault files, docs/faults.md);
 - `wire.ros2_messages`, `wire.ros2_graph`: the ROS 2 messages of a vehicle's state and how
   rmw_zenoh and zenoh-bridge-ros2dds name them on Zenoh (docs/ros2.md);
 - `wire.mcap_writer`: MCAP files of those messages (the one module here that writes: a file).

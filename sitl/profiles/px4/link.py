@@ -123,7 +123,9 @@ class Px4Link:
         core, sim = self.core, self.core.sim
         out = [messages.hil_sensor(self.sensors.read_imu(sim), core.t_us)]
         if sim.k % self._gps_every == 0:
-            out.append(messages.hil_gps(self.sensors.read_gps(sim, self._utc0_us + core.t_us)))
+            fix = self.sensors.read_gps(sim, self._utc0_us + core.t_us)
+            if fix is not None:   # None: the GPS off or dropped by a fault (sitl.sensors.faults)
+                out.append(messages.hil_gps(fix))
         if self._state_every is not None and sim.k % self._state_every == 0:
             out.append(messages.hil_state_quaternion(core.state()))
         self._send(out)
@@ -239,7 +241,7 @@ class Px4Link:
         it), initial state, sensors reseeded, free-run; then one frame with the motors off (t = dt)."""
         core = self.core
         core.reset()
-        self.sensors = SensorSuite(self.sensor_params, core.home)
+        self.sensors = SensorSuite(self.sensor_params, core.home, core.faults.sensors)
         self.lockstep.reset()
         self._state_every = None
         self._utc0_us = int(self.utc_clock() * 1e6)
