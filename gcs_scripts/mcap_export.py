@@ -24,4 +24,5 @@ class _Row:
 
 def write_history(path: str, h: History, sysid: int) -> int:
     """Writes the MCAP file of `h` in the namespace /quadsitl/vehicle<sysid>; the number of messages."""
-    return write_states(path, f"/quadsitl/vehicle{sysid}", (_Row(h, k) for k in range(len(h.t_s))))
+    with open(path, "wb") as f:
+        return write_states(f, f"/quadsitl/vehicle{sysid}", (_Row(h, k) for k in range(len(h.t_s))))

@@ -105,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
 
         domain = graph.domain_id(args.ros2_domain_id, os.environ)
         session = open_session(session_config(args, serves=False))
-        recorder = McapWriter(args.out)
+        out = open(args.out, "wb")
+        recorder = McapWriter(out)
     except (ValueError, OSError) as e:
         print(f"sitl.record: error: {e}", file=sys.stderr)
         return 2
@@ -119,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         record(session, recorder, domain, args.zenoh_prefix, stop)
     finally:
         recorder.close()
+        out.close()
         session.close()
     print(f"{args.out}: {recorder.count} messages", flush=True)
     return 0

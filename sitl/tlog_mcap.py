@@ -47,7 +47,8 @@ def convert(tlog_path: str, mcap_path: str, namespace: str) -> int:
     except OSError as e:
         raise ValueError(f"{tlog_path}: {e.strerror or e}") from None
     try:
-        count = write_states(mcap_path, namespace, _states(log), TOPICS)
+        with open(mcap_path, "wb") as f:
+            count = write_states(f, namespace, _states(log), TOPICS)
     finally:
         log.close()
     if count == 0:

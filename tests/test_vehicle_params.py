@@ -130,16 +130,3 @@ def test_toml_dump_reads_back_to_the_same_parameters(tmp_path):
     path.write_text(params_to_toml(Params()))
     assert load_params(path) == load_params(PAPER_TOML)
 
-
-def test_is_finite_flags_an_overflowed_state():
-    from vehicle import Simulation
-    sim = Simulation(Params())
-    assert sim.is_finite() is True
-    sim.set_state(sim.state[:3] + (float("inf"),) + sim.state[4:])
-    assert sim.is_finite() is False
-    batch = Simulation(Params(), n=3)
-    state = list(batch.state)
-    state[0] = state[0].copy()
-    state[0][1] = float("nan")
-    batch.set_state(state)
-    assert batch.is_finite().tolist() == [True, False, True]

@@ -254,13 +254,6 @@ class Simulation:
         sq = [w * w for w in self.rotor_radps]
         return tuple(sum(map(operator.mul, row, sq)) for row in self._mixer)
 
-    def is_finite(self):
-        """Whether every entry of the state is finite: a bool for one vehicle, an (N,) bool array
-        for a batch (parameters within their ranges may still drive a state to overflow)."""
-        if self.n is None:
-            return all(map(math.isfinite, self.state))
-        return np.logical_and.reduce([np.isfinite(c) for c in self.state])
-
     def state_quat(self, state):
         """The attitude quaternion (w, x, y, z), ENU/FLU, of a state tuple."""
         att = state[self._slices["attitude"]]

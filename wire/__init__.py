@@ -10,8 +10,8 @@
 - `wire.faults`: the fault timeline's grammar (`--fault`, TOML fault files, docs/faults.md);
 - `wire.ros2_messages`, `wire.ros2_graph`: the ROS 2 messages of a vehicle's state and how
   rmw_zenoh and zenoh-bridge-ros2dds name them on Zenoh (docs/ros2.md);
-- `wire.mcap_writer`: MCAP files of those messages (the one module here that writes: a file).
+- `wire.mcap_writer`: MCAP files of those messages, written into a stream the caller opens.
 
-One definition, imported by both sides, holding no network I/O; it stands on `vehicle/` (the
+One definition, imported by both sides, holding no I/O; it stands on `vehicle/` (the
 parameters it names), and `vehicle/` knows nothing of MAVLink.
 """

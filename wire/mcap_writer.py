@@ -2,7 +2,8 @@
 
 Profile "ros2"; a ROS 2 channel per topic (message encoding cdr, its schema the type's .msg
 definition, encoding ros2msg), a JSON channel per key (message encoding json, no schema). Times
-in ns: log_time the simulated time, publish_time when the message was received or made.
+in ns: log_time the simulated time, publish_time when the message was received or made. The
+writer writes into a binary stream its caller opened and closes (no file is opened here).
 """
 from __future__ import annotations
 
@@ -17,11 +18,12 @@ class McapWriter:
     """Writes ROS 2 (CDR) and JSON messages into an MCAP file, registering schemas and channels
     as they first appear. Thread-safe (Zenoh calls back from its own threads)."""
 
-    def __init__(self, path: str):
+    def __init__(self, stream):
+        """stream: a binary file object open for writing (the caller closes it after close())."""
         from mcap.writer import Writer
 
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file)
+        self._writer = Writer(stream)
+        self._finished = False
         self._writer.start(profile=PROFILE, library="quadsitl")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -50,24 +52,25 @@ class McapWriter:
         self.count += 1
 
     def close(self) -> None:
+        """Writes the summary and footer (once); the stream stays open."""
         with self._lock:
-            if not self._file.closed:
+            if not self._finished:
+                self._finished = True
                 self._writer.finish()
-                self._file.close()
 
 
 STATE_TOPICS = ("clock", "odom", "pose", "tf", "motors")
 """What write_states writes of each state (sitl.ros2_messages.TOPICS' names)."""
 
 
-def write_states(path: str, namespace: str, states, topics=STATE_TOPICS) -> int:
-    """An MCAP file of the ROS 2 messages of `topics` for each state of `states` (objects with the
+def write_states(stream, namespace: str, states, topics=STATE_TOPICS) -> int:
+    """An MCAP file, written into the binary `stream`, of the ROS 2 messages of `topics` for each state of `states` (objects with the
     views sitl.ros2_messages.Builder reads: t_us, pos_enu_m, vel_enu_mps, quat_wxyz_enu_flu,
     rates_radps_flu, and for motors rotor_radps and volts_v), log and publish time the state's
     simulated time. Returns the number of messages."""
     builder = Builder(namespace)
     kinds = {what: (topic_name(namespace, topic), ros_type) for what, topic, ros_type in TOPICS}
-    writer = McapWriter(path)
+    writer = McapWriter(stream)
     try:
         for state in states:
             t_ns = state.t_us * 1000
