@@ -40,7 +40,8 @@ def _same_on_the_wire(offline, mavlink):
 def test_parameters_are_set_confirmed_and_read_back(client):
     assert client.set_param("INIT_Z", 2.5) == 2.5
     assert client.get_param("INIT_Z") == 2.5
-    assert client.reset().pos_enu_m == (0.0, 0.0, 2.5)
+    x, y = client.get_param("INIT_X"), client.get_param("INIT_Y")   # as other tests on this SITL left them
+    assert client.reset().pos_enu_m == (x, y, 2.5)
 
 
 def test_an_out_of_range_parameter_is_rejected_with_the_sitls_reason(client):
