@@ -1,6 +1,8 @@
-"""Shared fixtures: the paper's vehicle hovering at 1 m; a client of a test module's SITL."""
+"""Shared fixtures: the paper's vehicle hovering at 1 m; a client of a test module's SITL; processes
+started by a test and killed after it."""
 import pytest
 
+from support.processes import Process
 from support.sitl import Client
 from vehicle import Params, hover_rotor_speed_radps
 
@@ -19,3 +21,16 @@ def client(sitl):
     c.reset()
     yield c
     c.close()
+
+
+@pytest.fixture
+def spawn():
+    """spawn(*argv) -> a started `python argv...` Process; all are killed after the test."""
+    started: list[Process] = []
+
+    def make(*argv: str) -> Process:
+        started.append(Process(*argv))
+        return started[-1]
+    yield make
+    for p in started:
+        p.kill()

@@ -1,7 +1,6 @@
 """A real Dask cluster in miniature: a `dask scheduler` and two `dask worker` processes on
 loopback, started and stopped here. The command line flown on it gives the LocalCluster's table,
 and so does a run during which one worker is killed."""
-import socket
 import subprocess
 import sys
 import textwrap
@@ -9,6 +8,7 @@ import textwrap
 import pytest
 
 from gcs_scripts.campaign import loopback, runner, store
+from support.processes import port_free
 from gcs_scripts.campaign.spec import load_spec
 
 TIMEOUT_S = 180
@@ -47,14 +47,7 @@ def reference(tmp_path_factory):
 def _port_free(address: str) -> bool:
     """Nothing listens on the address's port any more (connections in TIME_WAIT may remain, as
     after any server: SO_REUSEADDR binds past them, as a new scheduler would)."""
-    port = int(address.rsplit(":", 1)[1])
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
+    return port_free(int(address.rsplit(":", 1)[1]))
 
 
 def test_the_command_on_a_real_scheduler_gives_the_local_table(tmp_path, reference):

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from support.processes import Process, free_tcp_port
+from support.driver import DEADLINE_S, DT_US, Driver, f32
+from support.processes import free_tcp_port
 from sitl.geo import Home
 from wire import ros2_graph as graph
 
 from wire.ros2_messages import ROS_TYPES, deserialize, type_hash
-from test_zenoh_sitl import DEADLINE_S, DT_US, Driver, f32
 from vehicle import frames
 
 STEPS = 200
@@ -117,18 +117,6 @@ def by_topic(samples) -> dict[str, list]:
         if parsed is not None:
             out.setdefault(parsed[1], []).append((deserialize(payload, parsed[2]), attachment))
     return out
-
-
-@pytest.fixture
-def spawn():
-    started: list[Process] = []
-
-    def make(*argv: str) -> Process:
-        started.append(Process(*argv))
-        return started[-1]
-    yield make
-    for p in started:
-        p.kill()
 
 
 def test_every_ros2_message_of_a_run_decodes_to_the_vehicles_state_and_is_recorded_and_replayed(spawn, tmp_path):

@@ -4,82 +4,20 @@ Every process is started here on free loopback ports (MAVLink UDP port 0, explic
 endpoints, no multicast), bounded in time, and killed at the end.
 """
 import json
-import math
 import os
-import re
 import signal
 import socket
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
-from pymavlink.dialects.v20 import common as mavlink
 
+from support.driver import DEADLINE_S, DT_US, Driver, f32
 from support.processes import Process, child_pids, free_tcp_port
 from vehicle import frames
-from wire.bundle import MESSAGES as BUNDLE
-from wire.commands import MAV_CMD_RESET
 
-DEADLINE_S = 30.0
 STEPS = 1000
-DT_US = 10000
-
-
-@pytest.fixture
-def spawn():
-    """spawn(*argv) -> a started Process; all are killed after the test."""
-    started: list[Process] = []
-
-    def make(*argv: str) -> Process:
-        started.append(Process(*argv))
-        return started[-1]
-    yield make
-    for p in started:
-        p.kill()
-
-
-class Driver:
-    """The lock-step driver: pymavlink HIL_ACTUATOR_CONTROLS in, the state bundle of t_(k+1) out."""
-
-    def __init__(self, sitl: Process):
-        port = int(re.search(r"listening on udp:127\.0\.0\.1:(\d+)", sitl.line()).group(1))
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.connect(("127.0.0.1", port))
-        self.sock.settimeout(DEADLINE_S)
-        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-
-    def send(self, msg) -> None:
-        self.sock.send(msg.pack(self.mav))
-
-    def bundle(self) -> dict:
-        """The bundle's messages up to the next HIL_STATE_QUATERNION, by type (others skipped)."""
-        got = {}
-        while "HIL_STATE_QUATERNION" not in got:
-            for msg in self.mav.parse_buffer(self.sock.recv(65535)) or []:
-                if msg.get_type() in BUNDLE:
-                    got[msg.get_type()] = msg
-        return got
-
-    def reset(self, sysid: int = 1) -> None:
-        self.send(mavlink.MAVLink_command_long_message(sysid, 1, MAV_CMD_RESET, 0, 0, 0, 0, 0, 0, 0, 0))
-
-    def step(self, t_us: int, controls) -> dict:
-        self.send(mavlink.MAVLink_hil_actuator_controls_message(t_us, [*controls] + [0.0] * 12, 0, 0))
-        bundle = self.bundle()
-        assert bundle["HIL_STATE_QUATERNION"].time_usec == t_us + DT_US
-        return bundle
-
-    def run(self, steps: int) -> dict[int, dict]:
-        """Reset, then `steps` frames of varying controls: the bundles by time_usec."""
-        self.reset()
-        bundles = {0: self.bundle()}
-        for k in range(steps):
-            controls = [0.135 + 0.02 * math.sin(k / 40.0 + i) for i in range(4)]
-            bundle = self.step(k * DT_US, controls)
-            bundles[bundle["HIL_STATE_QUATERNION"].time_usec] = bundle
-        return bundles
 
 
 def sitl(spawn, *zenoh_options: str) -> tuple[Process, Driver]:
@@ -121,10 +59,6 @@ def run_samples(samples: list[dict]) -> list[dict]:
     starts = [i for i, s in enumerate(samples) if s["t_us"] == 0]
     assert starts, "no sample of t_0"
     return samples[starts[-1]:]
-
-
-def f32(values) -> list[float]:
-    return [float(np.float32(v)) for v in values]
 
 
 def test_every_state_sample_of_a_lockstep_run_equals_its_bundle_and_get_answers(spawn):
