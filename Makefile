@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(PY) bench/identify.py
 	$(PY) bench/ardupilot.py
 	$(PY) bench/faults.py
+	$(PY) bench/fuzz.py
 
 clean:
 	rm -rf $(VENV) out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import signal
 
 import pytest
 
@@ -18,10 +19,19 @@ PROGRAMS = {"sitl.__main__": "quadsitl", "sitl.watch": "quadsitl.watch", "sitl.v
 
 
 def _main(module: str, argv: list[str]) -> int:
+    """The program's main(argv) in this process; the signal dispositions and mask it sets for its
+    own process (quadsitl ignores SIGINT and SIGTERM once it has shut down) are given back, so
+    that processes the later tests start do not inherit them."""
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
     try:
         return importlib.import_module(module).main(argv)
     except SystemExit as e:
         return e.code
+    finally:
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 @pytest.mark.parametrize("module", PROGRAMS)
