@@ -165,11 +165,16 @@ def test_ctrl_c_restores_the_parameters_and_exits_130(tmp_path):
         deadline = time.monotonic() + 30
         while _params(sitl, ("INIT_Z",), target=7)["INIT_Z"] == 2.5:  # flying once the scenario set it
             assert time.monotonic() < deadline and p.poll() is None
-        os.killpg(p.pid, signal.SIGINT)
+        sitl.proc.send_signal(signal.SIGSTOP)   # the run now waits for its next answer: Ctrl-C lands in a flight
+        try:
+            assert p.poll() is None, "the run ended before the SITL was paused"
+            os.killpg(p.pid, signal.SIGINT)
+        finally:
+            sitl.proc.send_signal(signal.SIGCONT)   # its restore needs the SITL
         r = _run(proc=p)
         assert _params(sitl, ("INIT_Z", "WIND_ENABLE", "WIND_SEED"), target=7) == \
             {"INIT_Z": 2.5, "WIND_ENABLE": 1.0, "WIND_SEED": 9.0}
-    assert r.returncode == 130, r.stderr
+    assert r.returncode == 130, (r.stderr, r.stdout[-300:])
     assert "restored the parameters this run changed" in r.stderr and "gcs_scripts: interrupted" in r.stderr
 
 
