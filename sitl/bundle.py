@@ -3,7 +3,8 @@
 `packed_bundle` (the links' hot path) and `state_bundle` (the same as pymavlink messages) are the
 lock-step bundle of t_k as the wire contract (wire.bundle) lays it out: LOCAL_POSITION_NED,
 ATTITUDE_QUATERNION, ACTUATOR_OUTPUT_STATUS, HIL_STATE_QUATERNION, from one statement of their
-fields (`bundle_values`).
+fields (`bundle_values`). `packed_bundles` packs the bundles of many vehicles stepped together (a
+fleet's batch core) at once with numpy, from the same statement over arrays: the same bytes.
 time_boot_ms fields carry sim time (t_k in ms, truncated); time_usec fields t_k in us.
 
 Units on the wire: HIL_STATE_QUATERNION lat/lon degE7, alt mm above mean sea level, velocities
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicle import frames
@@ -36,6 +38,12 @@ def saturate(x: float, lim: tuple[int, int]) -> int:
     return lo if x <= lo else hi if x >= hi else int(round(x))
 
 
+def saturate_array(x, lim: tuple[int, int]):
+    """`saturate` of each element of the float array x (round half to even, as round() does)."""
+    lo, hi = lim
+    return np.where(x != x, 0.0, np.where(x <= lo, lo, np.where(x >= hi, hi, np.rint(x))))
+
+
 class VehicleState:
     """The state of t_k in MAVLink's frames and units, computed once per frame."""
 
@@ -45,15 +53,7 @@ class VehicleState:
     def __init__(self, sim, home: Home, projection):
         self._sim = sim
         self._euler = None
-        self.t_us = sim.t_us
-        self.time_boot_ms = (self.t_us // 1000) & 0xFFFFFFFF
-        self.pos_ned_m = frames.enu_to_ned(sim.pos_enu_m)
-        self.vel_ned_mps = frames.enu_to_ned(sim.vel_enu_mps)
-        self.quat_ned_frd = frames.quat_enu_flu_to_ned_frd(sim.quat_wxyz_enu_flu)
-        self.rates_frd_radps = frames.flu_to_frd(sim.rates_radps_flu)
-        self.accel_frd_mps2 = frames.flu_to_frd(sim.specific_force_flu)
-        self.volts_v = tuple(sim.volts_v)
-        self.rotor_radps = tuple(sim.rotor_radps)
+        _convert(self, sim)
         n, e, d = self.pos_ned_m
         self.lat_deg, self.lon_deg = projection.reproject(n, e) if math.isfinite(n + e) else (math.nan, math.nan)
         self.alt_m = home.alt_m - d
@@ -66,6 +66,33 @@ class VehicleState:
         return self._euler
 
 
+class VehicleStates:
+    """The states of t_k of many vehicles stepped together (a batch vehicle.Simulation, its views
+    (n,) arrays) in MAVLink's frames and units: VehicleState's fields as arrays (times shared),
+    each vehicle's latitude and longitude from its own home, as VehicleState computes them."""
+
+    def __init__(self, batch, homes, projections):
+        _convert(self, batch)
+        n, e, d = self.pos_ned_m
+        lat_lon = [p.reproject(a, b) if math.isfinite(a + b) else (math.nan, math.nan)
+                   for p, a, b in zip(projections, n.tolist(), e.tolist())]
+        self.lat_deg, self.lon_deg = np.array(lat_lon, dtype=float).reshape(-1, 2).T
+        self.alt_m = np.array([h.alt_m for h in homes], dtype=float) - d
+
+
+def _convert(s, sim) -> None:
+    """The fields of `s` that are the state's own, converted to NED/FRD (floats or arrays)."""
+    s.t_us = sim.t_us
+    s.time_boot_ms = (s.t_us // 1000) & 0xFFFFFFFF
+    s.pos_ned_m = frames.enu_to_ned(sim.pos_enu_m)
+    s.vel_ned_mps = frames.enu_to_ned(sim.vel_enu_mps)
+    s.quat_ned_frd = frames.quat_enu_flu_to_ned_frd(sim.quat_wxyz_enu_flu)
+    s.rates_frd_radps = frames.flu_to_frd(sim.rates_radps_flu)
+    s.accel_frd_mps2 = frames.flu_to_frd(sim.specific_force_flu)
+    s.volts_v = tuple(sim.volts_v)
+    s.rotor_radps = tuple(sim.rotor_radps)
+
+
 BUNDLE_CLASSES = (mavlink2.MAVLink_local_position_ned_message, mavlink2.MAVLink_attitude_quaternion_message,
                   mavlink2.MAVLink_actuator_output_status_message, mavlink2.MAVLink_hil_state_quaternion_message)
 """The bundle's messages in wire.bundle's order; their constructors take the fields in wire order."""
@@ -76,14 +103,15 @@ _new = tuple.__new__
 """Packed(...) without the named tuple's Python-level __new__ (a third of packing a message)."""
 
 
-def bundle_values(s: VehicleState) -> tuple[tuple, tuple, tuple, tuple]:
+def bundle_values(s: VehicleState, saturate=saturate, sqrt=math.sqrt) -> tuple[tuple, tuple, tuple, tuple]:
     """The fields of the four messages of the bundle of t_k, each message's in wire order with its
-    arrays spread (as its struct packs them)."""
+    arrays spread (as its struct packs them). With saturate_array and np.sqrt, of VehicleStates:
+    each field a (n,) array or a value shared by all."""
     vx, vy, vz = s.vel_ned_mps
     q0, q1, q2, q3 = s.quat_ned_frd
     p, qr, r = s.rates_frd_radps
     ax, ay, az = (a / G0_MPS2 * 1000.0 for a in s.accel_frd_mps2)
-    speed_cms = saturate(math.sqrt(vx * vx + vy * vy + vz * vz) * 100.0, U16)
+    speed_cms = saturate(sqrt(vx * vx + vy * vy + vz * vz) * 100.0, U16)
     active, actuator = actuator_outputs(s.volts_v, s.rotor_radps)
     t_ms = s.time_boot_ms
     return ((t_ms, *s.pos_ned_m, vx, vy, vz),
@@ -100,6 +128,40 @@ def packed_bundle(s: VehicleState) -> list[Packed]:
     frames it byte for byte as pymavlink frames state_bundle's messages)."""
     return [_new(Packed, (msg_id, crc_extra, pack(*values))) for (msg_id, crc_extra, pack), values
             in zip(_PACKERS, bundle_values(s))]
+
+
+def _record_dtype(fmt: str) -> np.dtype:
+    """A numpy record laid out as the little-endian struct format `fmt` (no padding), one field per
+    value with arrays spread: its bytes are what struct.pack(fmt, *values) gives."""
+    fields, count = [], ""
+    for c in fmt.lstrip("<"):
+        if c.isdigit():
+            count += c
+            continue
+        fields += [np.dtype(c).newbyteorder("<")] * int(count or 1)
+        count = ""
+    return np.dtype({"names": [f"f{i}" for i in range(len(fields))], "formats": fields})
+
+
+_RECORDS = tuple((c.id, c.crc_extra, _record_dtype(c.unpacker.format)) for c in BUNDLE_CLASSES)
+assert all(d.itemsize == c.unpacker.size for (_, _, d), c in zip(_RECORDS, BUNDLE_CLASSES))
+
+
+def packed_bundles(s: VehicleStates) -> list[list[Packed]]:
+    """The lock-step bundle of t_k of each vehicle of `s`, packed: per vehicle what packed_bundle
+    gives for its VehicleState, byte for byte, for every state within the core's finite range
+    (sitl.core.STATE_LIMIT: its floats fit float32; for one beyond, struct refuses to pack and
+    numpy gives inf: such a vehicle is held, and its bundle comes from packed_bundle)."""
+    n = len(s.alt_m)
+    payloads = []
+    with np.errstate(all="ignore"):   # a held vehicle's values (not used) may not fit
+        for (msg_id, crc_extra, dtype), values in zip(_RECORDS, bundle_values(s, saturate_array, np.sqrt)):
+            record = np.empty(n, dtype)
+            for name, value in zip(dtype.names, values):
+                record[name] = value
+            data, size = record.tobytes(), dtype.itemsize
+            payloads.append([_new(Packed, (msg_id, crc_extra, data[i:i + size])) for i in range(0, n * size, size)])
+    return [list(bundle) for bundle in zip(*payloads)]
 
 
 def state_bundle(s: VehicleState) -> list:

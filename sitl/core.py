@@ -88,8 +88,10 @@ class VehicleCore:
         self.held: str | None = None
         self.drops: Counter[str] = Counter()
         self._state = None
-        self._bundle: tuple = (None, [])
-        """(the VehicleState it was packed from, the packed bundle): valid while that state is."""
+        self._frame = 0
+        """Counts the frames and resets: what the cached state and bundle are of."""
+        self._bundle: tuple = (-1, [])
+        """(the _frame it was packed at, the packed bundle)."""
         telemetry.params(wire_params.values(self.requested))
         telemetry.frame(self.sim)
         self.faults = FaultState(self)
@@ -144,7 +146,7 @@ class VehicleCore:
         batch cannot step (a non-finite voltage), each steps alone."""
         before = [(c.sim.state, c.sim.k) for c in cores]
         try:
-            Simulation.step_together([c.sim for c in cores], volts)
+            batch = Simulation.step_together([c.sim for c in cores], volts)
         except (ArithmeticError, ValueError):
             for c, v in zip(cores, volts):
                 VehicleCore.step(c, v)
@@ -152,6 +154,11 @@ class VehicleCore:
         for c, (state, k) in zip(cores, before):
             c._settle(state, k, True)
             c._framed()
+        packed = bundle.packed_bundles(bundle.VehicleStates(batch, [c.home for c in cores],
+                                                            [c._projection for c in cores]))
+        for c, b in zip(cores, packed):   # a held core's state is its last finite one: packed when asked
+            if c.held is None:
+                c._bundle = (c._frame, b)
 
     def _settle(self, before, k: int, stepped: bool) -> None:
         """After a step from `before` at frame k: a state out of the finite range is undone and the
@@ -164,6 +171,7 @@ class VehicleCore:
 
     def _framed(self) -> None:
         self._state = None
+        self._frame += 1
         self.telemetry.frame(self.sim)
         self.faults.frame()
 
@@ -199,6 +207,7 @@ class VehicleCore:
         self.sim.reset(self.requested)
         self.held = None
         self._state = None
+        self._frame += 1
         for listener in self.reset_listeners:
             listener()
         self.telemetry.frame(self.sim)
@@ -213,10 +222,9 @@ class VehicleCore:
         return self._state
 
     def bundle(self) -> list:
-        """The bundle of t_k, packed (cached with the state: a resend packs nothing)."""
-        state = self.state()
-        if self._bundle[0] is not state:
-            self._bundle = (state, bundle.packed_bundle(state))
+        """The bundle of t_k, packed (cached until the next frame or reset: a resend packs nothing)."""
+        if self._bundle[0] != self._frame:
+            self._bundle = (self._frame, bundle.packed_bundle(self.state()))
         return self._bundle[1]
 
     def heartbeat(self, active: bool):

@@ -200,6 +200,28 @@ def test_members_on_the_batch_core_or_one_by_one_give_the_same_bits():
     assert batched[3] == sim.state
 
 
+def test_the_batch_cores_bundles_are_those_of_each_member_alone():
+    """Members stepped together get their state bundles packed together (sitl.bundle.packed_bundles):
+    byte for byte what each packs alone, for homes of their own, tilted and moving states, and
+    fields that saturate (400 m/s does not fit HIL_STATE_QUATERNION's int16 cm/s)."""
+    def run(batch_min: int):
+        world = World(batch_min=batch_min)
+        members = [world.add(MemberCore(Params(), Home(47.0 + i, 8.0 - 2 * i, 400.0 + i), 1 + i, NullTelemetry()),
+                             str(i)) for i in range(4)]
+        members[1].core.sim.add_velocity_ned((0.0, 400.0, 0.0))
+        members[2].core.sim.add_velocity_ned((3.0, -2.0, 1.5))
+        sent = []
+        for k in range(30):
+            for i, m in enumerate(members):
+                volts = tuple(v + 0.3 * ((k + i + r) % 5) for r, v in enumerate(HOVER))
+                world.submit(m, volts, lambda m=m: sent.append([p.payload for p in m.core.bundle()]))
+            world.advance()
+        return sent
+
+    batched, alone = run(2), run(10 ** 9)
+    assert len(batched) == 120 and batched == alone
+
+
 def test_a_member_that_cannot_batch_steps_alone_beside_a_batch():
     """A member with wind on (drawn per vehicle) is integrated alone; the others still batch."""
     world = World(batch_min=2)

@@ -196,10 +196,12 @@ class Simulation:
         return id(self._canonical[1]), self.k
 
     @staticmethod
-    def step_together(sims, volts) -> None:
+    def step_together(sims, volts) -> Simulation:
         """One frame of each of `sims` (single vehicles of one `batch_key`) with volts[i], on the
         batch core at once: each ends as its own step(volts[i]) would, bit for bit. A non-finite
-        voltage is a ValueError and changes nothing."""
+        voltage is a ValueError and changes nothing. Returns the batch simulation, whose views
+        (pos_enu_m, specific_force_flu, ...) are those of every vehicle in order, as (n,) arrays,
+        until the next step_together."""
         first = sims[0]
         engine = _engines.get((first.batch_key()[0], len(sims)))
         if engine is None:
@@ -214,6 +216,7 @@ class Simulation:
         for s, state, v in zip(sims, states, applied):
             s._before, s.state, s.volts_v = s.state, state, v
             s.k += 1
+        return engine
 
     @property
     def t_s(self) -> float:
