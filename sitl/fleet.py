@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -195,7 +196,7 @@ class Fleet:
         link.late_ok = self.world.realtime is not None
         running.link, running.sockets = link, [sock]
         self._spin_s = max(self._spin_s, opts.spin_s)
-        self.selector.register(sock, selectors.EVENT_READ, link.read)
+        self.selector.register(sock, selectors.EVENT_READ, partial(link.read, 1))   # the rest at the next select
 
     def _check_ports(self, running: Running) -> None:
         """An autopilot member's ports are free (its thread binds them: a port in use is told

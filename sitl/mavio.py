@@ -135,17 +135,26 @@ def _controls_frame(data: bytes):
     if n < 13 or data[0] != mavlink2.PROTOCOL_MARKER_V2 or data[2] or n != data[1] + 12 \
             or data[1] > _CONTROLS_SIZE or data[7:10] != _CONTROLS_ID:
         return None
-    if _crc(data[1:-2] + _CONTROLS_EXTRA) != data[-2] | data[-1] << 8:
+    if _crc(data[1:-2] + _CONTROLS_EXTRA, CRC_START) != data[-2] | data[-1] << 8:
         return None
-    payload = data[10:-2]
-    t = _CONTROLS.unpacker.unpack(payload + bytes(_CONTROLS_SIZE - len(payload)))
-    m = _CONTROLS(time_usec=t[0], flags=t[1], controls=list(t[2:18]), mode=t[18])   # t in wire order
-    m._signed = False
-    m._msgbuf = bytearray(data)
-    m._payload = m._msgbuf[6:-2]
-    m._crc = data[-2] | data[-1] << 8
-    m._header = mavlink2.MAVLink_header(_CONTROLS.id, 0, data[3], data[1], data[4], data[5], data[6])
+    t = _CONTROLS.unpacker.unpack(data[10:-2] + _ZEROS[n - 12])   # the payload untrimmed, in wire order
+    header = _new_object(mavlink2.MAVLink_header)
+    header.__dict__.update(mlen=data[1], seq=data[4], srcSystem=data[5], srcComponent=data[6], msgId=_CONTROLS.id,
+                           incompat_flags=0, compat_flags=data[3])
+    msgbuf = bytearray(data)
+    m = _new_object(_CONTROLS)
+    m.__dict__.update(_CONTROLS_ATTRIBUTES, _header=header, _msgbuf=msgbuf, _payload=msgbuf[6:-2],
+                      _crc=data[-2] | data[-1] << 8, time_usec=t[0], flags=t[1], controls=list(t[2:18]), mode=t[18])
     return m
+
+
+_new_object = object.__new__
+_ZEROS = [bytes(_CONTROLS_SIZE - n) for n in range(_CONTROLS_SIZE + 1)]
+_CONTROLS_ATTRIBUTES = {k: v for k, v in vars(_CONTROLS(0, [0.0] * 16, 0, 0)).items()
+                        if k not in ("_header", "_msgbuf", "_payload", "_crc")}
+"""What pymavlink's constructor sets that is the same for every HIL_ACTUATOR_CONTROLS (its type,
+field names, not signed): `_controls_frame` builds the message pymavlink would, attribute for
+attribute, without running its constructor (half the cost of a frame's decoding)."""
 
 
 def _payload_packer(cls):
@@ -184,7 +193,8 @@ class Encoder:
     pymavlink's per-frame objects: the state bundle is the SITL's hot path. A message is a
     pymavlink message or a Packed one."""
 
-    _HEADER = struct.Struct("<BBBBBBBHB")
+    _HEADER = struct.Struct("<BBBBBBHB")
+    """The header after the magic byte: len, incompat and compat flags, seq, sysid, compid, msgid."""
 
     def __init__(self, sysid: int, compid: int = 1, signing_key: bytes | None = None):
         self.sysid = sysid
@@ -208,24 +218,37 @@ class Encoder:
             msg_id, crc_extra, payload = cls.id, cls.crc_extra, packer(msg)
         payload = payload.rstrip(b"\0") or b"\0"
         signed = self._key is not None
-        frame = self._HEADER.pack(0xFD, len(payload), 1 if signed else 0, 0, self.seq, self.sysid, self.compid,
-                                  msg_id & 0xFFFF, msg_id >> 16) + payload
-        crc = _crc(frame[1:] + _CRC_EXTRA[crc_extra])
-        frame += struct.pack("<H", crc)
-        if signed:
-            sig = self.signing
-            frame += struct.pack("<BQ", sig.link_id, sig.timestamp)[:7]
-            frame += hashlib.sha256(self._key + frame).digest()[:6]
-            sig.timestamp += 1
+        header = self._HEADER.pack(len(payload), 1 if signed else 0, 0, self.seq, self.sysid, self.compid,
+                                   msg_id & 0xFFFF, msg_id >> 16)
         self.seq = (self.seq + 1) & 0xFF
-        return frame
+        crc = _CRC16.pack(_crc(_CRC_EXTRA[crc_extra], _crc(payload, _crc(header, CRC_START))))
+        if not signed:
+            return b"".join((_MAGIC, header, payload, crc))
+        sig = self.signing
+        frame = b"".join((_MAGIC, header, payload, crc, struct.pack("<BQ", sig.link_id, sig.timestamp)[:7]))
+        sig.timestamp += 1
+        return frame + hashlib.sha256(self._key + frame).digest()[:6]
+
+    def encode_all(self, msgs) -> bytes:
+        """The frames of `msgs`, one after the other (one datagram: the state bundle)."""
+        return b"".join(map(self.encode, msgs))
 
 
 _CRC_EXTRA = [bytes((i,)) for i in range(256)]
+_MAGIC = bytes((mavlink2.PROTOCOL_MARKER_V2,))
+_CRC16 = struct.Struct("<H")
 
 
-def _crc(data: bytes) -> int:
-    """CRC-16/MCRF4XX (X.25) as MAVLink computes it (pymavlink's fastcrc when installed)."""
-    if mavlink2.mcrf4xx is not None:
-        return mavlink2.mcrf4xx(data, 0xFFFF)
-    return mavlink2.x25crc(data).crc
+CRC_START = 0xFFFF
+
+
+def _x25_continued(data: bytes, crc: int) -> int:
+    x25 = mavlink2.x25crc()
+    x25.crc = crc
+    x25.accumulate(data)
+    return x25.crc
+
+
+_crc = mavlink2.mcrf4xx or _x25_continued
+"""_crc(data, crc): CRC-16/MCRF4XX (X.25) as MAVLink computes it, of `data` continued from `crc`
+(CRC_START for a frame's first bytes); pymavlink's fastcrc when installed."""

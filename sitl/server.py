@@ -155,9 +155,10 @@ class UdpLink:
             self._spin_until_s = self.clock() + self.spin_s
         self.duties_if_due(self.clock())
 
-    def read(self) -> None:
-        """Handle a burst of the datagrams waiting on the socket (datagrams.pump)."""
-        datagrams.pump(self.sock, lambda data, addr: self.on_datagram(data, addr, self.clock()), self.core.drops)
+    def read(self, burst: int = datagrams.BURST) -> None:
+        """Handle up to `burst` of the datagrams waiting on the socket (datagrams.pump)."""
+        datagrams.pump(self.sock, lambda data, addr: self.on_datagram(data, addr, self.clock()), self.core.drops,
+                       burst)
 
     def duties_if_due(self, now_s: float) -> None:
         """The wall-clock duties (heartbeats, streams, peer expiry, free-run) if one is due."""
@@ -245,7 +246,7 @@ class UdpLink:
                 core.submit(core.volts_from_controls(msg.controls), partial(self._stepped, peer.addr))
             elif d.verdict is Verdict.RESEND:
                 self.stats["resends"] += 1
-                self.send(peer.addr, core.bundle(), answer=False)
+                self._send_bundle(peer.addr)
             else:
                 self.stats["rejected"] += 1
                 core.drops["rejected_controls"] += 1
@@ -320,7 +321,7 @@ class UdpLink:
     def _stepped(self, addr) -> None:
         """The driver's frame is done: its answer, the bundle of t_(k+1)."""
         self.stats["steps"] += 1
-        self.send(addr, self.core.bundle(), answer=False)
+        self._send_bundle(addr)
 
     def _late(self, addr, msg) -> bool:
         """With late_ok: controls for a frame the world has already stepped without them
@@ -344,6 +345,13 @@ class UdpLink:
         """A message for every peer (the core's alerts: the vehicle held)."""
         for addr in list(self.peers):
             self.send(addr, [msg], answer=False)
+
+    def _send_bundle(self, addr) -> None:
+        """The state bundle of t_k, the lock-step answer (not charged), in one datagram."""
+        if self.tlog:
+            self.send(addr, self.core.bundle(), answer=False)
+        else:
+            self._sendto(self.encoder.encode_all(self.core.bundle()), addr)
 
     def send(self, addr, msgs, answer: bool = True) -> None:
         """Pack `msgs` and send them to addr, as few datagrams as DATAGRAM_PAYLOAD allows. An answer

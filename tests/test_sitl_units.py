@@ -91,6 +91,7 @@ def test_the_controls_are_decoded_as_pymavlink_decodes_them():
         got, = ours.decode(frame)
         want, = theirs.parse_buffer(frame)
         assert str(got.to_dict()) == str(want.to_dict())           # NaN == NaN as text
+        assert sorted(vars(got)) == sorted(vars(want)) and sorted(vars(got.get_header())) == sorted(vars(want.get_header()))
         assert (got.get_header().__dict__, got.get_msgbuf(), got.get_payload(), got.get_crc(), got.get_signed()) == \
             (want.get_header().__dict__, want.get_msgbuf(), want.get_payload(), want.get_crc(), want.get_signed())
     frame = bytearray(frame)
