@@ -208,30 +208,44 @@ class Encoder:
         self._packers: dict[type, object] = {}
 
     def encode(self, msg) -> bytes:
-        cls = type(msg)
-        if cls is Packed:
-            msg_id, crc_extra, payload = msg
-        else:
-            packer = self._packers.get(cls)
-            if packer is None:
-                packer = self._packers[cls] = _payload_packer(cls)
-            msg_id, crc_extra, payload = cls.id, cls.crc_extra, packer(msg)
-        payload = payload.rstrip(b"\0") or b"\0"
-        signed = self._key is not None
-        header = self._HEADER.pack(len(payload), 1 if signed else 0, 0, self.seq, self.sysid, self.compid,
-                                   msg_id & 0xFFFF, msg_id >> 16)
-        self.seq = (self.seq + 1) & 0xFF
-        crc = _CRC16.pack(_crc(_CRC_EXTRA[crc_extra], _crc(payload, _crc(header, CRC_START))))
-        if not signed:
-            return b"".join((_MAGIC, header, payload, crc))
-        sig = self.signing
-        frame = b"".join((_MAGIC, header, payload, crc, struct.pack("<BQ", sig.link_id, sig.timestamp)[:7]))
-        sig.timestamp += 1
-        return frame + hashlib.sha256(self._key + frame).digest()[:6]
+        return self.encode_all((msg,))
 
     def encode_all(self, msgs) -> bytes:
-        """The frames of `msgs`, one after the other (one datagram: the state bundle)."""
-        return b"".join(map(self.encode, msgs))
+        """The frames of `msgs`, one after the other (one datagram: the state bundle). A message
+        that cannot be packed raises (struct.error, ...) and nothing is taken from the sequence."""
+        parts, seq, sysid, compid = [], self.seq, self.sysid, self.compid
+        signed = self._key is not None
+        header_of = self._HEADER.pack
+        for msg in msgs:
+            if type(msg) is Packed:
+                msg_id, crc_extra, payload = msg
+            else:
+                msg_id, crc_extra, payload = self._fields(msg)
+            payload = payload.rstrip(b"\0") or b"\0"
+            header = header_of(len(payload), signed, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
+            seq = (seq + 1) & 0xFF
+            frame = (_MAGIC, header, payload, _CRC16.pack(_crc(_CRC_EXTRA[crc_extra], _crc(payload, _crc(header, CRC_START)))))
+            if signed:
+                parts.append(self._signed(b"".join(frame)))
+            else:
+                parts += frame
+        self.seq = seq
+        return b"".join(parts)
+
+    def _fields(self, msg) -> tuple[int, int, bytes]:
+        """(id, crc_extra, untrimmed payload) of a pymavlink message."""
+        cls = type(msg)
+        packer = self._packers.get(cls)
+        if packer is None:
+            packer = self._packers[cls] = _payload_packer(cls)
+        return cls.id, cls.crc_extra, packer(msg)
+
+    def _signed(self, frame: bytes) -> bytes:
+        """frame + its signature: link id, timestamp (48 bits), SHA-256 of secret + frame (6 bytes)."""
+        sig = self.signing
+        frame += struct.pack("<BQ", sig.link_id, sig.timestamp)[:7]
+        sig.timestamp += 1
+        return frame + hashlib.sha256(self._key + frame).digest()[:6]
 
 
 _CRC_EXTRA = [bytes((i,)) for i in range(256)]
