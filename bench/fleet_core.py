@@ -1,6 +1,8 @@
 """The fleet's world stepping its members one by one or on the batch core (sitl/world.py,
-vehicle.Simulation.step_together), no sockets: member frames per second of each, by N, in one run.
-Sets World's BATCH_MIN: the smallest N from which the batch core is faster.
+vehicle.Simulation.step_together), each frame's state bundle packed as a member's link asks for it
+(sitl.core.VehicleCore.bundle: one by one, or all at once on the batch core), no sockets: member
+frames per second of each, by N, in one run. Sets World's BATCH_MIN: the smallest N from which
+the batch core is faster.
 
     python bench/fleet_core.py
 """
@@ -18,14 +20,14 @@ SECONDS = 0.6
 
 
 def rate(n: int, batch: bool) -> float:
-    """Member frames per second of a strict world of n members."""
+    """Member frames per second of a strict world of n members, bundles packed."""
     world = World(batch_min=1 if batch else 10 ** 9)
     members = [world.add(MemberCore(Params(), Home(), 1, NullTelemetry()), str(i)) for i in range(n)]
     volts = (hover_voltage_v(Params().airframe),) * 4
     frames, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < SECONDS:
         for m in members:
-            world.submit(m, volts, None)
+            world.submit(m, volts, m.core.bundle)
         frames += world.advance().frames
     return frames / (time.perf_counter() - t0)
 
