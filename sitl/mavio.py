@@ -138,13 +138,15 @@ def _controls_frame(data: bytes):
     if _crc(data[1:-2] + _CONTROLS_EXTRA, CRC_START) != data[-2] | data[-1] << 8:
         return None
     t = _CONTROLS.unpacker.unpack(data[10:-2] + _ZEROS[n - 12])   # the payload untrimmed, in wire order
-    header = _new_object(mavlink2.MAVLink_header)
-    header.__dict__.update(mlen=data[1], seq=data[4], srcSystem=data[5], srcComponent=data[6], msgId=_CONTROLS.id,
-                           incompat_flags=0, compat_flags=data[3])
     msgbuf = bytearray(data)
+    fields = _CONTROLS_ATTRIBUTES.copy()
+    fields["_header"] = mavlink2.MAVLink_header(_CONTROLS.id, 0, data[3], data[1], data[4], data[5], data[6])
+    fields["_msgbuf"] = msgbuf
+    fields["_payload"] = msgbuf[6:-2]
+    fields["_crc"] = data[-2] | data[-1] << 8
+    fields["time_usec"], fields["flags"], fields["controls"], fields["mode"] = t[0], t[1], list(t[2:18]), t[18]
     m = _new_object(_CONTROLS)
-    m.__dict__.update(_CONTROLS_ATTRIBUTES, _header=header, _msgbuf=msgbuf, _payload=msgbuf[6:-2],
-                      _crc=data[-2] | data[-1] << 8, time_usec=t[0], flags=t[1], controls=list(t[2:18]), mode=t[18])
+    m.__dict__ = fields
     return m
 
 
