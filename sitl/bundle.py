@@ -99,8 +99,6 @@ BUNDLE_CLASSES = (mavlink2.MAVLink_local_position_ned_message, mavlink2.MAVLink_
 assert tuple(c.msgname for c in BUNDLE_CLASSES) == wire_bundle.MESSAGES
 assert all(list(c.fieldnames) == list(c.ordered_fieldnames) for c in BUNDLE_CLASSES)
 _PACKERS = tuple((c.id, c.crc_extra, c.unpacker.pack) for c in BUNDLE_CLASSES)
-_new = tuple.__new__
-"""Packed(...) without the named tuple's Python-level __new__ (a third of packing a message)."""
 
 
 def bundle_values(s: VehicleState, saturate=saturate, sqrt=math.sqrt) -> tuple[tuple, tuple, tuple, tuple]:
@@ -126,7 +124,7 @@ def bundle_values(s: VehicleState, saturate=saturate, sqrt=math.sqrt) -> tuple[t
 def packed_bundle(s: VehicleState) -> list[Packed]:
     """The lock-step bundle of t_k, packed: what the links send every frame (sitl.mavio.Encoder
     frames it byte for byte as pymavlink frames state_bundle's messages)."""
-    return [_new(Packed, (msg_id, crc_extra, pack(*values))) for (msg_id, crc_extra, pack), values
+    return [(msg_id, crc_extra, pack(*values)) for (msg_id, crc_extra, pack), values
             in zip(_PACKERS, bundle_values(s))]
 
 
@@ -160,7 +158,7 @@ def packed_bundles(s: VehicleStates) -> list[list[Packed]]:
             for name, value in zip(dtype.names, values):
                 record[name] = value
             data, size = record.tobytes(), dtype.itemsize
-            payloads.append([_new(Packed, (msg_id, crc_extra, data[i:i + size])) for i in range(0, n * size, size)])
+            payloads.append([(msg_id, crc_extra, data[i:i + size]) for i in range(0, n * size, size)])
     return [list(bundle) for bundle in zip(*payloads)]
 
 

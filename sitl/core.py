@@ -20,8 +20,8 @@ sockets and its own lock-step rule, and uses the core for everything else:
     core.held                       # None, or why the vehicle is held (its state left the finite range)
     core.drops                      # Counter of what was dropped and why (links add theirs)
 
-Messages come back as pymavlink messages (the bundle already packed, sitl.mavio.Packed); the link
-frames them (sitl.mavio.Encoder) for its peer.
+Messages come back as pymavlink messages, the bundle of `bundle()` already packed (sitl.mavio.Packed
+tuples); the link frames them (sitl.mavio.Encoder) for its peer.
 
 A step whose state leaves the finite range (a component not finite, or components of total
 magnitude STATE_LIMIT or more, as parameters inside their ranges can make it: INIT_VY=1000 with
@@ -378,7 +378,7 @@ class VehicleCore:
         cmd = msg.command
         if cmd == MAV_CMD_RESET:
             self.reset()
-            return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *self.bundle()]
+            return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), *bundle.state_bundle(self.state())]
         if cmd == mavlink2.MAV_CMD_INJECT_FAILURE:
             return self.faults.inject(msg, stream)
         if cmd == MAV_CMD_REPORT_DROPS:

@@ -12,7 +12,6 @@ import hashlib
 import struct
 import time
 from collections import Counter
-from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -174,17 +173,10 @@ def _payload_packer(cls):
     return ns["payload"]
 
 
-class Packed(NamedTuple):
-    """A message whose payload is already packed (its fields in wire order, untrimmed), for
-    Encoder.encode beside pymavlink's messages: the state bundle is packed so (sitl.bundle)."""
-
-    id: int
-    crc_extra: int
-    payload: bytes
-
-    def get_type(self) -> str:
-        """The message's name, as pymavlink's get_type() gives it."""
-        return mavlink2.mavlink_map[self.id].msgname
+Packed = tuple[int, int, bytes]
+"""A message whose payload is already packed: a plain tuple (message id, crc_extra, its fields in
+wire order, untrimmed), for Encoder beside pymavlink's messages: the state bundle is packed so
+(sitl.bundle); a plain tuple, since one is made for every message of every frame."""
 
 
 class Encoder:
@@ -193,7 +185,7 @@ class Encoder:
     Byte for byte what pymavlink's `msg.pack(mav)` writes (trailing zeros of the payload cut,
     CRC with the message's crc_extra, signature of SHA-256 over secret + frame), assembled without
     pymavlink's per-frame objects: the state bundle is the SITL's hot path. A message is a
-    pymavlink message or a Packed one."""
+    pymavlink message or a Packed tuple."""
 
     _HEADER = struct.Struct("<BBBBBBHB")
     """The header after the magic byte: len, incompat and compat flags, seq, sysid, compid, msgid."""
@@ -219,7 +211,7 @@ class Encoder:
         signed = self._key is not None
         header_of = self._HEADER.pack
         for msg in msgs:
-            if type(msg) is Packed:
+            if type(msg) is tuple:
                 msg_id, crc_extra, payload = msg
             else:
                 msg_id, crc_extra, payload = self._fields(msg)

@@ -214,7 +214,7 @@ def test_the_batch_cores_bundles_are_those_of_each_member_alone():
         for k in range(30):
             for i, m in enumerate(members):
                 volts = tuple(v + 0.3 * ((k + i + r) % 5) for r, v in enumerate(HOVER))
-                world.submit(m, volts, lambda m=m: sent.append([p.payload for p in m.core.bundle()]))
+                world.submit(m, volts, lambda m=m: sent.append([payload for _, _, payload in m.core.bundle()]))
             world.advance()
         return sent
 

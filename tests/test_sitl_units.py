@@ -70,7 +70,7 @@ def test_the_core_sends_the_bundle_of_its_state_packed_once_a_frame():
     first = core.bundle()
     assert core.bundle() is first                       # a resend packs nothing
     core.step((3.0,) * 4)
-    assert [p.id for p in core.bundle()] == [m.id for m in bundle.state_bundle(core.state())]
+    assert [msg_id for msg_id, _, _ in core.bundle()] == [m.id for m in bundle.state_bundle(core.state())]
     assert core.bundle() is not first
 
 
