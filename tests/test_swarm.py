@@ -49,39 +49,76 @@ def test_the_circle_phase_shifts_the_members_and_the_line_puts_them_abreast():
     assert np.allclose(d[0] - d[0, :, :, :1], np.array([0.0, 2.5, 0.0])[None, :, None] * np.arange(3))
 
 
-def test_the_encoder_writes_pymavlinks_frames_and_the_decoder_reads_wire_bundles():
-    assert codec.x25_crc(bytes(range(256)) * 2) == x25crc(bytes(range(256)) * 2).crc
-    rows = np.random.default_rng(0).integers(0, 256, (5, 77), dtype=np.uint8)
-    assert codec.crcs(rows).tolist() == [x25crc(r.tobytes()).crc for r in rows]
-    controls = np.array([[0.1, 0.0], [0.25, 0.0], [0.5, 0.0], [0.75, 0.0]], dtype=np.float32)
-    frames = codec.ControlsEncoder(2).frames(30000, controls)
-    mav = mavlink.MAVLink(None, srcSystem=codec.SOURCE_SYSTEM, srcComponent=codec.SOURCE_COMPONENT)
-    for i in range(2):
-        mav.seq = 0
-        assert frames[i] == mav.hil_actuator_controls_encode(30000, [*controls[:, i], *[0.0] * 12], 0, 0).pack(mav)
-    sitl = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
-    t_us = 123450000
-    active, actuator = wire_bundle.actuator_outputs((2.1, 2.2, 2.3, 2.0), (93.7, 98.1, 102.6, 89.3))
-    msgs = [sitl.local_position_ned_encode(t_us // 1000, 0.5, -1.25, -1.2, 0.3, 0.0, -0.01),
+def _bundle_datagram(t_us: int, vz_mps: float = 0.0, last_radps: float = 89.3, sysid: int = 7) -> bytes:
+    """A member's bundle as a SITL sends it (pymavlink packs it: trailing zeros cut, so vz 0 and a
+    last rotor at rest make their frames shorter)."""
+    sitl = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    active, actuator = wire_bundle.actuator_outputs((2.1, 2.2, 2.3, 2.0), (93.7, 98.1, 102.6, last_radps))
+    msgs = [sitl.local_position_ned_encode(t_us // 1000, 0.5, -1.25, -1.2, 0.3, 0.0, vz_mps),
             sitl.attitude_quaternion_encode(t_us // 1000, 0.99875, 0.04995, 2.5e-5, -1e-6, -0.0038, 0.004, -3.7e-4,
                                             [0.0] * 4),
             sitl.actuator_output_status_encode(t_us, active, actuator),
             sitl.hil_state_quaternion_encode(t_us, [0.99875, 0.04995, 2.5e-5, -1e-6], -0.0038, 0.004, -3.7e-4,
                                              473977420, 85455940, 489200, 30, 0, -1, 30, 30, 1, -2, -1001)]
-    datagram = b"".join(m.pack(sitl) for m in msgs)
+    return b"".join(m.pack(sitl) for m in msgs)
+
+
+def _wire_decoded(datagram: bytes) -> wire_bundle.Bundle:
     parsed = mavlink.MAVLink(None).parse_buffer(datagram)
-    want = wire_bundle.decode({m.get_type(): m for m in parsed[:3]}, parsed[3])
-    decoder = codec.BundleDecoder(3)
-    assert not decoder.put(0, datagram, t_us + 10000)                         # not of the awaited time
-    assert not decoder.put(0, datagram[:-1], t_us)                            # cut short
-    assert not decoder.put(0, datagram + datagram[:40], t_us)                 # more than a bundle
-    assert decoder.put(0, datagram, t_us) and decoder.put(2, datagram, t_us)
-    assert decoder.put(1, datagram[:-1] + bytes((datagram[-1] ^ 1,)), t_us)   # a bad CRC, found by decode
-    got, ok = decoder.decode(t_us)
-    assert ok.tolist() == [True, False, True] and decoder.sysid.tolist() == [7, 7, 7]
-    for field in ("pos_enu_m", "vel_enu_mps", "quat_wxyz_enu_flu", "rates_radps_flu", "volts_v", "rotor_radps",
-                  "accel_flu_mps2"):
-        assert tuple(float(a[2]) for a in getattr(got, field)) == tuple(getattr(want, field)), field
+    return wire_bundle.decode({m.get_type(): m for m in parsed[:3]}, parsed[3])
+
+
+FIELDS = ("pos_enu_m", "vel_enu_mps", "quat_wxyz_enu_flu", "rates_radps_flu", "volts_v", "rotor_radps",
+          "accel_flu_mps2")
+
+
+def test_the_crcs_and_the_encoder_are_pymavlinks():
+    long_row = np.frombuffer(bytes(range(256)) + bytes(range(9)), np.uint8)[None]       # the longest a CRC covers
+    assert codec.crcs(long_row).tolist() == [x25crc(long_row.tobytes()).crc]
+    rows = np.random.default_rng(0).integers(0, 256, (5, 77), dtype=np.uint8)
+    assert codec.crcs(rows).tolist() == [x25crc(r.tobytes()).crc for r in rows]
+    assert codec.crcs(rows[:, 3:40], 185).tolist() == [x25crc(r[3:40].tobytes() + bytes((185,))).crc for r in rows]
+    # members 0, 2 of one payload length, member 1 shorter (its last control 0: the zeros are cut)
+    controls = np.array([[0.1, 0.3, 0.2], [0.25, 0.3, 0.2], [0.5, 0.3, 0.2], [0.75, 0.0, 0.2]], dtype=np.float32)
+    encoder = codec.ControlsEncoder(3)
+    mav = mavlink.MAVLink(None, srcSystem=codec.SOURCE_SYSTEM, srcComponent=codec.SOURCE_COMPONENT)
+    for seq in range(2):                                              # each frame's sequence number
+        frames = encoder.frames(30000 + seq, controls)
+        for i in range(3):
+            mav.seq = seq
+            want = mav.hil_actuator_controls_encode(30000 + seq, [*controls[:, i], *[0.0] * 12], 0, 0).pack(mav)
+            assert frames[i] == want, i
+    assert len(frames[1]) < len(frames[0]) == len(frames[2])
+
+
+def test_the_decoder_reads_wire_bundles_of_any_payload_lengths_and_rejects_the_rest():
+    t_us = 123450000
+    datagram = _bundle_datagram(t_us)
+    shorter = _bundle_datagram(t_us, vz_mps=0.0, last_radps=0.0, sysid=9)    # other payload lengths, one length
+    longer = _bundle_datagram(t_us, vz_mps=-0.01)
+    assert len(datagram) > len(shorter) and len(longer) > len(datagram)
+    bad_crc = datagram[:-1] + bytes((datagram[-1] ^ 1,))
+    foreign = mavlink.MAVLink(None, srcSystem=7).heartbeat_encode(6, 8, 0, 0, 0).pack(mavlink.MAVLink(None))
+    cases = [datagram, shorter, longer, datagram[:-1], datagram + datagram[:40], bad_crc, None, foreign,
+             _bundle_datagram(t_us + 10000), b"\xfd"]
+    decoder = codec.BundleDecoder(len(cases))
+    ok = decoder.load(cases, t_us)
+    assert ok.tolist() == [True, True, True] + [False] * 7
+    assert decoder.sysid[:3].tolist() == [7, 9, 7] and decoder.t_us[:4].tolist() == [t_us, t_us, t_us, -1]
+    got = decoder.bundles(t_us)
+    for i, d in enumerate(cases[:3]):
+        want = _wire_decoded(d)
+        for field in FIELDS:
+            assert tuple(float(a[i]) for a in getattr(got, field)) == tuple(getattr(want, field)), (i, field)
+    # the same, all of one layout (the joined datagrams read as one block), and of any time
+    same = codec.BundleDecoder(3)
+    assert same.load([datagram, _bundle_datagram(t_us + 10000), datagram], None).all()
+    assert same.t_us.tolist() == [t_us, t_us + 10000, t_us]
+    second = datagram[1] + codec.FRAME_OVERHEAD                              # where frame 2 starts
+    flagged = datagram[:second + 2] + b"\x01" + datagram[second + 3:]        # frame 2 signed: the same length
+    assert len(flagged) == len(datagram) and flagged[second] == codec.MAGIC_V2
+    assert same.load([datagram, flagged, datagram], t_us).tolist() == [True, False, True]
+    assert codec.BundleDecoder(2).load([datagram, datagram], t_us).all()
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """The lock-step wire of many members at once: HIL_ACTUATOR_CONTROLS encoded for every member in
-one go, and the members' state bundles (wire.bundle's four messages, one datagram each) decoded
-into arrays, one entry per member.
+one go, and the members' state bundles (wire.bundle's four messages, one datagram each) checked and
+decoded into arrays, one entry per member, with no Python work per member beyond a list's item.
 
 The frames are MAVLink 2 as pymavlink writes them (payload's trailing zeros cut, X.25 CRC with the
 message's CRC_EXTRA); the layouts are pymavlink's own message definitions (field order and struct
@@ -8,13 +8,14 @@ format), never typed in here. Decoding follows wire.bundle.decode step for step 
 `same_time` rule, the same frame conversions of vehicle.frames, elementwise), so a member's
 arrays hold the bits wire.bundle.decode gives for its datagram (tested).
 
-The CRC: MAVLink's X.25 (CRC-16/MCRF4XX, reflected polynomial 0x1021, start 0xFFFF) of a byte
-string equals the bit-reversed CRC-CCITT (binascii.crc_hqx, not reflected) of the bit-reversed
-bytes: both run in C.
+The CRC: MAVLink's X.25 (CRC-16/MCRF4XX, reflected polynomial 0x8408, start 0xFFFF) is linear over
+GF(2) in its start value and its bytes, so the CRC of L bytes is a constant of L XOR one table entry
+per byte, the entry picked by the byte's value and its distance to the end (`crcs`): a frame's CRC
+is then a gather and an XOR-reduction over a (G, L) array of G frames, a handful of numpy calls
+whatever L.
 """
 from __future__ import annotations
 
-import binascii
 import re
 import struct
 from dataclasses import dataclass
@@ -29,15 +30,50 @@ MAGIC_V2 = 0xFD
 HEADER = struct.Struct("<BBBBBBBHB")
 """magic, payload length, incompat flags, compat flags, seq, sysid, compid, msgid (24 bits)."""
 HEADER_BYTES = HEADER.size
+FRAME_OVERHEAD = HEADER_BYTES + 2
+"""A MAVLink 2 frame's bytes besides its payload (unsigned): the header and the CRC."""
 SOURCE_SYSTEM = 255
 SOURCE_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
-_REVERSED_BITS = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 
 
-def x25_crc(data: bytes) -> int:
-    """MAVLink's CRC of `data` (pymavlink's x25crc(data).crc)."""
-    c = binascii.crc_hqx(data.translate(_REVERSED_BITS), 0xFFFF)
-    return (_REVERSED_BITS[c & 0xFF] << 8) | _REVERSED_BITS[c >> 8]
+def _tables(max_bytes: int) -> tuple[np.ndarray, np.ndarray]:
+    """(T, C): T[k, b] the CRC contribution of byte b followed by k bytes (start 0), C[L] the CRC
+    of L zero bytes from the start 0xFFFF, for k, L < max_bytes (uint16)."""
+    byte_table = np.zeros(256, dtype=np.uint16)
+    for b in range(256):
+        c = b
+        for _ in range(8):
+            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
+        byte_table[b] = c
+    shift = lambda s: (s >> 8) ^ byte_table[s & 0xFF]           # one zero byte more
+    t = np.empty((max_bytes, 256), dtype=np.uint16)
+    t[0] = byte_table
+    c = np.empty(max_bytes, dtype=np.uint16)
+    c[0] = 0xFFFF
+    for k in range(1, max_bytes):
+        t[k] = shift(t[k - 1])
+        c[k] = shift(c[k - 1:k])[0]
+    return t, c
+
+
+CRC_MAX_BYTES = HEADER_BYTES + 255 + 1
+"""The longest run a frame's CRC covers: header (less the magic), payload, CRC_EXTRA."""
+_CRC_BY_DISTANCE, _CRC_OF_ZEROS = _tables(CRC_MAX_BYTES)
+_CRC_FLAT = _CRC_BY_DISTANCE.ravel()
+_BYTE_TABLE = _CRC_BY_DISTANCE[0]
+
+
+def crcs(rows: np.ndarray, extra: int | None = None) -> np.ndarray:
+    """MAVLink's CRC of each row of a (G, L) uint8 array (L < CRC_MAX_BYTES), followed by the byte
+    `extra` if given (a message's CRC_EXTRA): pymavlink's x25crc(row (+ extra)).crc of every row."""
+    g, length = rows.shape
+    if extra is not None:
+        length += 1
+    distance = (length - 1 - np.arange(rows.shape[1])) * 256
+    crc = np.bitwise_xor.reduce(_CRC_FLAT[rows + distance], axis=1) ^ _CRC_OF_ZEROS[length]
+    if extra is not None:
+        crc = crc ^ _BYTE_TABLE[extra]
+    return crc
 
 
 def _dtype(cls) -> np.dtype:
@@ -54,11 +90,72 @@ _CLASSES = {c.msgname: c for c in (mavlink.MAVLink_local_position_ned_message,
                                    mavlink.MAVLink_hil_state_quaternion_message)}
 _PARTS = tuple(_CLASSES[name] for name in wire_bundle.MESSAGES)
 _IDS = tuple(c.id for c in _PARTS)
-_CRC_EXTRA = {c.id: c.crc_extra for c in _PARTS}
 _DTYPES = tuple(_dtype(c) for c in _PARTS)
 _SIZES = tuple(d.itemsize for d in _DTYPES)
 _CONTROLS = mavlink.MAVLink_hil_actuator_controls_message
 _CONTROLS_DTYPE = _dtype(_CONTROLS)
+FIRST_MSGID = HEADER.pack(0, 0, 0, 0, 0, 0, 0, _IDS[0] & 0xFFFF, _IDS[0] >> 16)[7:]
+"""The msgid bytes (7..9) of a bundle datagram's first frame: what the link looks at as one arrives."""
+_BUNDLE_DTYPE = np.dtype([(c.msgname, d) for c, d in zip(_PARTS, _DTYPES)])
+"""The four full payloads of a bundle, one after the other."""
+_PAD = bytes(len(_IDS) * (FRAME_OVERHEAD + 255))
+_CRC_FLAT_ZERO = np.concatenate([_CRC_FLAT, np.zeros(256, dtype=np.uint16)])
+"""_CRC_FLAT and a row of zeros (at distance CRC_MAX_BYTES): the bytes a CRC does not cover."""
+MAX_LAYOUTS = 256
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Where everything is in a bundle datagram whose four payloads have the lengths `plens`:
+    header bytes that must hold given values (magic, payload length, no incompat flag, msgid),
+    the CRC table row of each byte (its distance to its frame's CRC end, or the zero row), each
+    frame's first column, CRC constant and CRC columns, and the payloads' columns."""
+
+    plens: tuple
+    width: int
+    header_columns: np.ndarray
+    header_values: np.ndarray
+    crc_rows: np.ndarray
+    frame_starts: np.ndarray
+    crc_constants: np.ndarray
+    crc_low: np.ndarray
+    crc_high: np.ndarray
+    payloads: tuple
+    """(first column, end column, offset in _BUNDLE_DTYPE) of each payload."""
+
+    @classmethod
+    def of(cls, plens: tuple) -> "_Layout":
+        columns, values, rows, starts, constants, low, payloads = [], [], [], [], [], [], []
+        a = 0
+        for part, plen in zip(_PARTS, plens):
+            header = HEADER.pack(MAGIC_V2, plen, 0, 0, 0, 0, 0, part.id & 0xFFFF, part.id >> 16)
+            columns += [a + c for c in (0, 1, 2, 7, 8, 9)]
+            values += [header[c] for c in (0, 1, 2, 7, 8, 9)]
+            covered = HEADER_BYTES - 1 + plen + 1                     # header less the magic, payload, CRC_EXTRA
+            rows += [CRC_MAX_BYTES] + [covered - 1 - k for k in range(covered - 1)] + [CRC_MAX_BYTES] * 2
+            starts.append(a)
+            constants.append(_CRC_OF_ZEROS[covered] ^ _BYTE_TABLE[part.crc_extra])
+            stop = a + HEADER_BYTES + plen
+            low.append(stop)
+            payloads.append((a + HEADER_BYTES, stop, _BUNDLE_DTYPE.fields[part.msgname][1]))
+            a = stop + 2
+        return cls(tuple(plens), a, np.array(columns), np.array(values, dtype=np.uint8),
+                   np.array(rows, dtype=np.int64) * 256, np.array(starts), np.array(constants, dtype=np.uint16),
+                   np.array(low), np.array(low) + 1, tuple(payloads))
+
+
+def _plens(datagram: bytes) -> tuple | None:
+    """The payload lengths of a datagram's four frames if its headers are those of a bundle
+    (MAVLink 2, unsigned, wire.bundle's messages in order, no payload longer than the message's,
+    filling it), else None."""
+    d, end, off, plens = datagram, len(datagram), 0, []
+    for msgid, size in zip(_IDS, _SIZES):
+        if off + FRAME_OVERHEAD > end or d[off] != MAGIC_V2 or d[off + 2] or d[off + 1] > size \
+                or (d[off + 7] | d[off + 8] << 8 | d[off + 9] << 16) != msgid:
+            return None
+        plens.append(d[off + 1])
+        off += FRAME_OVERHEAD + d[off + 1]
+    return tuple(plens) if off == end else None
 
 
 @dataclass(frozen=True)
@@ -76,98 +173,86 @@ class Bundles:
     accel_flu_mps2: tuple
 
 
-def _crc_table() -> np.ndarray:
-    """The byte table of MAVLink's CRC (reflected polynomial 0x8408), for the CRC of many frames at once."""
-    table = np.zeros(256, dtype=np.uint16)
-    for b in range(256):
-        c = b
-        for _ in range(8):
-            c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
-        table[b] = c
-    return table
-
-
-_CRC_TABLE = _crc_table()
-
-
-def crcs(rows: np.ndarray) -> np.ndarray:
-    """MAVLink's CRC of each row of a (G, L) uint8 array: x25_crc of every row at once."""
-    crc = np.full(rows.shape[0], 0xFFFF, dtype=np.uint16)
-    for column in rows.T:
-        crc = (crc >> 8) ^ _CRC_TABLE[(crc ^ column) & 0xFF]
-    return crc
-
-
 class BundleDecoder:
-    """Collects one bundle datagram per member for one t_k (`clear`, then `put` each), then
-    checks and decodes them all at once: the datagrams whose four frames have the same payload
-    lengths (in flight, nearly always all of them) as one (G, L) array."""
+    """Checks and reads one datagram per member at once (`load`), then gives the bundles as
+    arrays (`bundles`). The datagrams are joined into one byte array; those of one layout (the
+    first's, in flight nearly always all of them; then the first left's, and so on) form a
+    (G, L) array whose headers, CRCs and payloads are checked and read column-wise."""
 
     def __init__(self, n: int):
         self.n = n
         self.sysid = np.zeros(n, dtype=np.int64)
-        self.clear()
+        """Each member's system id, from its last datagram that was a whole bundle."""
+        self.t_us = np.full(n, -1, dtype=np.int64)
+        """Each member's bundle time of the last load, us (-1: not a whole bundle)."""
+        self._bundles = np.zeros(n, _BUNDLE_DTYPE)
+        self._layouts: dict[tuple, _Layout] = {}
 
-    def clear(self) -> None:
-        self._held: dict[tuple, tuple[list, list]] = {}   # payload lengths -> (members, datagrams)
+    def load(self, datagrams: list, t_us: int | None) -> np.ndarray:
+        """(N,) bool: whether datagrams[i] (bytes, or None: member i sent none) is a whole bundle
+        (four MAVLink 2 frames of wire.bundle's messages, in order, unsigned, filling it, their
+        CRCs right) of t_us (None: of the time its closing message says), by wire.bundle's
+        same_time rule. The bundles of the members for which it holds are then `bundles`."""
+        n = self.n
+        if None in datagrams:
+            datagrams = [d or b"" for d in datagrams]
+        lengths = np.fromiter(map(len, datagrams), dtype=np.int64, count=n)
+        flat = np.frombuffer(b"".join(datagrams + [_PAD]), dtype=np.uint8)
+        payloads = np.zeros((n, _BUNDLE_DTYPE.itemsize), dtype=np.uint8)
+        valid = np.zeros(n, dtype=bool)
+        todo = np.arange(n)
+        while len(todo):
+            plens = _plens(datagrams[todo[0]])
+            if plens is None:
+                todo = todo[1:]
+                continue
+            layout = self._layout(plens)
+            width = layout.width
+            if len(todo) == n and np.all(lengths == width):
+                rows, block = slice(None), flat[:n * width].reshape(n, width)  # every member, one layout
+            else:
+                rows = todo[lengths[todo] == width]
+                block = flat[(np.cumsum(lengths) - lengths)[rows][:, None] + np.arange(width)]
+            same = np.all(block[:, layout.header_columns] == layout.header_values, axis=1)
+            if not same.all():
+                rows, block = np.arange(n)[rows][same], block[same]
+            crc = np.bitwise_xor.reduceat(_CRC_FLAT_ZERO[block + layout.crc_rows], layout.frame_starts, axis=1)
+            sent = block[:, layout.crc_low].astype(np.uint16) | (block[:, layout.crc_high].astype(np.uint16) << 8)
+            good = np.all((crc ^ layout.crc_constants) == sent, axis=1)
+            for first, stop, at in layout.payloads:
+                payloads[rows, at:at + stop - first] = block[:, first:stop]
+            valid[rows] = good
+            self.sysid[rows] = np.where(good, block[:, 5], self.sysid[rows])
+            todo = todo[~np.isin(todo, rows)] if isinstance(rows, np.ndarray) else todo[:0]
+        self._bundles = b = payloads.view(_BUNDLE_DTYPE).reshape(n)
+        lpn, att, aos, hsq = (b[c.msgname] for c in _PARTS)
+        t = hsq["time_usec"].astype(np.int64) if t_us is None else t_us
+        t_ms = t // 1000
+        ok = valid & (hsq["time_usec"] == t) & (lpn["time_boot_ms"] == t_ms) & (att["time_boot_ms"] == t_ms) \
+            & (aos["time_usec"] == t)
+        self.t_us = np.where(ok, t, -1)
+        return ok
 
-    def put(self, i: int, datagram: bytes, t_us: int) -> bool:
-        """Hold member i's datagram if its headers are those of a bundle (four MAVLink 2 frames of
-        wire.bundle's messages, in order, filling it) closed at t_us; whether they are. The CRCs and
-        the rest are checked by `decode`. Each member once between clears."""
-        d, end = datagram, len(datagram)
-        off, lengths = 0, []
-        for msgid in _IDS:
-            if off + HEADER_BYTES + 2 > end or d[off] != MAGIC_V2 or d[off + 2] \
-                    or (d[off + 7] | d[off + 8] << 8 | d[off + 9] << 16) != msgid:
-                return False
-            lengths.append(d[off + 1])
-            off += HEADER_BYTES + d[off + 1] + 2
-        closing = off - lengths[-1] - 2
-        if off != end or int.from_bytes(d[closing:closing + min(8, lengths[-1])], "little") != t_us:
-            return False
-        members, datagrams = self._held.setdefault(tuple(lengths), ([], []))
-        members.append(i)
-        datagrams.append(d)
-        return True
+    def _layout(self, plens: tuple) -> _Layout:
+        layout = self._layouts.get(plens)
+        if layout is None:
+            if len(self._layouts) >= MAX_LAYOUTS:
+                self._layouts.clear()
+            layout = self._layouts[plens] = _Layout.of(plens)
+        return layout
 
-    def _payloads(self) -> tuple[list[np.ndarray], np.ndarray]:
-        """([(N, size) uint8 zero-padded payload of each message], (N,) whether its frames' CRCs hold)."""
-        buffers = [np.zeros((self.n, size), dtype=np.uint8) for size in _SIZES]
-        good = np.zeros(self.n, dtype=bool)
-        for lengths, (members, datagrams) in self._held.items():
-            rows = np.frombuffer(b"".join(datagrams), dtype=np.uint8).reshape(len(datagrams), -1)
-            ok = np.ones(len(members), dtype=bool)
-            off = 0
-            for k, (msgid, plen) in enumerate(zip(_IDS, lengths)):
-                stop = off + HEADER_BYTES + plen
-                if plen > _SIZES[k]:
-                    ok[:] = False
-                    break
-                got = rows[:, stop].astype(np.uint16) | (rows[:, stop + 1].astype(np.uint16) << 8)
-                body = np.column_stack([rows[:, off + 1:stop], np.full(len(members), _CRC_EXTRA[msgid], np.uint8)])
-                ok &= crcs(body) == got
-                buffers[k][members, :plen] = rows[:, off + HEADER_BYTES:stop]
-                off = stop + 2
-            good[members] = ok
-            self.sysid[members] = rows[:, 5]
-        return buffers, good
-
-    def decode(self, t_us: int) -> tuple[Bundles, np.ndarray]:
-        """(the bundles as arrays, (N,) bool: member i's bundle is whole and of t_us)."""
-        buffers, good = self._payloads()
-        lpn, att, aos, hsq = (b.view(d).reshape(self.n) for b, d in zip(buffers, _DTYPES))
-        t_ms = t_us // 1000
-        ok = good & ((hsq["time_usec"] == t_us) & (lpn["time_boot_ms"] == t_ms) & (att["time_boot_ms"] == t_ms)
-              & (aos["time_usec"] == t_us))
-        f64 = lambda a: a.astype(np.float64)
-        masks = np.unique(aos["active"][ok])
+    def bundles(self, t_us: int) -> Bundles:
+        """The bundles of the last load (of t_us), in the model's frames (the entries of members
+        whose datagram was not a whole bundle are meaningless)."""
+        lpn, att, aos, hsq = (self._bundles[c.msgname] for c in _PARTS)
+        masks = np.unique(aos["active"][self.t_us >= 0])
         if len(masks) > 1:
             raise ValueError("the members report different rotor counts "
                              f"{sorted({wire_bundle.rotor_count(int(a)) for a in masks})}: a swarm flies one airframe")
         rotors = wire_bundle.rotor_count(int(masks[0])) if len(masks) else 0
+        f64 = lambda a: a.astype(np.float64)
         act = f64(aos["actuator"])
-        b = Bundles(
+        return Bundles(
             t_us=t_us,
             pos_enu_m=frames.ned_to_enu((f64(lpn["x"]), f64(lpn["y"]), f64(lpn["z"]))),
             vel_enu_mps=frames.ned_to_enu((f64(lpn["vx"]), f64(lpn["vy"]), f64(lpn["vz"]))),
@@ -176,19 +261,18 @@ class BundleDecoder:
             volts_v=tuple(act[:, j] for j in range(rotors)),
             rotor_radps=tuple(act[:, rotors + j] for j in range(rotors)),
             accel_flu_mps2=frames.frd_to_flu(tuple(wire_bundle.MG_MPS2 * f64(hsq[k]) for k in ("xacc", "yacc", "zacc"))))
-        return b, ok
 
 
 class ControlsEncoder:
     """HIL_ACTUATOR_CONTROLS frames for N members (target: whoever receives them; the udp
-    profile's lock-step link takes the driver's command), with each member's sequence number."""
+    profile's lock-step link takes the driver's command), with each member's sequence number:
+    the frames of one payload length (in flight, nearly always all of them) built as one
+    (G, L) array, CRCs column-wise."""
 
     def __init__(self, n: int):
         self.n = n
         self._payload = np.zeros(n, _CONTROLS_DTYPE)
         self._seq = 0
-        self._msgid = _CONTROLS.id
-        self._extra = bytes((_CONTROLS.crc_extra,))
 
     def frames(self, t_us: int, controls) -> list[bytes]:
         """One frame per member: time_usec t_us, controls[0:rotors] = `controls` ((rotors, N) float32), mode 0."""
@@ -202,12 +286,27 @@ class ControlsEncoder:
         lengths = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
         seq = self._seq
         self._seq = (seq + 1) & 0xFF
-        data = raw.tobytes()
-        out = []
-        pack, crc, extra, msgid = HEADER.pack, x25_crc, self._extra, self._msgid
-        for i, length in enumerate(lengths.tolist()):
-            body = pack(MAGIC_V2, length, 0, 0, seq, SOURCE_SYSTEM, SOURCE_COMPONENT, msgid & 0xFFFF, msgid >> 16) \
-                + data[i * size:i * size + length]
-            c = crc(body[1:] + extra)
-            out.append(body + bytes((c & 0xFF, c >> 8)))
+        if np.all(lengths == lengths[0]):
+            return self._frames(raw, int(lengths[0]), seq)
+        out = [b""] * self.n
+        for length in np.unique(lengths).tolist():
+            rows = np.flatnonzero(lengths == length)
+            for i, frame in zip(rows.tolist(), self._frames(raw[rows], length, seq)):
+                out[i] = frame
         return out
+
+    @staticmethod
+    def _frames(raw: np.ndarray, length: int, seq: int) -> list[bytes]:
+        """The frames of payloads raw[:, :length] ((G, 81) uint8), as bytes each."""
+        width = length + FRAME_OVERHEAD
+        block = np.empty((len(raw), width), dtype=np.uint8)
+        msgid = _CONTROLS.id
+        block[:, :HEADER_BYTES] = np.frombuffer(HEADER.pack(MAGIC_V2, length, 0, 0, seq, SOURCE_SYSTEM,
+                                                            SOURCE_COMPONENT, msgid & 0xFFFF, msgid >> 16), np.uint8)
+        stop = HEADER_BYTES + length
+        block[:, HEADER_BYTES:stop] = raw[:, :length]
+        crc = crcs(block[:, 1:stop], _CONTROLS.crc_extra)
+        block[:, stop] = crc & 0xFF
+        block[:, stop + 1] = crc >> 8
+        data = block.tobytes()
+        return [data[j:j + width] for j in range(0, len(data), width)]

@@ -22,13 +22,19 @@ from pymavlink.dialects.v20 import common as mavlink
 from wire.commands import MAV_CMD_RELEASE, MAV_CMD_RESET
 
 from ..client import NoAnswer, Rejected, SitlError
-from .codec import SOURCE_COMPONENT, SOURCE_SYSTEM, BundleDecoder, Bundles, ControlsEncoder
+from .codec import FIRST_MSGID, SOURCE_COMPONENT, SOURCE_SYSTEM, BundleDecoder, Bundles, ControlsEncoder
 
 MAX_MESSAGES_PER_DATAGRAM = 16
 """Requests packed into one datagram (the SITL handles up to 32 of one datagram)."""
 RECEIVE_BUFFER_BYTES = 4 << 20
 """The socket's receive buffer asked for: a whole frame's bundles of a large swarm wait there."""
 MAX_DATAGRAM = 65535
+MIN_PACE_S = 2e-6
+MAX_NAP_S = 0.02
+"""Waiting for a frame's bundles: once the first has come and the queue is empty, the link naps
+for as long as the missing ones took each so far (at least MIN_PACE_S each, at most MAX_NAP_S
+in all), then takes what came; only when a nap brought nothing does it wait on the socket. A
+wake-up per datagram costs the client (and the SITL that wakes it) more than the datagram."""
 
 
 class SwarmLink:
@@ -56,6 +62,10 @@ class SwarmLink:
         self._times = np.zeros(self.n, dtype=np.int64)
         self.resent = 0
         """Datagrams sent again because their answer had not come within timeout_s."""
+        self.rejected = 0
+        """Datagrams that looked like a member's bundle and were not a whole one of the awaited time."""
+        self.foreign = 0
+        """Datagrams from addresses that are no member's (passed by)."""
         self._drove = False
         """A reset was sent: close() gives the members up."""
 
@@ -102,17 +112,8 @@ class SwarmLink:
     def _heartbeats(self, what: str, at_us: int | None = None) -> None:
         """Every member's bundle in answer to a HEARTBEAT (of time at_us, if given: others are passed by)."""
         hb = self._mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(self._mav)
-        self._times = np.full(self.n, -1, dtype=np.int64)
-        self._decoder.clear()
-
-        def bundle(i, data):
-            t = _closing_time(data)
-            if t is not None and (at_us is None or t == at_us) and self._decoder.put(i, data, t):
-                self._times[i] = t
-                return True
-            return False
-
-        self._rounds({i: [hb] for i in range(self.n)}, raw=bundle, what=what)
+        self._bundles([hb] * self.n, at_us, what, refusals=False)
+        self._times = self._decoder.t_us.copy()
         self.sysids = self._decoder.sysid.copy()
 
     def get_params(self, names) -> dict[str, np.ndarray]:
@@ -177,7 +178,7 @@ class SwarmLink:
         self._requests(request, answer, "reset (MAV_CMD_USER_1)")
         self._heartbeats("a HEARTBEAT with the bundle of t = 0 after the reset", at_us=0)
         self.t_us = 0
-        return self._decoded(0)
+        return self._decoder.bundles(0)
 
     # --- the frames -------------------------------------------------------------------------------
 
@@ -186,27 +187,94 @@ class SwarmLink:
         bundles of t_k + dt_us."""
         frames = self._encoder.frames(self.t_us, controls)
         t_next = self.t_us + dt_us
-        self._decoder.clear()
-        put = self._decoder.put
-
-        def bundle(i, data):
-            if put(i, data, t_next):
-                return True
-            self._slow(i, data)
-            return False
-
-        self._rounds({i: [f] for i, f in enumerate(frames)}, raw=bundle,
-                     what=f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us")
+        self._bundles(frames, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True)
         self.t_us = t_next
-        return self._decoded(t_next)
+        return self._decoder.bundles(t_next)
 
     # --- the wire -----------------------------------------------------------------------------------
 
-    def _decoded(self, t_us: int) -> Bundles:
-        bundles, ok = self._decoder.decode(t_us)
-        if not ok.all():
-            raise SitlError(f"{self.name(int(np.argmin(ok)))} sent an incomplete bundle of t = {t_us} us")
-        return bundles
+    def _bundles(self, frames: list[bytes], t_us: int | None, what: str, refusals: bool) -> None:
+        """Send member i frames[i] and take its answer, the bundle of t_us (None: of any time),
+        for every member; the decoder then holds them. A datagram from a member is taken as its
+        answer if its first frame is a LOCAL_POSITION_NED; once every member has one, they are
+        checked at once (BundleDecoder.load), and a member whose datagram is not a whole bundle
+        of t_us (`rejected` counts them) gets its next such datagram (those a member sent after
+        its first are kept for this), else waits on. Its other datagrams go to `_slow` if
+        `refusals`; datagrams from elsewhere are counted (`foreign`). The members without a
+        bundle are sent their frame again once nothing has come from them for `timeout_s`."""
+        n, sock, index, addresses = self.n, self._sock, self._index, self.addresses
+        timeout_s, decoder = self.timeout_s, self._decoder
+        recv, sendto, now, first_msgid = sock.recvfrom, sock.sendto, time.monotonic, FIRST_MSGID
+        got: list = [None] * n
+        later: list[tuple[int, bytes]] = []
+        for attempt in range(self.retries):
+            if attempt:
+                self.resent += got.count(None)
+            for d, frame, address in zip(got, frames, addresses):
+                if d is None:
+                    try:
+                        sendto(frame, address)
+                    except (BlockingIOError, ConnectionRefusedError):
+                        pass  # a full buffer or an ICMP error of an earlier datagram: the next round decides
+            missing = got.count(None)
+            deadline = now() + timeout_s
+            while True:
+                first_at, first_missing, slept = None, missing, False
+                while missing:
+                    try:
+                        data, addr = recv(MAX_DATAGRAM)
+                    except BlockingIOError:
+                        t = now()
+                        if first_at is not None and missing > 1 and not slept:
+                            pace_s = max(MIN_PACE_S, (t - first_at) / max(1, first_missing - missing - 1))
+                            time.sleep(min(missing * pace_s, MAX_NAP_S, max(0.0, deadline - t)))
+                            slept = True
+                            continue
+                        slept = False
+                        left = deadline - t
+                        if left <= 0 or not select.select([sock], [], [], left)[0]:
+                            break
+                        continue
+                    except ConnectionRefusedError:
+                        continue
+                    i = index.get(addr)
+                    if i is None:
+                        self.foreign += 1
+                    elif data[7:10] != first_msgid:
+                        if got[i] is None:
+                            deadline = now() + timeout_s
+                        if refusals:
+                            self._slow(i, data)
+                    elif got[i] is None:
+                        got[i] = data
+                        missing -= 1
+                        slept = False
+                        deadline = now() + timeout_s
+                        if first_at is None:
+                            first_at = deadline - timeout_s
+                    else:
+                        later.append((i, data))
+                if decoder.load(got, t_us).all():
+                    return
+                timed_out = missing > 0
+                missing = self._next_candidates(got, later, refusals)
+                if timed_out and missing:
+                    break                          # send the ones without a bundle again
+        waiting = [i for i in range(n) if got[i] is None]
+        raise NoAnswer(f"{len(waiting)} of {n} members did not answer {what} within {self.retries} tries of "
+                       f"{timeout_s:g} s, {self.name(waiting[0])} first")
+
+    def _next_candidates(self, got: list, later: list, refusals: bool) -> int:
+        """After a load: each member whose datagram was not a whole bundle drops it (to `_slow` if
+        `refusals`) for its next one kept in `later`, if any; how many members are left without one."""
+        for i in np.flatnonzero(self._decoder.t_us < 0).tolist():
+            if got[i] is not None:
+                self.rejected += 1
+                if refusals:
+                    self._slow(i, got[i])
+            j = next((j for j, (member, _) in enumerate(later) if member == i), None)
+            got[i] = None if j is None else later.pop(j)[1]
+        return got.count(None)
 
     def _slow(self, i: int, data: bytes) -> None:
         """A datagram that is not the awaited bundle: a refusal of the command (a STATUSTEXT
@@ -272,25 +340,6 @@ class SwarmLink:
         first = min(waiting)
         raise NoAnswer(f"{len(waiting)} of {self.n} members did not answer {what} within {self.retries} tries of "
                        f"{self.timeout_s:g} s, {self.name(first)} first")
-
-
-def _closing_time(data: bytes) -> int | None:
-    """The time_usec of the last frame of a datagram if it is a HIL_STATE_QUATERNION, else None."""
-    if len(data) < 20:
-        return None
-    off = 0
-    while off + 12 <= len(data):
-        if data[off] != 0xFD:
-            return None
-        plen = data[off + 1]
-        msgid = data[off + 7] | data[off + 8] << 8 | data[off + 9] << 16
-        nxt = off + 12 + plen + (13 if data[off + 2] & 1 else 0)
-        if nxt >= len(data):
-            if msgid != mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-                return None
-            return int.from_bytes(data[off + 10:off + 18][:plen].ljust(8, b"\0"), "little")
-        off = nxt
-    return None
 
 
 def _message_ids(data: bytes) -> list[int]:
