@@ -5,6 +5,7 @@ already running (--connect)."""
 import json
 import math
 import socket
+import threading
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
 from gcs_scripts.__main__ import main
-from gcs_scripts.client import LockstepClient, Rejected
+from gcs_scripts.client import LockstepClient, NoAnswer, Rejected
 from gcs_scripts.swarm import codec
 from gcs_scripts.swarm.formation import formation
 from gcs_scripts.swarm.link import SwarmLink
@@ -119,6 +120,67 @@ def test_the_decoder_reads_wire_bundles_of_any_payload_lengths_and_rejects_the_r
     assert len(flagged) == len(datagram) and flagged[second] == codec.MAGIC_V2
     assert same.load([datagram, flagged, datagram], t_us).tolist() == [True, False, True]
     assert codec.BundleDecoder(2).load([datagram, datagram], t_us).all()
+
+
+class _FakeMembers:
+    """Two members on loopback sockets, answered from a thread: a HEARTBEAT with the bundle of
+    t = 0; HIL_ACTUATOR_CONTROLS of t with, for member 0, first a datagram from a stranger to
+    the link, a HEARTBEAT, the bundle of t (stale), one of t + 10 ms with a bad CRC, then the
+    right one; member 1 answers the right one only, of other payload lengths."""
+
+    def __init__(self):
+        self.socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+        self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for s in (*self.socks, self.stranger):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(5.0)
+        self.addresses = [s.getsockname() for s in self.socks]
+        self.sent: list[bytes] = []
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        heartbeat = mavlink.MAVLink(None, srcSystem=7).heartbeat_encode(6, 8, 0, 0, 0).pack(mavlink.MAVLink(None))
+        for request in range(2):                                  # the HEARTBEAT, then one frame
+            t_us = 10000 * request
+            for i, sock in enumerate(self.socks):
+                _, link = sock.recvfrom(65535)
+                good = _bundle_datagram(t_us, vz_mps=-0.01 * i, sysid=7 + i)
+                replies = [good]
+                if request and i == 0:
+                    self.stranger.sendto(good, link)
+                    stale, bad = _bundle_datagram(t_us - 10000), bytearray(good)
+                    bad[-1] ^= 1
+                    replies = [heartbeat, stale, bytes(bad), good]
+                for r in replies:
+                    sock.sendto(r, link)
+                self.sent.append(good)
+
+    def close(self) -> None:
+        self.thread.join(timeout=5.0)
+        for s in (*self.socks, self.stranger):
+            s.close()
+
+
+def test_the_link_takes_each_members_bundle_past_strangers_heartbeats_stale_and_broken_datagrams():
+    members = _FakeMembers()
+    try:
+        with SwarmLink(members.addresses, timeout_s=2.0, retries=2) as link:
+            assert link.connect().tolist() == [0, 0] and link.sysids.tolist() == [7, 8]
+            got = link.step(np.full((4, 2), 0.5, dtype=np.float32), 10000)
+            assert (link.foreign, link.rejected, link.resent) == (1, 2, 0)
+        for i, sent in enumerate(members.sent[2:]):
+            want = _wire_decoded(sent)
+            for field in FIELDS:
+                assert tuple(float(a[i]) for a in getattr(got, field)) == tuple(getattr(want, field)), (i, field)
+    finally:
+        members.close()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
+        silent.bind(("127.0.0.1", 0))
+        with SwarmLink([silent.getsockname()], timeout_s=0.05, retries=2) as link:
+            with pytest.raises(NoAnswer, match=r"1 of 1 members did not answer a HEARTBEAT .* within 2 tries"):
+                link.connect()
+            assert link.resent == 1
 
 
 @pytest.fixture(scope="module")
