@@ -10,9 +10,9 @@ controller vectorised over the members, one socket) of F frames on
 Per row: the real-time factor (simulated seconds over the wall seconds of the frames, 100 Hz
 frames) and the CPU seconds per member per simulated second, the client's (this process) plus the
 SITLs' (their utime + stime from /proc/PID/stat over the same frames; setup and start-up are
-left out). The last line: the fleet's real-time factor over the separate processes' at N = 10
-(issue 20 asks >= 1.5). Rounds alternate the modes so that a change of the machine's load falls
-on both.
+left out); then each one's CPU per member frame, us. The last lines: the load average, and the
+fleet's real-time factor over the separate processes' at N = 10 (issue 20 asks >= 1.5). Rounds
+alternate the modes so that a change of the machine's load falls on both.
 
     python bench/fleet.py [--members 1,10,100,1000] [--frames F] [--max-separate N] [--rounds R]
 """
@@ -91,9 +91,12 @@ def fly_once(mode: str, n: int, frames: int) -> dict:
                            mark=lambda label: marks.__setitem__(label, _cpu_s(pids)))
     sim_s = float(flown.t_s[-1])
     sitl_cpu = marks["stop"] - marks["start"]
+    member_frames = n * (len(flown.t_s) - 1)
     return {"mode": mode, "n": n, "sim_s": sim_s, "wall_s": flown.wall_s, "client_cpu_s": flown.cpu_s,
             "sitl_cpu_s": sitl_cpu, "rtf": flown.real_time_factor,
-            "cpu_per_member": (flown.cpu_s + sitl_cpu) / (n * sim_s), "error": flown.error}
+            "cpu_per_member": (flown.cpu_s + sitl_cpu) / (n * sim_s),
+            "client_us": 1e6 * flown.cpu_s / member_frames, "sitl_us": 1e6 * sitl_cpu / member_frames,
+            "error": flown.error}
 
 
 def main(argv=None) -> int:
@@ -125,10 +128,12 @@ def main(argv=None) -> int:
                     best[key] = row
                 print(f"  {mode:>8} N={n:<5} {row['rtf']:6.2f}x real time ({row['sim_s']:.2f} s in "
                       f"{row['wall_s']:.2f} s)", file=sys.stderr)
-    print(f"{'mode':>9} {'N':>5} {'real time':>10} {'CPU s per member per sim s':>28} {'client':>8} {'SITLs':>8}")
+    print(f"{'mode':>9} {'N':>5} {'real time':>10} {'CPU s per member per sim s':>28} {'client':>8} {'SITLs':>8}"
+          f" {'client us':>10} {'SITLs us':>9} (CPU per member frame)")
     for (mode, n), r in sorted(best.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         print(f"{mode:>9} {n:>5} {r['rtf']:>9.2f}x {r['cpu_per_member']:>28.4f} {r['client_cpu_s']:>7.2f}s "
-              f"{r['sitl_cpu_s']:>7.2f}s")
+              f"{r['sitl_cpu_s']:>7.2f}s {r['client_us']:>10.1f} {r['sitl_us']:>9.1f}")
+    print("load average (1, 5, 15 min) at the end: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     for n in sizes:
         if n > args.max_separate:
             print(f"separate N={n}: not flown (over --max-separate {args.max_separate})")
