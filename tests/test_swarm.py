@@ -50,11 +50,13 @@ def test_the_circle_phase_shifts_the_members_and_the_line_puts_them_abreast():
     assert np.allclose(d[0] - d[0, :, :, :1], np.array([0.0, 2.5, 0.0])[None, :, None] * np.arange(3))
 
 
-def _bundle_datagram(t_us: int, vz_mps: float = 0.0, last_radps: float = 89.3, sysid: int = 7) -> bytes:
+def _bundle_datagram(t_us: int, vz_mps: float = 0.0, last_radps: float = 89.3, sysid: int = 7,
+                     rotors: int = 4) -> bytes:
     """A member's bundle as a SITL sends it (pymavlink packs it: trailing zeros cut, so vz 0 and a
     last rotor at rest make their frames shorter)."""
     sitl = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
-    active, actuator = wire_bundle.actuator_outputs((2.1, 2.2, 2.3, 2.0), (93.7, 98.1, 102.6, last_radps))
+    volts, speeds = [2.1, 2.2, 2.3, 2.0, 2.4, 2.5][:rotors], [93.7, 98.1, 102.6, 95.0, 96.0, last_radps][-rotors:]
+    active, actuator = wire_bundle.actuator_outputs(volts, speeds)
     msgs = [sitl.local_position_ned_encode(t_us // 1000, 0.5, -1.25, -1.2, 0.3, 0.0, vz_mps),
             sitl.attitude_quaternion_encode(t_us // 1000, 0.99875, 0.04995, 2.5e-5, -1e-6, -0.0038, 0.004, -3.7e-4,
                                             [0.0] * 4),
@@ -119,6 +121,9 @@ def test_the_decoder_reads_wire_bundles_of_any_payload_lengths_and_rejects_the_r
     flagged = datagram[:second + 2] + b"\x01" + datagram[second + 3:]        # frame 2 signed: the same length
     assert len(flagged) == len(datagram) and flagged[second] == codec.MAGIC_V2
     assert same.load([datagram, flagged, datagram], t_us).tolist() == [True, False, True]
+    assert same.load([datagram, _bundle_datagram(t_us, rotors=6), datagram], t_us).all()
+    with pytest.raises(ValueError, match=r"different rotor counts \[4, 6\]"):
+        same.bundles(t_us)
     assert codec.BundleDecoder(2).load([datagram, datagram], t_us).all()
 
 

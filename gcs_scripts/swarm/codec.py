@@ -245,11 +245,12 @@ class BundleDecoder:
         """The bundles of the last load (of t_us), in the model's frames (the entries of members
         whose datagram was not a whole bundle are meaningless)."""
         lpn, att, aos, hsq = (self._bundles[c.msgname] for c in _PARTS)
-        masks = np.unique(aos["active"][self.t_us >= 0])
-        if len(masks) > 1:
+        active = aos["active"][self.t_us >= 0]
+        if len(active) and np.any(active != active[0]):
             raise ValueError("the members report different rotor counts "
-                             f"{sorted({wire_bundle.rotor_count(int(a)) for a in masks})}: a swarm flies one airframe")
-        rotors = wire_bundle.rotor_count(int(masks[0])) if len(masks) else 0
+                             f"{sorted({wire_bundle.rotor_count(int(a)) for a in np.unique(active)})}: a swarm "
+                             "flies one airframe")
+        rotors = wire_bundle.rotor_count(int(active[0])) if len(active) else 0
         f64 = lambda a: a.astype(np.float64)
         act = f64(aos["actuator"])
         return Bundles(
