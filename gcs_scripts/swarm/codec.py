@@ -38,7 +38,7 @@ SOURCE_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 def _tables(max_bytes: int) -> tuple[np.ndarray, np.ndarray]:
     """(T, C): T[k, b] the CRC contribution of byte b followed by k bytes (start 0), C[L] the CRC
-    of L zero bytes from the start 0xFFFF, for k, L < max_bytes (uint16)."""
+    of L zero bytes from the start 0xFFFF, for k, L <= max_bytes (uint16)."""
     byte_table = np.zeros(256, dtype=np.uint16)
     for b in range(256):
         c = b
@@ -46,17 +46,17 @@ def _tables(max_bytes: int) -> tuple[np.ndarray, np.ndarray]:
             c = (c >> 1) ^ 0x8408 if c & 1 else c >> 1
         byte_table[b] = c
     shift = lambda s: (s >> 8) ^ byte_table[s & 0xFF]           # one zero byte more
-    t = np.empty((max_bytes, 256), dtype=np.uint16)
+    t = np.empty((max_bytes + 1, 256), dtype=np.uint16)
     t[0] = byte_table
-    c = np.empty(max_bytes, dtype=np.uint16)
+    c = np.empty(max_bytes + 1, dtype=np.uint16)
     c[0] = 0xFFFF
-    for k in range(1, max_bytes):
+    for k in range(1, max_bytes + 1):
         t[k] = shift(t[k - 1])
         c[k] = shift(c[k - 1:k])[0]
     return t, c
 
 
-CRC_MAX_BYTES = HEADER_BYTES + 255 + 1
+CRC_MAX_BYTES = HEADER_BYTES - 1 + 255 + 1
 """The longest run a frame's CRC covers: header (less the magic), payload, CRC_EXTRA."""
 _CRC_BY_DISTANCE, _CRC_OF_ZEROS = _tables(CRC_MAX_BYTES)
 _CRC_FLAT = _CRC_BY_DISTANCE.ravel()
@@ -64,9 +64,10 @@ _BYTE_TABLE = _CRC_BY_DISTANCE[0]
 
 
 def crcs(rows: np.ndarray, extra: int | None = None) -> np.ndarray:
-    """MAVLink's CRC of each row of a (G, L) uint8 array (L < CRC_MAX_BYTES), followed by the byte
-    `extra` if given (a message's CRC_EXTRA): pymavlink's x25crc(row (+ extra)).crc of every row."""
-    g, length = rows.shape
+    """MAVLink's CRC of each row of a (G, L) uint8 array, followed by the byte `extra` if given (a
+    message's CRC_EXTRA; at most CRC_MAX_BYTES in all): pymavlink's x25crc(row (+ extra)).crc of
+    every row."""
+    length = rows.shape[1]
     if extra is not None:
         length += 1
     distance = (length - 1 - np.arange(rows.shape[1])) * 256
@@ -99,8 +100,9 @@ FIRST_MSGID = HEADER.pack(0, 0, 0, 0, 0, 0, 0, _IDS[0] & 0xFFFF, _IDS[0] >> 16)[
 _BUNDLE_DTYPE = np.dtype([(c.msgname, d) for c, d in zip(_PARTS, _DTYPES)])
 """The four full payloads of a bundle, one after the other."""
 _PAD = bytes(len(_IDS) * (FRAME_OVERHEAD + 255))
+_ZERO_ROW = CRC_MAX_BYTES + 1
 _CRC_FLAT_ZERO = np.concatenate([_CRC_FLAT, np.zeros(256, dtype=np.uint16)])
-"""_CRC_FLAT and a row of zeros (at distance CRC_MAX_BYTES): the bytes a CRC does not cover."""
+"""_CRC_FLAT and a row of zeros (row _ZERO_ROW): for the bytes a CRC does not cover."""
 MAX_LAYOUTS = 256
 
 
@@ -132,7 +134,7 @@ class _Layout:
             columns += [a + c for c in (0, 1, 2, 7, 8, 9)]
             values += [header[c] for c in (0, 1, 2, 7, 8, 9)]
             covered = HEADER_BYTES - 1 + plen + 1                     # header less the magic, payload, CRC_EXTRA
-            rows += [CRC_MAX_BYTES] + [covered - 1 - k for k in range(covered - 1)] + [CRC_MAX_BYTES] * 2
+            rows += [_ZERO_ROW] + [covered - 1 - k for k in range(covered - 1)] + [_ZERO_ROW] * 2
             starts.append(a)
             constants.append(_CRC_OF_ZEROS[covered] ^ _BYTE_TABLE[part.crc_extra])
             stop = a + HEADER_BYTES + plen
