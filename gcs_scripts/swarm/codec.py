@@ -120,8 +120,9 @@ class _Layout:
     crc_rows: np.ndarray
     frame_starts: np.ndarray
     crc_constants: np.ndarray
-    crc_low: np.ndarray
-    crc_high: np.ndarray
+    crc_columns: np.ndarray
+    """The columns of each frame's CRC, low byte first: as the frames' CRCs (G, 4) little-endian
+    uint16 read as (G, 8) bytes."""
     payloads: tuple
     """(first column, end column, offset in _BUNDLE_DTYPE) of each payload."""
 
@@ -143,7 +144,7 @@ class _Layout:
             a = stop + 2
         return cls(tuple(plens), a, np.array(columns), np.array(values, dtype=np.uint8),
                    np.array(rows, dtype=np.int64) * 256, np.array(starts), np.array(constants, dtype=np.uint16),
-                   np.array(low), np.array(low) + 1, tuple(payloads))
+                   np.array([c for stop in low for c in (stop, stop + 1)]), tuple(payloads))
 
 
 def _plens(datagram: bytes) -> tuple | None:
@@ -210,17 +211,17 @@ class BundleDecoder:
                 continue
             layout = self._layout(plens)
             width = layout.width
-            if len(todo) == n and np.all(lengths == width):
+            if len(todo) == n and (lengths == width).all():
                 rows, block = slice(None), flat[:n * width].reshape(n, width)  # every member, one layout
             else:
                 rows = todo[lengths[todo] == width]
                 block = flat[(np.cumsum(lengths) - lengths)[rows][:, None] + np.arange(width)]
-            same = np.all(block[:, layout.header_columns] == layout.header_values, axis=1)
+            same = (block[:, layout.header_columns] == layout.header_values).all(axis=1)
             if not same.all():
                 rows, block = np.arange(n)[rows][same], block[same]
             crc = np.bitwise_xor.reduceat(_CRC_FLAT_ZERO[block + layout.crc_rows], layout.frame_starts, axis=1)
-            sent = block[:, layout.crc_low].astype(np.uint16) | (block[:, layout.crc_high].astype(np.uint16) << 8)
-            good = np.all((crc ^ layout.crc_constants) == sent, axis=1)
+            crc ^= layout.crc_constants
+            good = (block[:, layout.crc_columns] == crc.astype("<u2", copy=False).view(np.uint8)).all(axis=1)
             for first, stop, at in layout.payloads:
                 payloads[rows, at:at + stop - first] = block[:, first:stop]
             valid[rows] = good
