@@ -290,7 +290,7 @@ class ControlsEncoder:
         lengths = np.where(nonzero.any(axis=1), size - np.argmax(nonzero[:, ::-1], axis=1), 1)
         seq = self._seq
         self._seq = (seq + 1) & 0xFF
-        if np.all(lengths == lengths[0]):
+        if (lengths == lengths[0]).all():
             return self._frames(raw, int(lengths[0]), seq)
         out = [b""] * self.n
         for length in np.unique(lengths).tolist():
@@ -309,8 +309,6 @@ class ControlsEncoder:
                                                             SOURCE_COMPONENT, msgid & 0xFFFF, msgid >> 16), np.uint8)
         stop = HEADER_BYTES + length
         block[:, HEADER_BYTES:stop] = raw[:, :length]
-        crc = crcs(block[:, 1:stop], _CONTROLS.crc_extra)
-        block[:, stop] = crc & 0xFF
-        block[:, stop + 1] = crc >> 8
+        block[:, stop:] = crcs(block[:, 1:stop], _CONTROLS.crc_extra).astype("<u2").view(np.uint8).reshape(-1, 2)
         data = block.tobytes()
         return [data[j:j + width] for j in range(0, len(data), width)]
