@@ -212,6 +212,8 @@ def _fly(tmp_path, capsys, scenario: str, *extra: str) -> dict:
 def test_three_members_fly_the_circle_phase_shifted_apart(tmp_path, capsys):
     m = _fly(tmp_path, capsys, "circle")
     assert m["frames"] == FRAMES and m["error"] is None
+    assert m["datagrams_foreign"] == 0                          # a stale bundle only follows a command sent again:
+    assert m["datagrams_rejected"] <= m["datagrams_resent"]     # the SITL's answer to it, or the first one, late
     assert max(m["rms_m"]) < 1e-4 and max(m["max_m"]) < 1e-4      # float32 telemetry's resolution, as alone
     chord_m = 2 * 0.8 * math.sin(math.pi / MEMBERS)                 # neighbours 2 pi / 3 apart on r = 0.8 m
     assert m["min_separation_m"] == pytest.approx(chord_m, abs=1e-3)

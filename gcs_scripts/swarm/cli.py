@@ -112,11 +112,15 @@ def cmd_swarm(args) -> int:
                "frames": n_frames, "rms_m": errors["rms_m"].tolist(), "max_m": errors["max_m"].tolist(),
                "min_separation_m": float(sep.min()) if args.fleet > 1 else None, "separation_stride": stride,
                "wall_s": flown.wall_s, "client_cpu_s": flown.cpu_s, "real_time_factor": flown.real_time_factor,
-               "error": flown.error}
+               "datagrams_resent": link.resent, "datagrams_rejected": link.rejected,
+               "datagrams_foreign": link.foreign, "error": flown.error}
     Path(f"{stem}_metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     print(report.table(title, errors, float(np.min(sep)), stride))
     print(f"{n_frames} frames of {args.fleet} members in {flown.wall_s:.2f} s: {flown.real_time_factor:.2f}x real "
           f"time, the client's CPU {flown.cpu_s:.2f} s")
+    if link.resent or link.rejected or link.foreign:
+        print(f"datagrams: {link.resent} sent again, {link.rejected} not a whole bundle of the awaited time, "
+              f"{link.foreign} from no member's address (passed by)")
     print(f"files: {fig}, {stem}_members.csv, {stem}_metrics.json")
     if flown.error:
         raise ValueError(flown.error)
