@@ -202,8 +202,9 @@ def test_members_on_the_batch_core_or_one_by_one_give_the_same_bits():
 
 def test_the_batch_cores_bundles_are_those_of_each_member_alone():
     """Members stepped together get their state bundles packed together (sitl.bundle.packed_bundles):
-    byte for byte what each packs alone, for homes of their own, tilted and moving states, and
-    fields that saturate (400 m/s does not fit HIL_STATE_QUATERNION's int16 cm/s)."""
+    byte for byte what each packs alone, for homes of their own, tilted and moving states, fields
+    that saturate (400 m/s does not fit HIL_STATE_QUATERNION's int16 cm/s) and a member held (its
+    state left the finite range: its last finite state's bundle)."""
     def run(batch_min: int):
         world = World(batch_min=batch_min)
         members = [world.add(MemberCore(Params(), Home(47.0 + i, 8.0 - 2 * i, 400.0 + i), 1 + i, NullTelemetry()),
@@ -212,6 +213,8 @@ def test_the_batch_cores_bundles_are_those_of_each_member_alone():
         members[2].core.sim.add_velocity_ned((3.0, -2.0, 1.5))
         sent = []
         for k in range(30):
+            if k == 10:
+                members[3].core.sim.add_velocity_ned((2e9, 0.0, 0.0))
             for i, m in enumerate(members):
                 volts = tuple(v + 0.3 * ((k + i + r) % 5) for r, v in enumerate(HOVER))
                 world.submit(m, volts, lambda m=m: sent.append([payload for _, _, payload in m.core.bundle()]))
@@ -220,6 +223,8 @@ def test_the_batch_cores_bundles_are_those_of_each_member_alone():
 
     batched, alone = run(2), run(10 ** 9)
     assert len(batched) == 120 and batched == alone
+    held, flying = (batched[-1][0][4:], batched[-5][0][4:]), (batched[-2][0][4:], batched[-6][0][4:])
+    assert held[0] == held[1] and flying[0] != flying[1], "LOCAL_POSITION_NED's state: member 3 held, 2 flying"
 
 
 def test_a_member_that_cannot_batch_steps_alone_beside_a_batch():
