@@ -32,10 +32,10 @@ U16 = (0, 65535)
 
 def saturate(x: float, lim: tuple[int, int]) -> int:
     """x rounded and saturated to [lo, hi]; NaN -> 0."""
-    if x != x:
-        return 0
     lo, hi = lim
-    return lo if x <= lo else hi if x >= hi else int(round(x))
+    if lo < x < hi:   # the common case first (False for NaN)
+        return round(x)
+    return 0 if x != x else lo if x <= lo else hi
 
 
 def saturate_array(x, lim: tuple[int, int]):
@@ -108,7 +108,8 @@ def bundle_values(s: VehicleState, saturate=saturate, sqrt=math.sqrt) -> tuple[t
     vx, vy, vz = s.vel_ned_mps
     q0, q1, q2, q3 = s.quat_ned_frd
     p, qr, r = s.rates_frd_radps
-    ax, ay, az = (a / G0_MPS2 * 1000.0 for a in s.accel_frd_mps2)
+    ax, ay, az = s.accel_frd_mps2
+    ax, ay, az = ax / G0_MPS2 * 1000.0, ay / G0_MPS2 * 1000.0, az / G0_MPS2 * 1000.0
     speed_cms = saturate(sqrt(vx * vx + vy * vy + vz * vz) * 100.0, U16)
     active, actuator = actuator_outputs(s.volts_v, s.rotor_radps)
     t_ms = s.time_boot_ms
