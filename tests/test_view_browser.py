@@ -30,6 +30,8 @@ BACKGROUND = np.array([0x0f, 0x17, 0x2a])
 """The 3D view's background colour (static/scene.js)."""
 FAULT_START = np.array([0xef, 0x44, 0x44])
 """A fault start's mark colour (static/app.js)."""
+FAULT_END = np.array([0x22, 0xc5, 0x5e])
+"""A fault end's or clearing's mark colour (static/app.js)."""
 OUT = Path(ROOT) / "out" / "test_view"
 ROWS = "[...document.querySelectorAll('#vehicles tbody tr')]"
 
@@ -124,8 +126,12 @@ def test_the_list_shows_the_vehicle_and_follows_its_steps(rig):
     before = _row(browser, "1")
     sitl.client.param_set("INIT_VX", 0.5)   # from the next reset: a vehicle that moves east
     sitl.client.wait("PARAM_VALUE")
-    sitl.t_us = sitl.client.reset()[3].time_usec
-    sitl.step(120)
+    try:
+        sitl.t_us = sitl.client.reset()[3].time_usec
+        sitl.step(120)
+    finally:   # the module's other tests fly the rig's vehicle as it started, whichever runs after this one
+        sitl.client.param_set("INIT_VX", 0.0)
+        sitl.client.wait("PARAM_VALUE", pred=lambda m: m.param_value == 0.0)
     browser.wait_for(f"{ROWS}[0].dataset.tUs === '{sitl.t_us}'")
     after = _row(browser, "1")
     assert after["t_us"] == sitl.t_us and after["cells"]["x"] != before["cells"]["x"]
@@ -175,7 +181,8 @@ def test_the_3d_view_draws_the_vehicle_and_the_reference(rig):
 
 def test_a_fault_is_marked_on_the_flight(rig):
     """MAV_CMD_INJECT_FAILURE stops motor 2 at 0.3 s and clears it at 0.6 s: two marks, named, at
-    their sim times, the start drawn in red on the trail where the page projects it."""
+    their sim times, the start drawn in red on the trail where the page projects it, and seen where
+    the clearing's mark (hollow, green) falls on it: the vehicle hardly moved in 0.3 s."""
     sitl, browser = rig["sitl"], rig["browser"]
     sitl.t_us = sitl.client.reset()[3].time_usec
     for unit_type in (None, mavlink2.FAILURE_TYPE_OFF, mavlink2.FAILURE_TYPE_OK):
@@ -183,6 +190,10 @@ def test_a_fault_is_marked_on_the_flight(rig):
             sitl.client.command(mavlink2.MAV_CMD_INJECT_FAILURE, mavlink2.FAILURE_UNIT_SYSTEM_MOTOR, unit_type, 2)
             assert sitl.client.wait("COMMAND_ACK").result == mavlink2.MAV_RESULT_ACCEPTED
         sitl.step(30)
+        # The page has the frames up to now before the next event: Zenoh may deliver an event (its
+        # own key and priority) before frames published earlier, and the view takes a mark that
+        # comes before the reset's first frame for the flight before the reset.
+        browser.wait_for(f"window.quadsitlView.vehicles.get('1')?.latest.state?.t_us === {sitl.t_us}")
     marks = browser.wait_for("(() => { const m = window.quadsitlView.vehicles.get('1').marks;"
                              " return m.length === 2 && document.querySelectorAll('#marks li').length >= 2 && m; })()")
     assert [(m["t"], m["kind"], m["phase"], m["text"]) for m in marks] == [
@@ -191,16 +202,19 @@ def test_a_fault_is_marked_on_the_flight(rig):
     assert listed[:2] == ["0.60 s · vehicle 1 · fault cleared: motor 2", "0.30 s · vehicle 1 · fault start: motor 2 off"]
     browser.evaluate("document.getElementById('follow').value = '1'; window.quadsitlView.scene.draw("
                      "window.quadsitlView.vehicles, '1')")
-    where = browser.evaluate("(() => { const v = window.quadsitlView, s = v.scene;"
-                             " return s.project(v.vehicles.get('1').marks[0].pos); })()")
+    start, cleared = browser.evaluate("(() => { const v = window.quadsitlView, s = v.scene;"
+                                      " return v.vehicles.get('1').marks.map(m => s.project(m.pos)); })()")
     box = browser.evaluate("(() => { const r = document.getElementById('scene').getBoundingClientRect();"
                            " return {x: r.x, y: r.y, width: r.width, height: r.height}; })()")
     image = np.asarray(Image.open(io.BytesIO(browser.screenshot(box))).convert("RGB"), dtype=int)
     OUT.mkdir(parents=True, exist_ok=True)
     Image.fromarray(image.astype(np.uint8)).save(OUT / "view_marks.png")   # to look at
-    x, y = (round(c * image.shape[1] / box["width"]) for c in where)
+    x, y = (round(c * image.shape[1] / box["width"]) for c in start)
     red = (np.abs(image[y - 3:y + 4, x - 3:x + 4] - FAULT_START).max(axis=2) < 40).sum()
-    assert red >= 10, (where, red)   # the start's diamond where the page puts it
+    assert red >= 10, (start, red)   # the start's diamond where the page puts it, seen through the clearing's
+    x, y = (round(c * image.shape[1] / box["width"]) for c in cleared)
+    green = (np.abs(image[y - 8:y + 9, x - 8:x + 9] - FAULT_END).max(axis=2) < 40).sum()
+    assert green >= 10, (cleared, green)   # the clearing's outline around its point
     sitl.t_us = sitl.client.reset()[3].time_usec
 
 

@@ -7,6 +7,7 @@
 const ARM_M = 0.225;          // the paper's arm length l
 const FOV_RAD = 50 * Math.PI / 180;
 const LABELLED_MARKS = 3;     // the newest marks of a vehicle drawn with their text
+const HOLLOW_PHASES = new Set(["end", "cleared"]);   // marks drawn as an outline (a fault's end)
 
 function sub(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
 function dot(a, b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
@@ -141,15 +142,21 @@ class Scene {
   }
 
   // A mark: a diamond of its colour, ringed in white, with its text on line `row` below it (the
-  // newest few only: row null for the others).
+  // newest few only: row null for the others). A fault's end or clearing is a hollow diamond, its
+  // outline only, so that the start it closes stays seen where the two fall on the same spot (a
+  // fault cleared before the vehicle moved away).
   _mark(p, m, row) {
     const s = this.project(p);
     if (!s) return;
     const ctx = this.ctx, r = 7;
-    ctx.fillStyle = m.color; ctx.strokeStyle = "#fff"; ctx.lineWidth = 1.5;
     ctx.beginPath();
     ctx.moveTo(s[0], s[1] - r); ctx.lineTo(s[0] + r, s[1]); ctx.lineTo(s[0], s[1] + r); ctx.lineTo(s[0] - r, s[1]);
-    ctx.closePath(); ctx.fill(); ctx.stroke();
+    ctx.closePath();
+    if (HOLLOW_PHASES.has(m.phase)) {
+      ctx.strokeStyle = m.color; ctx.lineWidth = 2.5; ctx.stroke();
+    } else {
+      ctx.fillStyle = m.color; ctx.strokeStyle = "#fff"; ctx.lineWidth = 1.5; ctx.fill(); ctx.stroke();
+    }
     if (row !== null) {
       ctx.fillStyle = m.color; ctx.font = "12px system-ui, sans-serif";
       ctx.fillText(m.text, s[0] + r + 3, s[1] + 4 + 14 * row);
