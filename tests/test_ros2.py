@@ -226,13 +226,16 @@ def test_every_ros2_message_of_a_run_decodes_to_the_vehicles_state_and_is_record
     # the MCAP file, read by the mcap library and decoded by rosbags from the file's own schemas
     store = get_typestore(Stores.EMPTY)
     recorded: dict[str, list] = {}
+    registered: set[int] = set()   # the schemas' ids whose types the store has (parsing one costs ~1 ms)
     with open(flight, "rb") as f:
         reader = make_reader(f)
         assert reader.get_header().profile == "ros2"
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             if channel.message_encoding == "cdr":
                 assert schema.encoding == "ros2msg"
-                store.register(get_types_from_msg(schema.data.decode(), schema.name))
+                if schema.id not in registered:
+                    store.register(get_types_from_msg(schema.data.decode(), schema.name))
+                    registered.add(schema.id)
                 recorded.setdefault(channel.topic, []).append(
                     (message.log_time, store.deserialize_cdr(message.data, schema.name)))
             else:
