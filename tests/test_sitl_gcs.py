@@ -186,11 +186,25 @@ def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
 def test_mavproxy_first_screen_is_clean(sitl, tmp_path):
     """All of MAVProxy's default modules: no fence breach (SYS_STATUS health), no FTP time-out (the
     SITL NAKs the FTP parameter download, so MAVProxy falls back to PARAM_REQUEST_LIST at once)."""
-    start = time.monotonic()
     received, out = run_mavproxy(sitl.port, tmp_path)
     text = "".join(out)
     assert received == len(wire_params.TABLE), text
-    assert time.monotonic() - start < 15, text   # a timed-out FTP download alone takes longer
+    # In MAVProxy's log: the SITL NAKed each FTP open of MAVProxy's (one, or more where a late NAK
+    # crossed a resend), and MAVProxy asked for the parameter list after the NAK, not after the
+    # download's time-out (a SITL that ignored the open would leave it unanswered and fail this).
+    log = mavutil.mavlink_connection(str(tmp_path / "mavproxy.tlog"))
+    sequence = []
+    while (m := log.recv_msg()) is not None:
+        if m.get_type() == "FILE_TRANSFER_PROTOCOL":   # payload: seq (2), session, opcode, size, req_opcode
+            opcode, request = m.payload[3], m.payload[5]
+            sequence.append(("open" if opcode == mavlink2.MAV_FTP_OPCODE_OPENFILERO else "nak of open"
+                             if (opcode, request) == (mavlink2.MAV_FTP_OPCODE_NAK, mavlink2.MAV_FTP_OPCODE_OPENFILERO)
+                             else "ftp", m.get_srcSystem()))
+        elif m.get_type() == "PARAM_REQUEST_LIST":
+            sequence.append(("list", m.get_srcSystem()))
+    kinds = [w for w, _ in sequence]
+    assert kinds.count("open") >= 1 and kinds.count("nak of open") == kinds.count("open"), sequence
+    assert sequence.index(("nak of open", 1)) < sequence.index(("list", 255)), sequence
     for bad in ("fence", "FTP", "timed out", "ftp open failed"):
         assert bad not in text, text
 

@@ -34,6 +34,10 @@ FAULT_END = np.array([0x22, 0xc5, 0x5e])
 """A fault end's or clearing's mark colour (static/app.js)."""
 OUT = Path(ROOT) / "out" / "test_view"
 ROWS = "[...document.querySelectorAll('#vehicles tbody tr')]"
+NORMAL_PRIORITY = {"sitl": ["--zenoh-priority", "normal"], "view": ["--priority", "normal"]}
+"""The SITL's publisher and the view at normal priority: these tests are about what the page shows,
+and must not wait on a busy machine's spare CPU time (the default, idle, gets next to none while
+the suite's other workers keep the cores busy)."""
 
 
 def _started(cmd: list[str], marker: str) -> tuple[subprocess.Popen, str]:
@@ -53,7 +57,7 @@ class Sitl:
     def __init__(self, *options: str):
         self.endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         self.proc, line = _started(["-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen", self.endpoint,
-                                    *options], "listening on udp:")
+                                    *NORMAL_PRIORITY["sitl"], *options], "listening on udp:")
         self.address = line.split("listening on ")[1].split()[0]
         self.client = Client(("127.0.0.1", int(self.address.rsplit(":", 1)[1])))
         self.t_us = self.client.reset()[3].time_usec
@@ -86,7 +90,7 @@ def rig():
             published[data["t_us"]] = data
     subscriber = session.declare_subscriber("quadsitl/1/state", record)
     view, line = _started(["-m", "sitl.view", "--port", "0", "--zenoh-connect", sitl.endpoint, "--zenoh-listen",
-                           "tcp/127.0.0.1:0"], "serving http://")  # not the default meeting point: only our SITL
+                           "tcp/127.0.0.1:0", *NORMAL_PRIORITY["view"]], "serving http://")  # not the default meeting point: only our SITL
     browser = Chromium(line.split("serving ")[1].strip())
     try:
         yield {"sitl": sitl, "session": session, "published": published, "lock": lock, "browser": browser,

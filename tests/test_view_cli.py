@@ -43,8 +43,10 @@ def test_bad_numbers_are_usage_errors(option):
 
 
 def test_it_serves_its_assets_and_events_without_any_vehicle():
+    # normal priority: an idle view gets next to no CPU on a busy machine, and missed its 5 s to exit
     proc = subprocess.Popen([sys.executable, "-m", "sitl.view", "--port", "0", "--zenoh-connect",
-                             f"tcp/127.0.0.1:{free_tcp_port()}", "--zenoh-listen", "tcp/127.0.0.1:0"], cwd=ROOT,
+                             f"tcp/127.0.0.1:{free_tcp_port()}", "--zenoh-listen", "tcp/127.0.0.1:0",
+                             "--priority", "normal"], cwd=ROOT,
                             stdout=subprocess.PIPE, text=True)
     try:
         url = proc.stdout.readline().split("serving ")[1].strip()

@@ -74,6 +74,11 @@ def test_count_gives_up_after_the_timeout(capsys):
                                        "within 0.5 s\n")
 
 
+NORMAL = ("--zenoh-priority", "normal")
+"""The SITLs' publishers at normal priority: these tests are about the watch tool, and must not wait
+on a busy machine's spare CPU time (the default, idle, is tested in test_zenoh_sitl.py)."""
+
+
 @pytest.fixture
 def zenoh_sitl():
     """start(*options) -> the Zenoh endpoint of a SITL started with those options; all stopped after."""
@@ -82,7 +87,7 @@ def zenoh_sitl():
     def start(*options: str) -> str:
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         proc = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen",
-                                 endpoint, *options], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                 endpoint, *NORMAL, *options], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                 text=True)
         procs.append(proc)
         assert select.select([proc.stdout], [], [], DEADLINE_S)[0] and "listening" in proc.stdout.readline()
@@ -126,7 +131,8 @@ def test_table_marks_an_idle_lockstep_vehicle_stale(zenoh_sitl):
 
 def test_table_drops_a_vehicle_whose_sitl_stopped_and_says_none_answers():
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen", endpoint],
+    sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen", endpoint,
+                             *NORMAL],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     proc = subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--refresh-hz", "5"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
