@@ -29,6 +29,9 @@ DT_US = 10_000
 
 MAVLINK_PORT, ZENOH_PORT, PX4_PORT = 14560, 7447, 4560
 PREFIX = f"test-instances-{os.getpid()}"
+NORMAL = ("--zenoh-priority", "normal")
+"""The publishers at normal priority: these tests are about ports, and the SITLs must stop within
+stop_process's grace on a busy machine (an idle publisher gets next to no CPU there)."""
 
 
 def require_free(*ports: tuple[int, int]) -> None:
@@ -62,7 +65,7 @@ def processes():
 def test_three_instances_with_default_ports_one_subscriber_sees_all():
     require_free(*(port for n in range(3) for port in instance_ports(n)))
     with processes() as start:
-        sitls = [start("-m", "sitl", "--instance", str(n), "--zenoh-prefix", PREFIX) for n in range(3)]
+        sitls = [start("-m", "sitl", "--instance", str(n), "--zenoh-prefix", PREFIX, *NORMAL) for n in range(3)]
         for n, sitl in enumerate(sitls):
             assert sitl.line() == f"quadsitl: listening on udp:127.0.0.1:{MAVLINK_PORT + n} sysid {n + 1}\n"
         clients = [Client(("127.0.0.1", MAVLINK_PORT + n), sysid=255) for n in range(3)]
@@ -92,7 +95,7 @@ def test_px4_profile_ports_of_an_instance():
     n = 57
     require_free(*instance_ports(n, px4=True))
     with processes() as start:
-        sitl = start("-m", "sitl", "--px4", "--instance", str(n), "--zenoh-prefix", PREFIX)
+        sitl = start("-m", "sitl", "--px4", "--instance", str(n), "--zenoh-prefix", PREFIX, *NORMAL)
         line = sitl.line()
         assert line == (f"quadsitl: PX4 link on tcp:127.0.0.1:{PX4_PORT + n}, ground stations on "
                         f"udp:127.0.0.1:{MAVLINK_PORT + n}, sysid {n + 1}\n")
