@@ -110,6 +110,24 @@ def test_every_command_acknowledged(pair):
         assert ack.result == mavlink2.MAV_RESULT_UNSUPPORTED
 
 
+def _take_over(c: Client, timeout_s: float = 10.0) -> int:
+    """Step a free-running vehicle at its current frame until the SITL takes the step (at --realtime
+    5 the free run moves on every 2 ms of wall time: controls for a frame it has left are rejected,
+    and the next try is at the newer frame); the time of the bundle our step brought."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        c.heartbeat()
+        t_us = c.bundle()[3].time_usec
+        c.controls(t_us, [0.0] * 4)
+        try:
+            ours = c.bundle(timeout_s=1.0, time_usec=t_us + DT_US)
+        except TimeoutError:
+            continue   # rejected, the free run went on past t_us + DT_US meanwhile
+        if not any(m.get_type() == "STATUSTEXT" and m.text.lower().startswith("rejected") for m in c.pending):
+            return ours[3].time_usec
+    raise AssertionError(f"no step of ours taken within {timeout_s} s")
+
+
 def test_free_run_advances_by_itself_and_a_driver_takes_over(tmp_path):
     with running_sitl("--realtime", "5", "--param", "INIT_Z=1") as s:
         c = Client(s.addr)
@@ -118,11 +136,11 @@ def test_free_run_advances_by_itself_and_a_driver_takes_over(tmp_path):
             first = c.bundle()[3].time_usec
             t = [m.time_boot_ms for m in c.messages(1.5) if m.get_type() == "ATTITUDE"]
             assert len(t) >= 3 and t == sorted(t) and t[-1] > t[0] + 100 and t[0] >= first // 1000
-            c.reset()
-            assert c.step(0, [0.0] * 4, timeout_s=2.0)[3].time_usec == DT_US   # stepped by us...
+            c.reset()   # in a free run the reset does not take the vehicle: it runs on from t = 0
+            ours = _take_over(c)   # stepped by us...
             time.sleep(0.3)
             c.heartbeat()
-            assert c.bundle()[3].time_usec == DT_US    # ...and no longer by itself
+            assert c.bundle()[3].time_usec == ours    # ...and no longer by itself
         finally:
             c.close()
 
