@@ -79,8 +79,11 @@ class _Processes:
             for argv in self.commands():
                 log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty SITL never blocks on it
                 self._logs.append(log)
+                # stdout unbuffered: _await_ready selects on the pipe, and a buffered readline would
+                # take the lines that came together (a late reader) and leave the ready one unseen
                 self.procs.append(subprocess.Popen([sys.executable, "-m", "sitl", *argv, *QUIET, *self.extra_args],
-                                                   stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log))
+                                                   stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log,
+                                                   bufsize=0))
             deadline = time.monotonic() + self.start_timeout_s
             for i, proc in enumerate(self.procs):
                 self._await_ready(i, proc, deadline)
