@@ -168,7 +168,9 @@ def run_mavproxy(port: int, tmp_path, *args: str, timeout_s: float = 45.0) -> tu
     (the count it announced or None, every line it printed)."""
     cmd = [os.path.join(os.path.dirname(sys.executable), "mavproxy.py"), f"--master=udpout:127.0.0.1:{port}",
            "--non-interactive", f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mavproxy.tlog'}", *args]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # stdout unbuffered: a buffered readline after select would take lines that came together and
+    # leave the "Received" one unseen until MAVProxy prints again (a reader late on a busy machine)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=0)
     received = None
     out = []
     try:
@@ -176,7 +178,7 @@ def run_mavproxy(port: int, tmp_path, *args: str, timeout_s: float = 45.0) -> tu
         while time.monotonic() < end:
             ready, _, _ = select.select([proc.stdout], [], [], 0.2)
             if ready:
-                line = proc.stdout.readline()
+                line = proc.stdout.readline().decode(errors="replace")
                 if not line:
                     break
                 out.append(line)

@@ -103,6 +103,14 @@ def _watch(endpoint: str, *options: str, timeout_s: float = DEADLINE_S) -> subpr
                           capture_output=True, text=True, timeout=timeout_s)
 
 
+def _table(endpoint: str, *options: str) -> subprocess.Popen:
+    """`sitl.watch` printing its table, its stdout unbuffered: the tests select on the pipe, and a
+    buffered readline would take the rows that came together and leave all but one unseen by the
+    next select (a reader late on a busy machine)."""
+    return subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, *options], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, bufsize=0)
+
+
 def test_get_and_count_against_a_sitl(zenoh_sitl):
     endpoint = zenoh_sitl("--realtime", "1")   # free-running: state samples flow by themselves
     got = _watch(endpoint, "--get", "--timeout", "10")
@@ -114,14 +122,13 @@ def test_get_and_count_against_a_sitl(zenoh_sitl):
 
 def test_table_marks_an_idle_lockstep_vehicle_stale(zenoh_sitl):
     endpoint = zenoh_sitl()   # lock-step, nobody drives: no samples after the first
-    proc = subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--refresh-hz", "5"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = _table(endpoint, "--refresh-hz", "5")
     rows = []
     try:
         end = time.monotonic() + DEADLINE_S
         while time.monotonic() < end and not any("stale" in r for r in rows):
             if select.select([proc.stdout], [], [], 1.0)[0]:
-                rows.append(proc.stdout.readline())
+                rows.append(proc.stdout.readline().decode())
     finally:
         stop_process(proc)
         proc.stdout.close()
@@ -134,13 +141,12 @@ def test_table_drops_a_vehicle_whose_sitl_stopped_and_says_none_answers():
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--zenoh-listen", endpoint,
                              *NORMAL],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    proc = subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--refresh-hz", "5"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = _table(endpoint, "--refresh-hz", "5")
 
     def until(text: str) -> None:
         end = time.monotonic() + DEADLINE_S
         while time.monotonic() < end:
-            if select.select([proc.stdout], [], [], 1.0)[0] and proc.stdout.readline().startswith(text):
+            if select.select([proc.stdout], [], [], 1.0)[0] and proc.stdout.readline().decode().startswith(text):
                 return
         raise AssertionError(f"no row starting {text!r}")
     try:
@@ -180,8 +186,7 @@ def test_table_shows_a_fleet_s_members_and_its_collisions():
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     fleet = ZenohFleetTelemetry([f"--zenoh-listen={endpoint}"], "test", 0, priority="normal")
-    proc = subprocess.Popen([sys.executable, "-m", "sitl.watch", "--zenoh-connect", endpoint, "--zenoh-prefix", "test",
-                             "--refresh-hz", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = _table(endpoint, "--zenoh-prefix", "test", "--refresh-hz", "20")
     sims = {vid: Simulation(Params()) for vid in ("1", "2")}
     members = {vid: fleet.member(vid, (0.0, 2.0 * n, 0.0)) for n, vid in enumerate(sims)}
     lines: list[str] = []
@@ -198,7 +203,7 @@ def test_table_shows_a_fleet_s_members_and_its_collisions():
                 fleet.event("collision", "1 and 2 touch", ["1", "2"])
             tick += 1
             while select.select([proc.stdout], [], [], 0.05)[0]:
-                lines.append(proc.stdout.readline())
+                lines.append(proc.stdout.readline().decode())
     finally:
         stop_process(proc)
         proc.stdout.close()

@@ -38,7 +38,7 @@ class Chromium:
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
              "--disable-dev-shm-usage", "--remote-debugging-port=0", "--remote-allow-origins=*",
              f"--user-data-dir={self._profile}", f"--window-size={width},{height}", url],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, bufsize=0,
             start_new_session=True)
         try:
             port = self._devtools_port()
@@ -53,10 +53,13 @@ class Chromium:
             raise
 
     def _devtools_port(self) -> int:
+        """The port of Chromium's "DevTools listening on" line. Its stderr is unbuffered (bufsize=0):
+        a buffered readline after select would take the lines that came together and leave that one
+        unseen by the next select (a reader late on a busy machine)."""
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
             if select.select([self.proc.stderr], [], [], 0.2)[0]:
-                line = self.proc.stderr.readline()
+                line = self.proc.stderr.readline().decode(errors="replace")
                 if line.startswith("DevTools listening on ws://"):
                     return int(line.split("ws://")[1].split("/")[0].rsplit(":", 1)[1])
                 if not line:
