@@ -110,6 +110,24 @@ def test_every_command_acknowledged(pair):
         assert ack.result == mavlink2.MAV_RESULT_UNSUPPORTED
 
 
+def _take_over(c: Client, timeout_s: float = 10.0) -> int:
+    """Step a free-running vehicle at its current frame until the SITL takes the step (at --realtime
+    5 the free run moves on every 2 ms of wall time: controls for a frame it has left are rejected,
+    and the next try is at the newer frame); the time of the bundle our step brought."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        c.heartbeat()
+        t_us = c.bundle()[3].time_usec
+        c.controls(t_us, [0.0] * 4)
+        try:
+            ours = c.bundle(timeout_s=1.0, time_usec=t_us + DT_US)
+        except TimeoutError:
+            continue   # rejected, the free run went on past t_us + DT_US meanwhile
+        if not any(m.get_type() == "STATUSTEXT" and m.text.lower().startswith("rejected") for m in c.pending):
+            return ours[3].time_usec
+    raise AssertionError(f"no step of ours taken within {timeout_s} s")
+
+
 def test_free_run_advances_by_itself_and_a_driver_takes_over(tmp_path):
     with running_sitl("--realtime", "5", "--param", "INIT_Z=1") as s:
         c = Client(s.addr)
@@ -118,11 +136,11 @@ def test_free_run_advances_by_itself_and_a_driver_takes_over(tmp_path):
             first = c.bundle()[3].time_usec
             t = [m.time_boot_ms for m in c.messages(1.5) if m.get_type() == "ATTITUDE"]
             assert len(t) >= 3 and t == sorted(t) and t[-1] > t[0] + 100 and t[0] >= first // 1000
-            c.reset()
-            assert c.step(0, [0.0] * 4, timeout_s=2.0)[3].time_usec == DT_US   # stepped by us...
+            c.reset()   # in a free run the reset does not take the vehicle: it runs on from t = 0
+            ours = _take_over(c)   # stepped by us...
             time.sleep(0.3)
             c.heartbeat()
-            assert c.bundle()[3].time_usec == DT_US    # ...and no longer by itself
+            assert c.bundle()[3].time_usec == ours    # ...and no longer by itself
         finally:
             c.close()
 
@@ -150,7 +168,9 @@ def run_mavproxy(port: int, tmp_path, *args: str, timeout_s: float = 45.0) -> tu
     (the count it announced or None, every line it printed)."""
     cmd = [os.path.join(os.path.dirname(sys.executable), "mavproxy.py"), f"--master=udpout:127.0.0.1:{port}",
            "--non-interactive", f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mavproxy.tlog'}", *args]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # stdout unbuffered: a buffered readline after select would take lines that came together and
+    # leave the "Received" one unseen until MAVProxy prints again (a reader late on a busy machine)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=0)
     received = None
     out = []
     try:
@@ -158,7 +178,7 @@ def run_mavproxy(port: int, tmp_path, *args: str, timeout_s: float = 45.0) -> tu
         while time.monotonic() < end:
             ready, _, _ = select.select([proc.stdout], [], [], 0.2)
             if ready:
-                line = proc.stdout.readline()
+                line = proc.stdout.readline().decode(errors="replace")
                 if not line:
                     break
                 out.append(line)
@@ -186,11 +206,25 @@ def test_mavproxy_downloads_parameters_and_sees_attitude(sitl, tmp_path):
 def test_mavproxy_first_screen_is_clean(sitl, tmp_path):
     """All of MAVProxy's default modules: no fence breach (SYS_STATUS health), no FTP time-out (the
     SITL NAKs the FTP parameter download, so MAVProxy falls back to PARAM_REQUEST_LIST at once)."""
-    start = time.monotonic()
     received, out = run_mavproxy(sitl.port, tmp_path)
     text = "".join(out)
     assert received == len(wire_params.TABLE), text
-    assert time.monotonic() - start < 15, text   # a timed-out FTP download alone takes longer
+    # In MAVProxy's log: the SITL NAKed each FTP open of MAVProxy's (one, or more where a late NAK
+    # crossed a resend), and MAVProxy asked for the parameter list after the NAK, not after the
+    # download's time-out (a SITL that ignored the open would leave it unanswered and fail this).
+    log = mavutil.mavlink_connection(str(tmp_path / "mavproxy.tlog"))
+    sequence = []
+    while (m := log.recv_msg()) is not None:
+        if m.get_type() == "FILE_TRANSFER_PROTOCOL":   # payload: seq (2), session, opcode, size, req_opcode
+            opcode, request = m.payload[3], m.payload[5]
+            sequence.append(("open" if opcode == mavlink2.MAV_FTP_OPCODE_OPENFILERO else "nak of open"
+                             if (opcode, request) == (mavlink2.MAV_FTP_OPCODE_NAK, mavlink2.MAV_FTP_OPCODE_OPENFILERO)
+                             else "ftp", m.get_srcSystem()))
+        elif m.get_type() == "PARAM_REQUEST_LIST":
+            sequence.append(("list", m.get_srcSystem()))
+    kinds = [w for w, _ in sequence]
+    assert kinds.count("open") >= 1 and kinds.count("nak of open") == kinds.count("open"), sequence
+    assert sequence.index(("nak of open", 1)) < sequence.index(("list", 255)), sequence
     for bad in ("fence", "FTP", "timed out", "ftp open failed"):
         assert bad not in text, text
 
