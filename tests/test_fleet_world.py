@@ -200,6 +200,33 @@ def test_members_on_the_batch_core_or_one_by_one_give_the_same_bits():
     assert batched[3] == sim.state
 
 
+def test_members_that_differ_only_in_their_start_batch_together():
+    """Initial states and wind seeds (wind off) are read only at a reset: members that differ in
+    them alone (a swarm's members placed apart) share a batch key and step on the batch core, each
+    as alone, bit for bit."""
+    from vehicle import Simulation
+
+    params = [Params().replace("initial", pos_enu_m=(float(i), -2.0 * i, 1.0 + i), euler_rad=(0.0, 0.0, 0.3 * i))
+              .replace("wind", seed=i) for i in range(3)]
+
+    def run(batch_min: int):
+        world = World(batch_min=batch_min)
+        members = [world.add(MemberCore(p, Home(), 1 + i, NullTelemetry()), str(i)) for i, p in enumerate(params)]
+        for k in range(20):
+            for i, m in enumerate(members):
+                world.submit(m, tuple(v + 0.1 * ((k + i + r) % 4) for r, v in enumerate(HOVER)), lambda: None)
+            world.advance()
+        return members
+
+    batched = run(2)
+    assert len({m.core.batch_key() for m in batched}) == 1
+    assert [m.core.sim.state for m in batched] == [m.core.sim.state for m in run(10 ** 9)]
+    alone = Simulation(params[2])
+    for k in range(20):
+        alone.step(tuple(v + 0.1 * ((k + 2 + r) % 4) for r, v in enumerate(HOVER)))
+    assert batched[2].core.sim.state == alone.state
+
+
 def test_the_batch_cores_bundles_are_those_of_each_member_alone():
     """Members stepped together get their state bundles packed together (sitl.bundle.packed_bundles):
     byte for byte what each packs alone, for homes of their own, tilted and moving states, fields

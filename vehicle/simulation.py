@@ -20,7 +20,7 @@ from .extended import build as build_extended
 from .faults import NO_EFFECT, Timeline, with_engine
 from .inflow import disc_area_m2, thrust_change_n
 from .model import FLOAT, NUMPY, quat_rotation
-from .params import Params, validate
+from .params import InitialState, Params, validate
 from .state import initial_state, state_layout
 from .wind import WindField
 
@@ -182,7 +182,8 @@ class Simulation:
 
     def batch_key(self):
         """For a single vehicle whose next frame can be integrated on the batch core together
-        with others' (`step_together`): what must be equal among them (its parameters and k).
+        with others' (`step_together`): what must be equal among them (the parameters a frame
+        reads, and k; not the initial state or the wind seed, which only a reset reads).
         None where it cannot: a batch itself, a fault timeline, the battery or the air model on,
         wind on (its random part is drawn per vehicle), or external air."""
         p = self.params
@@ -192,7 +193,8 @@ class Simulation:
         if self._canonical[0] is not p:   # equal parameters of other vehicles: one object, compared by identity
             if len(_CANONICAL) >= MAX_CANONICAL:
                 _CANONICAL.clear()
-            self._canonical = (p, _CANONICAL.setdefault(p, p))
+            framed = dataclasses.replace(p, initial=_INITIAL, wind=dataclasses.replace(p.wind, seed=0))
+            self._canonical = (p, _CANONICAL.setdefault(framed, framed))
         return id(self._canonical[1]), self.k
 
     @staticmethod
@@ -399,8 +401,10 @@ class Simulation:
 
 
 _CANONICAL: dict[Params, Params] = {}
-"""One object for equal parameters (`batch_key`): vehicles whose parameters are equal share a key
-without comparing them field by field every frame."""
+"""One object for equal parameters of a frame (`batch_key`): vehicles whose parameters are equal
+but for their initial states and wind seeds share a key without comparing them field by field
+every frame."""
+_INITIAL = InitialState()
 _engines: dict[tuple[int, int], Simulation] = {}
 """The batch simulations of `step_together`, by (canonical parameters' id, n)."""
 MAX_ENGINES = 16
