@@ -50,19 +50,27 @@ def wait(readable: list, timeout_s: float | None, writable: list = ()) -> tuple[
     return r, w
 
 
+def receive(sock: socket.socket, drops: Counter) -> tuple[bytes, tuple] | None:
+    """The next datagram of the non-blocking `sock` and its sender, None if there is none; a
+    receive error is counted as drops['recv_error'] (None too)."""
+    try:
+        return sock.recvfrom(MAX_DATAGRAM)
+    except (BlockingIOError, InterruptedError):
+        return None
+    except OSError:
+        drops["recv_error"] += 1
+        return None
+
+
 def pump(sock: socket.socket, handle: Callable[[bytes, tuple], None], drops: Counter,
          burst: int = BURST) -> int:
-    """Read up to `burst` datagrams from the non-blocking `sock`, handle(data, addr) each; a receive
-    error is counted as drops['recv_error'] and ends the burst. The number read."""
+    """Read up to `burst` datagrams from the non-blocking `sock` (`receive`), handle(data, addr)
+    each; none left or a receive error ends the burst. The number read."""
     n = 0
     for _ in range(burst):
-        try:
-            data, addr = sock.recvfrom(MAX_DATAGRAM)
-        except (BlockingIOError, InterruptedError):
-            break
-        except OSError:
-            drops["recv_error"] += 1
+        got = receive(sock, drops)
+        if got is None:
             break
         n += 1
-        handle(data, addr)
+        handle(*got)
     return n

@@ -25,7 +25,6 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -199,7 +198,7 @@ class Fleet:
         running.link, running.sockets = link, [sock]
         self._duties[running.spec.default_id] = link.duties_if_due
         self._spin_s = max(self._spin_s, opts.spin_s)
-        self.selector.register(sock, selectors.EVENT_READ, partial(link.read, 1))   # the rest at the next select
+        self.selector.register(sock, selectors.EVENT_READ, link.read_one)
 
     def _check_ports(self, running: Running) -> None:
         """An autopilot member's ports are free (its thread binds them: a port in use is told

@@ -155,10 +155,16 @@ class UdpLink:
             self._spin_until_s = self.clock() + self.spin_s
         self.duties_if_due(self.clock())
 
-    def read(self, burst: int = datagrams.BURST) -> None:
-        """Handle up to `burst` of the datagrams waiting on the socket (datagrams.pump)."""
-        datagrams.pump(self.sock, lambda data, addr: self.on_datagram(data, addr, self.clock()), self.core.drops,
-                       burst)
+    def read(self) -> None:
+        """Handle a burst of the datagrams waiting on the socket (datagrams.pump)."""
+        datagrams.pump(self.sock, lambda data, addr: self.on_datagram(data, addr, self.clock()), self.core.drops)
+
+    def read_one(self) -> None:
+        """Handle the next datagram waiting on the socket, if any: a fleet's loop, which waits on
+        many sockets, reads one per readiness and the rest after its next wait."""
+        got = datagrams.receive(self.sock, self.core.drops)
+        if got is not None:
+            self.on_datagram(got[0], got[1], self.clock())
 
     def duties_if_due(self, now_s: float) -> None:
         """The wall-clock duties (heartbeats, streams, peer expiry, free-run) if one is due."""
