@@ -141,9 +141,9 @@ class Fleet:
         self.selector.register(self.waker.reader, selectors.EVENT_READ, self.waker.drain)
         self.world.wake = self.waker.wake
         fd = telemetry.fileno()
-        if fd is not None:
+        if fd is not None:   # a fan-out (not --no-zenoh): its queries, and the world's ticks for it
             self.selector.register(fd, selectors.EVENT_READ, self._serve_requests)
-        self.world.tick_listeners.append(lambda w: telemetry.world(w.now_us, w.summary()))
+            self.world.tick_listeners.append(lambda w: telemetry.world(w.now_us, w.summary()))
         self.schedule: list[tuple[int, int, str, MemberSpec]] = []
         """(world time us, order, 'spawn' or 'despawn', member) of the fleet file's later spawns and
         despawns, earliest first; acted on after the frames that reach their time."""
