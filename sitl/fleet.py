@@ -1,9 +1,10 @@
 """`python -m sitl --fleet FILE|N`: many vehicles in one process and one world (docs/fleet.md).
 
 Every member is served as alone, by its own profile (sitl.fleet_file builds its options): udp
-members by their lock-step link (sitl.server.UdpLink) in this process's one loop, autopilot
-members (px4, ardupilot) by their profile's own `run` in a thread of their own, whose frames block
-until the world has integrated them (sitl.world). The loop waits on every udp member's socket
+members by their lock-step link (sitl.server.UdpLink) and ArduPilot members by their JSON
+backend's link (the profile's `open_link`) in this process's one loop, their frames answered once
+the world has integrated them; PX4 members by their profile's own `run` in a thread of their own,
+whose frames block until then (sitl.world). The loop waits on the sockets of the members it serves
 (an epoll selector, so that a thousand members cost what their datagrams cost), on a wake-up
 socket for the autopilot threads and on the telemetry's spawn/despawn queries; after each burst
 it lets the world advance, reports contacts, stragglers and missed ticks, and runs the members'
@@ -116,7 +117,9 @@ class Running:
     spec: MemberSpec
     opts: Options
     core: MemberCore
-    link: UdpLink | None = None
+    link: object = None
+    """Its link when this loop serves it: a sitl.server.UdpLink, or an autopilot profile's
+    (`open_link`)."""
     thread: threading.Thread | None = None
     sockets: list = field(default_factory=list)
 
@@ -177,7 +180,13 @@ class Fleet:
             raise
         self.world.add(core, spec.default_id, offset)
         if running.link is None:
-            self._start_thread(running)
+            try:
+                self._start_autopilot(running)
+            except BaseException:
+                self.world.remove(core.member)
+                if opts.tlog:
+                    opts.tlog.close()
+                raise
         self.running[spec.default_id] = running
         self.spawned += 1
         self.telemetry.event("spawn", f"member {spec.default_id} ({opts.profile.NAME}, instance {spec.instance})",
@@ -205,6 +214,21 @@ class Fleet:
         for host, port, sock_kind, option in ((plan.host, plan.port, kind, opts.profile.SELECTOR),
                                               (opts.host, opts.port, socket.SOCK_DGRAM, "--listen")):
             bind(host, port, sock_kind, option).close()
+
+    def _start_autopilot(self, running: Running) -> None:
+        """An autopilot member's link: in this loop where its profile opens one (`open_link`:
+        ArduPilot's, whose frames then cost no thread handoff), else its profile's `run` in a
+        thread of its own."""
+        open_link = getattr(running.opts.profile, "open_link", None)
+        if open_link is None:
+            self._start_thread(running)
+            return
+        link = open_link(running.core, running.opts.plan)
+        running.link = link
+        for sock, handler in link.readers():
+            running.sockets.append(sock)
+            self.selector.register(sock, selectors.EVENT_READ, handler)
+        self._spin_s = max(self._spin_s, running.opts.spin_s)
 
     def _start_thread(self, running: Running) -> None:
         thread = threading.Thread(target=self._serve_thread, args=(running,), daemon=True,
@@ -386,8 +410,7 @@ class Fleet:
                 running.opts.tlog.close()
             running.core.telemetry.close()
             if running.link is not None:
-                log.info("member %s: steps %d, resends %d, rejected %d", vid, running.link.stats["steps"],
-                         running.link.stats["resends"], running.link.stats["rejected"])
+                log.info("member %s: %s", vid, ", ".join(f"{k} {v}" for k, v in sorted(running.link.stats.items())))
         self.running.clear()
         self.selector.close()
         self.waker.close()

@@ -78,7 +78,10 @@ def prepare(opts: Options) -> Plan:
                 args.ardupilot_frame)
 
 
-def run(core: VehicleCore, plan: Plan) -> int:
+def open_link(core: VehicleCore, plan: Plan) -> ArduPilotLink:
+    """The member's link, its sockets bound and the vehicle reset, not yet served: `run` serves it
+    alone, a fleet in its own loop (sitl.fleet: its `readers`, `duties_if_due`, `close`). OptionError
+    (one line) if a port cannot be had (nothing is left open then)."""
     opts = plan.options
     sock = bind(plan.host, plan.port, socket.SOCK_DGRAM, "--ardupilot")
     try:
@@ -92,11 +95,15 @@ def run(core: VehicleCore, plan: Plan) -> int:
     link = ArduPilotLink(core, sock, plan.frame, gcs=gcs, spin_s=opts.spin_s)
     print(f"quadsitl: ArduPilot JSON backend on udp:{plan.host}:{sock.getsockname()[1]}, ground stations on "
           f"udp:{opts.host}:{udp.getsockname()[1]}, sysid {opts.sysid}", flush=True)
+    return link
+
+
+def run(core: VehicleCore, plan: Plan) -> int:
+    link = open_link(core, plan)
     gc.freeze()   # start-up objects out of the collector's scans
     try:
         link.serve_forever()
     finally:
-        sock.close()
-        udp.close()
+        link.close()
         log.info("ArduPilot link: %s", ", ".join(f"{k} {v}" for k, v in sorted(link.stats.items())) or "no packet")
     return 0

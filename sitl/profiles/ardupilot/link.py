@@ -2,8 +2,11 @@
 
 Each servo packet is judged by the lock-step rule (lockstep.py): a new frame_count steps the
 vehicle once with the packet's motor outputs (motors.py) and is answered with the new state
-(answer.py); a repeat is answered again without a step; a (re)start resets the vehicle to its
-initial state at t = 0 with dt = 1 / frame_rate, then steps. Datagrams that are no servo packet,
+(answer.py) once the frame is done (`core.submit`: at once alone; a fleet member when its world
+has integrated it, the link then served in the fleet's own loop: `read`, `duties_if_due`); a
+repeat is answered again without a step (a repeat that comes while its frame is not yet done
+waits for that frame's answer); a (re)start resets the vehicle to its initial state at t = 0 with
+dt = 1 / frame_rate, then steps. Datagrams that are no servo packet,
 an out-of-range frame_rate, stale frame counts and packets of a second source while the first is
 alive (lockstep.py) are counted in core.drops and never answered; time never moves on them. The SITL's ground-station link (`gcs`, optional) is served in between.
 """
@@ -49,6 +52,8 @@ class ArduPilotLink:
         self.rate_hz: int | None = None
         self.stats: Counter[str] = Counter()
         self._answer = b""
+        self._to = None
+        """The address whose frame is submitted and not yet done (its answer goes when it is)."""
         self._next_log_s: dict[str, float] = {}
         self._gcs_due_s = 0.0
         self._spin_until_s = -math.inf
@@ -65,13 +70,26 @@ class ArduPilotLink:
         timeout = 0.0 if now < self._spin_until_s else None if self.gcs is None else max(0.0, self._gcs_due_s - now)
         readable, _ = datagrams.wait(rlist, timeout)
         if self.sock in readable:
-            datagrams.pump(self.sock, self.on_datagram, self.core.drops)
+            self.read()
             self._spin_until_s = self.clock() + self.spin_s
         if self.gcs is not None:
             now = self.clock()
             if now >= self._gcs_due_s or self.gcs.sock in readable:
                 self.gcs.turn(0)
                 self._gcs_due_s = now + GCS_PERIOD_S
+
+    def read(self) -> None:
+        """Handle a burst of the servo packets waiting on the socket (sitl.datagrams.pump)."""
+        datagrams.pump(self.sock, self.on_datagram, self.core.drops)
+
+    def readers(self) -> list:
+        """(socket, its handler) of each socket, for a loop that serves the link (sitl.fleet)."""
+        return [(self.sock, self.read)] + ([] if self.gcs is None else [(self.gcs.sock, self.gcs.read)])
+
+    def duties_if_due(self, now_s: float) -> None:
+        """The ground-station link's wall-clock duties, if one is due (a loop that serves the link)."""
+        if self.gcs is not None:
+            self.gcs.duties_if_due(now_s)
 
     def on_datagram(self, data: bytes, addr) -> None:
         try:
@@ -95,7 +113,8 @@ class ArduPilotLink:
         verdict = decision.verdict
         if verdict is Verdict.REPEAT:
             self.stats["repeats"] += 1
-            self._send(addr)
+            if self._to is None:
+                self._send(addr)
             return
         if verdict is Verdict.STALE:
             self.core.drops["ardupilot_stale_frame"] += 1
@@ -116,16 +135,28 @@ class ArduPilotLink:
             self._log_every("mismatch", "frame_rate %d Hz, stepping at %d Hz until ArduPilot restarts",
                             pkt.frame_rate_hz, self.rate_hz)
         core = self.core
-        core.step(core.volts_from_controls(controls_from_pwm(pkt.pwm_us, self._index)))
         self.stats["steps"] += 1
-        self._answer = answer.encode(answer.state_values(core.sim))
+        self._to = addr
+        core.submit(core.volts_from_controls(controls_from_pwm(pkt.pwm_us, self._index)), self._answered)
+
+    def close(self) -> None:
+        """Its sockets closed (the JSON backend's and the ground stations')."""
+        self.sock.close()
+        if self.gcs is not None:
+            self.gcs.sock.close()
+
+    def _answered(self) -> None:
+        """The frame is done: its state goes to the address that asked for it."""
+        addr, self._to = self._to, None
+        self._answer = answer.encode(answer.state_values(self.core.sim))
         self._send(addr)
 
     def _start(self, rate_hz: int, why: str) -> None:
         """The profile's vehicle at dt = 1 / rate_hz, reset to its initial state at t = 0."""
         core = self.core
         core.require(functools.partial(ardupilot_vehicle, frame=self.frame, rate_hz=rate_hz))
-        core.reset()
+        core.reset()   # a frame that was waiting is dropped with its answer
+        self._to = None
         self.rate_hz = rate_hz
         self.stats["restarts" if self.stats["starts"] else "starts"] += 1
         log.info("ArduPilot (re)start (%s): vehicle reset, stepping at %d Hz", why, rate_hz)
