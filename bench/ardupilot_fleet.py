@@ -30,6 +30,8 @@ from sitl.profiles.ardupilot.flight_check import Flight, fly  # noqa: E402
 from wire.fleet import grid_offsets_ne  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+RATE_HZ = 1200
+"""ArduCopter's SIM_RATE_HZ (its default): frames per second of sim time of each member."""
 
 
 def member_home(i: int, n: int) -> str:
@@ -44,7 +46,7 @@ def run(n: int, args) -> dict:
     workdir.mkdir(parents=True, exist_ok=True)
     wall0 = time.monotonic()
     sitl = subprocess.Popen([sys.executable, "-m", "sitl", "--ardupilot", "--fleet", str(n), "--instance",
-                             str(args.instance), "--no-zenoh", "--log-level", "info"], cwd=ROOT,
+                             str(args.instance), "--no-zenoh", "--log-level", "info", *args.sitl_args.split()], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=open(workdir / "sitl.log", "w"))
     time.sleep(2.0)
     flights: list[Flight] = []
@@ -55,7 +57,7 @@ def run(n: int, args) -> dict:
                                   start_sitl=False, home=member_home(i, n)))
 
         if args.measure_s:
-            return measure(n, flights, args.measure_s)
+            return measure(n, flights, args.measure_s, sitl.pid)
 
         def fly_one(i: int) -> None:
             try:
@@ -89,24 +91,40 @@ def run(n: int, args) -> dict:
     return summary
 
 
-def measure(n: int, flights: list[Flight], wall_s: float) -> dict:
+def cpu_s(pid: int) -> float:
+    """utime + stime of a process (all its threads), s, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def measure(n: int, flights: list[Flight], wall_s: float, sitl_pid: int) -> dict:
     """The real-time factor of the lock-step alone (no flight: the ArduCopters wait on the ground
     for their GPS and EKF): the slowest member's sim time over wall_s seconds of wall time, after
-    5 s for every link to come up."""
+    5 s for every link to come up; beside it where the CPU went, per frame of one member (a frame
+    is 1 / SIM_RATE_HZ of sim time): each ArduCopter's own (utime + stime), our fleet process's,
+    and what both need per second of sim time (CPU-s per sim s: above 2 on two cores, no 1x)."""
     def slowest() -> float:
         for f in flights:
             f.pump(0.05)
-        return min(f.sim_s for f in flights)
+        return min(f.truth.t_s[-1] if f.truth.t_s else 0.0 for f in flights)
 
     end = time.monotonic() + 5.0
     while time.monotonic() < end:
         slowest()
-    sim0, wall0 = slowest(), time.monotonic()
+    pids = [sitl_pid] + [f.ap.pid for f in flights]
+    sim0, wall0, cpu0 = slowest(), time.monotonic(), [cpu_s(p) for p in pids]
     while time.monotonic() < wall0 + wall_s:
         sim1 = slowest()
-    wall1 = time.monotonic()
+    wall1, cpu1 = time.monotonic(), [cpu_s(p) for p in pids]
+    frames = (sim1 - sim0) * RATE_HZ
+    cpu = [b - a for a, b in zip(cpu0, cpu1)]
     return {"n": n, "measure_wall_s": wall1 - wall0, "sim_advance_s": sim1 - sim0,
-            "realtime_factor": (sim1 - sim0) / (wall1 - wall0)}
+            "realtime_factor": (sim1 - sim0) / (wall1 - wall0),
+            "fleet_cpu_us_per_frame": 1e6 * cpu[0] / (n * frames) if frames else math.nan,
+            "arducopter_cpu_us_per_frame": [round(1e6 * c / frames, 1) if frames else math.nan for c in cpu[1:]],
+            "cpu_s_per_sim_s": {"fleet": cpu[0] / (sim1 - sim0), "arducopters": sum(cpu[1:]) / (sim1 - sim0)}
+            if sim1 > sim0 else {},
+            "loadavg": os.getloadavg()}
 
 
 def figure(summaries: list[dict], out: Path) -> Path:
@@ -138,6 +156,7 @@ def main() -> int:
     p.add_argument("--instance", type=int, default=20, help="the first member's instance (default 20)")
     p.add_argument("--workdir", default="/tmp/quadsitl-ardupilot-fleet")
     p.add_argument("--figures", default=str(ROOT / "docs" / "figures"))
+    p.add_argument("--sitl-args", default="", help="more options of the fleet process, e.g. '--spin-us 0'")
     p.add_argument("--measure-s", type=float, default=0.0,
                    help="only measure the real-time factor over this many wall seconds, no flight")
     args = p.parse_args()
