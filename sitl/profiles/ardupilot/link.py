@@ -70,7 +70,7 @@ class ArduPilotLink:
         timeout = 0.0 if now < self._spin_until_s else None if self.gcs is None else max(0.0, self._gcs_due_s - now)
         readable, _ = datagrams.wait(rlist, timeout)
         if self.sock in readable:
-            self.read()
+            self.read(datagrams.BURST)
             self._spin_until_s = self.clock() + self.spin_s
         if self.gcs is not None:
             now = self.clock()
@@ -78,9 +78,12 @@ class ArduPilotLink:
                 self.gcs.turn(0)
                 self._gcs_due_s = now + GCS_PERIOD_S
 
-    def read(self) -> None:
-        """Handle a burst of the servo packets waiting on the socket (sitl.datagrams.pump)."""
-        datagrams.pump(self.sock, self.on_datagram, self.core.drops)
+    def read(self, burst: int = 1) -> None:
+        """Handle up to `burst` of the servo packets waiting on the socket (sitl.datagrams.pump).
+        One by default, for a loop that calls it while the socket is readable (sitl.fleet's
+        selector): ArduPilot sends its next packet only once answered, so a second read would
+        mostly find none (a failed receive per frame)."""
+        datagrams.pump(self.sock, self.on_datagram, self.core.drops, burst)
 
     def readers(self) -> list:
         """(socket, its handler) of each socket, for a loop that serves the link (sitl.fleet)."""

@@ -22,5 +22,6 @@ _SPAN_US = float(PWM_MAX_US - PWM_MIN_US)
 
 def controls_from_pwm(pwm_us, index: tuple[int, int, int, int]) -> tuple[float, float, float, float]:
     """Our rotors' controls in [0, 1] from ArduPilot's pwm[] (us), through PWM_INDEX[frame]."""
-    a, b, c, d = ((min(max(pwm_us[i], PWM_MIN_US), PWM_MAX_US) - PWM_MIN_US) / _SPAN_US for i in index)
+    a, b, c, d = [0.0 if p <= PWM_MIN_US else 1.0 if p >= PWM_MAX_US else (p - PWM_MIN_US) / _SPAN_US
+                  for p in map(pwm_us.__getitem__, index)]
     return a, b, c, d
