@@ -179,6 +179,30 @@ def test_an_ardupilot_member_at_its_rate_beside_a_scripted_one(spawn, tmp_path):
     assert [round(a["timestamp"] * 1e6) for a in answers] == [round(f / 1200 * 1e6) for f in range(1, 13)]
 
 
+def test_an_ardupilot_repeat_while_its_frame_waits_gets_that_frames_one_answer(spawn, tmp_path):
+    """ArduPilot members are served in the fleet's loop: a repeated servo packet that comes while
+    its frame waits for the other member is answered once, by that frame's answer, never by the
+    previous frame's state and never twice."""
+    fleet = Fleet(spawn, write(tmp_path, table("ardupilot") + table("ardupilot", offset_m=[5.0, 0.0])), 2,
+                  "--instance", "64")
+    socks = []
+    for sysid in (65, 66):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(20)
+        socks.append((s, ("127.0.0.1", fleet.autopilot[sysid])))
+    (a, a_addr), (b, b_addr) = socks
+    stamps = []
+    for frame in (1, 2):
+        a.sendto(packets.pack(1200, frame, (1000,) * 4), a_addr)
+        a.sendto(packets.pack(1200, frame, (1000,) * 4), a_addr)   # the repeat, while the world waits for b
+        b.sendto(packets.pack(1200, frame, (1000,) * 4), b_addr)
+        stamps.append(round(json.loads(a.recv(65535))["timestamp"] * 1e6))
+        b.recv(65535)
+    fleet.kill()
+    assert stamps == [round(1e6 / 1200), round(2e6 / 1200)]
+
+
 def test_spawn_and_despawn_at_run_time_open_and_close_endpoints():
     """In one process: Fleet.request('spawn') serves a new member on its instance's port at the
     world's time; 'despawn' closes it and tells its ground stations."""

@@ -70,7 +70,7 @@ class ArduPilotLink:
         timeout = 0.0 if now < self._spin_until_s else None if self.gcs is None else max(0.0, self._gcs_due_s - now)
         readable, _ = datagrams.wait(rlist, timeout)
         if self.sock in readable:
-            self.read(datagrams.BURST)
+            self.read()
             self._spin_until_s = self.clock() + self.spin_s
         if self.gcs is not None:
             now = self.clock()
@@ -78,12 +78,11 @@ class ArduPilotLink:
                 self.gcs.turn(0)
                 self._gcs_due_s = now + GCS_PERIOD_S
 
-    def read(self, burst: int = 1) -> None:
-        """Handle up to `burst` of the servo packets waiting on the socket (sitl.datagrams.pump).
-        One by default, for a loop that calls it while the socket is readable (sitl.fleet's
-        selector): ArduPilot sends its next packet only once answered, so a second read would
-        mostly find none (a failed receive per frame)."""
-        datagrams.pump(self.sock, self.on_datagram, self.core.drops, burst)
+    def read(self) -> None:
+        """Handle a burst of the servo packets waiting on the socket (sitl.datagrams.pump): a
+        fleet's loop reads every waiting packet before its world advances, so that a repeat read
+        in the same burst as its frame waits for that frame's answer."""
+        datagrams.pump(self.sock, self.on_datagram, self.core.drops)
 
     def readers(self) -> list:
         """(socket, its handler) of each socket, for a loop that serves the link (sitl.fleet)."""
