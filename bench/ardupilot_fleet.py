@@ -31,6 +31,9 @@ from wire.fleet import grid_offsets_ne  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE_HZ = 1200
+WAITS_AS_AT_SPEEDUP = 1.0
+"""The flight check's wall-clock waits are sized for a flight at this speed (its wall_factor: 4x
+the longest), so that a fleet slower than real time still holds its whole 20 s."""
 """ArduCopter's SIM_RATE_HZ (its default): frames per second of sim time of each member."""
 
 
@@ -61,7 +64,7 @@ def run(n: int, args) -> dict:
 
         def fly_one(i: int) -> None:
             try:
-                ok, figures = fly(flights[i], args.speedup)
+                ok, figures = fly(flights[i], WAITS_AS_AT_SPEEDUP)
                 results[i] = {"ok": ok, **figures}
             except RuntimeError as e:
                 results[i] = {"ok": False, "error": str(e)}
