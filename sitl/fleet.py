@@ -156,7 +156,7 @@ class Fleet:
         self._next_report_s = 0.0
         self._reported: dict[str, int] = {}
         self._duties: dict[str, object] = {}
-        """The udp members' links' duties_if_due, by vehicle id."""
+        """The duties_if_due of the links this loop serves (udp and ArduPilot members), by vehicle id."""
 
     # --- members ---------------------------------------------------------------------------------
 
@@ -231,6 +231,7 @@ class Fleet:
         for sock, handler in link.readers():
             running.sockets.append(sock)
             self.selector.register(sock, selectors.EVENT_READ, handler)
+        self._duties[running.spec.default_id] = link.duties_if_due
         self._spin_s = max(self._spin_s, running.opts.spin_s)
 
     def _start_thread(self, running: Running) -> None:

@@ -179,6 +179,23 @@ def test_an_ardupilot_member_at_its_rate_beside_a_scripted_one(spawn, tmp_path):
     assert [round(a["timestamp"] * 1e6) for a in answers] == [round(f / 1200 * 1e6) for f in range(1, 13)]
 
 
+def test_an_ardupilot_members_ground_station_gets_its_heartbeats(spawn, tmp_path):
+    """An ArduPilot member served in the fleet's loop keeps its ground-station link's wall-clock
+    duties: a ground station that spoke to it gets its HEARTBEATs."""
+    fleet = Fleet(spawn, write(tmp_path, table("ardupilot")), 1, "--instance", "68")
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(5)
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    gcs.sendto(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav), ("127.0.0.1", fleet.udp[69]))
+    parser, heartbeats = mavlink.MAVLink(None), []
+    deadline = time.monotonic() + 10
+    while not heartbeats and time.monotonic() < deadline:
+        heartbeats = [m for m in parser.parse_buffer(gcs.recv(65535)) or [] if m.get_type() == "HEARTBEAT"]
+    fleet.kill()
+    assert heartbeats and heartbeats[0].get_srcSystem() == 69
+
+
 def test_an_ardupilot_repeat_while_its_frame_waits_gets_that_frames_one_answer(spawn, tmp_path):
     """ArduPilot members are served in the fleet's loop: a repeated servo packet that comes while
     its frame waits for the other member is answered once, by that frame's answer, never by the
