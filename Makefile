@@ -34,6 +34,8 @@ bench: $(STAMP)
 	$(PY) bench/faults.py
 	$(PY) bench/fuzz.py
 	$(PY) bench/fleet_core.py
+	$(PY) bench/udp_floor.py
+	$(PY) bench/swarm_link.py
 	$(PY) bench/fleet.py
 	$(PY) bench/zenoh_fleet_cost.py
 	$(PY) bench/interactions.py
