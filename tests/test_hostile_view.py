@@ -123,6 +123,17 @@ def test_a_slow_drip_of_header_bytes_is_cut_too(view):
         assert time.monotonic() - start <= server.HEADER_TIMEOUT_S + 2
 
 
+def _first_bytes(conn, n: int) -> bytes:
+    """The first n bytes the server sends (fewer if it closes first): a stream may give them in parts."""
+    data = b""
+    while len(data) < n:
+        chunk = conn.recv(n - len(data))
+        if not chunk:
+            break
+        data += chunk
+    return data
+
+
 def test_two_hundred_pages_at_once_are_all_answered_at_once(view):
     port = view.server_address[1]
     conns = []
@@ -131,7 +142,7 @@ def test_two_hundred_pages_at_once_are_all_answered_at_once(view):
         for _ in range(200):
             conns.append(socket.create_connection(("127.0.0.1", port), timeout=5))
             conns[-1].sendall(b"GET /events HTTP/1.0\r\n\r\n")
-        status = [c.recv(12) for c in conns]         # served (an SSE stream) or refused at once
+        status = [_first_bytes(c, 12) for c in conns]   # served (an SSE stream) or refused at once
         assert time.monotonic() - start < 3.0
         assert sum(s.startswith(b"HTTP/1.0 200") for s in status) == server.MAX_CONNECTIONS
         assert sum(s.startswith(b"HTTP/1.0 503") for s in status) == 200 - server.MAX_CONNECTIONS

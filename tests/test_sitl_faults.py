@@ -233,8 +233,9 @@ def test_a_fake_px4_sees_the_sensor_faults_of_the_timeline_and_of_inject_failure
         gcs = Client(("127.0.0.1", sitl.udp_port), sysid=254)
         gcs.command(mavlink2.MAV_CMD_INJECT_FAILURE, mavlink2.FAILURE_UNIT_SENSOR_GYRO, mavlink2.FAILURE_TYPE_OFF, 0)
         assert gcs.wait("COMMAND_ACK").result == mavlink2.MAV_RESULT_ACCEPTED
-        later = [m for m in px4.collect(40) if m.get_type() == "HIL_SENSOR"][-10:]   # past what was in flight
-        assert len(later) == 10 and all(m.fields_updated & gyro_bits == 0 for m in later)
+        later = [m.fields_updated & gyro_bits for m in px4.collect(400) if m.get_type() == "HIL_SENSOR"]
+        silenced = later.index(0) if 0 in later else len(later)   # what was in flight before it comes first
+        assert len(later) - silenced >= 10 and not any(later[silenced:]), "the gyro silenced, and it stays so"
         gcs.close()
         px4.close()
 
