@@ -219,9 +219,10 @@ def test_extra_param_values_and_statustexts_pass_by(sitl):
     try:
         with LockstepClient(relay.address, timeout_s=1.0, retries=5) as c:
             c.connect()
+            seed = c.get_param("WIND_SEED")   # before this client's first change (the flight's may be one)
             flown = fly_schedule_mavlink(plan, c)
-            seed = c.get_param("WIND_SEED")
-            assert c.set_param("WIND_SEED", seed + 1) == seed + 1
+            now = c.get_param("WIND_SEED")
+            assert c.set_param("WIND_SEED", now + 1) == now + 1
             c.restore_params()
             assert c.get_param("WIND_SEED") == seed
     finally:
