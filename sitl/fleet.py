@@ -155,8 +155,6 @@ class Fleet:
         self._next_duty_s = 0.0
         self._next_report_s = 0.0
         self._reported: dict[str, int] = {}
-        self._duties: dict[str, object] = {}
-        """The duties_if_due of the links this loop serves (udp and ArduPilot members), by vehicle id."""
 
     # --- members ---------------------------------------------------------------------------------
 
@@ -205,7 +203,6 @@ class Fleet:
                        announce_to=opts.gcs_stream, driver_lapse_s=opts.driver_lapse_s)
         link.late_ok = self.world.realtime is not None
         running.link, running.sockets = link, [sock]
-        self._duties[running.spec.default_id] = link.duties_if_due
         self._spin_s = max(self._spin_s, opts.spin_s)
         self.selector.register(sock, selectors.EVENT_READ, link.read_one)
 
@@ -231,7 +228,6 @@ class Fleet:
         for sock, handler in link.readers():
             running.sockets.append(sock)
             self.selector.register(sock, selectors.EVENT_READ, handler)
-        self._duties[running.spec.default_id] = link.duties_if_due
         self._spin_s = max(self._spin_s, running.opts.spin_s)
 
     def _start_thread(self, running: Running) -> None:
@@ -259,7 +255,6 @@ class Fleet:
         """The member leaves the world: its ground stations are told, its thread ends (closing its
         autopilot's connection), its sockets, tlog and keys go. KeyError if there is none."""
         running = self.running.pop(vehicle_id)
-        self._duties.pop(vehicle_id, None)
         core = running.core
         notice = core.statustext(f"{why}: leaves the world", mavlink2.MAV_SEVERITY_CRITICAL, kind="despawn")
         for listener in core.alert_listeners:
@@ -320,8 +315,9 @@ class Fleet:
         self._after(self.world.advance())
         now = self.clock()
         if now >= self._next_duty_s:
-            for duties_if_due in list(self._duties.values()):
-                duties_if_due(now)
+            for running in list(self.running.values()):
+                if running.link is not None:
+                    running.link.duties_if_due(now)
             self._next_duty_s = now + DUTY_PERIOD_S
         if now >= self._next_report_s:
             self._report_missed()
