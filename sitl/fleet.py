@@ -59,10 +59,13 @@ class WakeUp:
         self.reader.setblocking(False)
         self.writer.setblocking(False)
         self.pending = False
+        self.loop_thread: int | None = None
+        """The ident of the thread that serves the loop, once it does: its own commands need no
+        wake-up (the loop looks at the world after every turn), which saves three system calls."""
 
     def wake(self) -> None:
-        """From any thread: the loop's select returns."""
-        if not self.pending:
+        """From any thread but the loop's: the loop's select returns."""
+        if not self.pending and threading.get_ident() != self.loop_thread:
             self.pending = True
             try:
                 self.writer.send(b"\0")
@@ -301,6 +304,7 @@ class Fleet:
 
     def serve_forever(self) -> None:
         gc.freeze()
+        self.waker.loop_thread = threading.get_ident()
         while True:
             self.turn()
 
