@@ -249,16 +249,15 @@ class World:
 
     def advance(self) -> WorldReport:
         """Integrate every frame that is due (strict: whose commands are all in; interactive: whose
-        end the wall clock has reached) and call the stepped members' `then` in order."""
+        end the wall clock has reached), each stepped member's `then` called as soon as its frame
+        is done (`_integrate`)."""
         report = WorldReport()
         while report.frames < MAX_FRAMES_PER_ADVANCE:
             with self.lock:
                 due = self._ready(report)
                 if not due:
                     break
-                thens = self._integrate(due, report)
-            for then in thens:
-                then()
+                self._integrate(due, report)
             for listener in self.tick_listeners:
                 listener(self)
         return report
@@ -277,10 +276,13 @@ class World:
             return []
         return [m for m in active if m.end_us == end_us]
 
-    def _integrate(self, due: list[Member], report: WorldReport) -> list:
+    def _integrate(self, due: list[Member], report: WorldReport) -> None:
+        """The due frames, in groups (one member, or a batch); each group's members answered (their
+        `then`) right after it, so that the first drivers go on while the others step. Contacts and
+        downwash come before, from the states before any of these frames: the order changes no bit."""
         if self.interactions is not None:
             report.contacts += self._interact()
-        thens, batches = [], {}
+        batches = {}
         for m in due:
             if m.pending is None:   # interactive: its command is late, or it was never driven
                 m.pending = m.core.sim.volts_v
@@ -290,20 +292,24 @@ class World:
                 m.dv_ned = None
             key = m.core.batch_key() if len(due) >= self.batch_min else None
             batches.setdefault(key if key is not None else id(m), []).append(m)
-        for group in batches.values():
-            if len(group) > 1:
-                VehicleCore.step_together([m.core for m in group], [m.pending for m in group])
-            else:
-                group[0].core.integrate(group[0].pending)
-        for m in due:
-            self.now_us = m.end_us
-            m.timed()
-            if m.then is not None:
-                thens.append(m.then)
-            m.pending = m.then = None
-            report.frames += 1
-        self._plan()
-        return thens
+        try:
+            for group in batches.values():
+                if len(group) > 1:
+                    VehicleCore.step_together([m.core for m in group], [m.pending for m in group])
+                else:
+                    group[0].core.integrate(group[0].pending)
+                for m in group:
+                    self.now_us = m.end_us
+                    m.timed()
+                    then, m.pending, m.then = m.then, None, None
+                    report.frames += 1
+                    if then is not None:
+                        try:
+                            then()
+                        except Exception:   # a bug in one member's answer must not stop the world
+                            log.exception("member %s: its frame's answer failed", m.vehicle_id)
+        finally:
+            self._plan()
 
     def _plan(self) -> None:
         """Strict: the members whose frames end next, and how many of them lack a command."""

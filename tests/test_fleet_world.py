@@ -38,6 +38,27 @@ def test_strict_world_waits_for_every_member_and_steps_together():
     assert done == ["b"] and a.core.t_us == b.core.t_us == 10000 and world.now_us == 10000
 
 
+def test_each_member_is_answered_as_soon_as_its_frame_is_done_and_a_failing_answer_stops_nothing():
+    """One by one, a member's answer goes before the next member steps (its driver goes on
+    meanwhile); an answer that raises is logged and the others are still stepped and answered."""
+    world = World()
+    a, b, c = (member(world, name=n) for n in "abc")
+    seen = []
+
+    def broken():
+        raise RuntimeError("a bug in a link's answer")
+
+    world.submit(a, HOVER, lambda: seen.append(("a", b.core.t_us)))
+    world.submit(b, HOVER, broken)
+    world.submit(c, HOVER, lambda: seen.append(("c", c.core.t_us)))
+    assert world.advance().frames == 3
+    assert seen == [("a", 0), ("c", 10000)], "a answered before b stepped; c stepped and answered after b's failure"
+    assert a.core.t_us == b.core.t_us == c.core.t_us == 10000 and world.now_us == 10000
+    for m in (a, b, c):
+        world.submit(m, HOVER, lambda: None)
+    assert world.advance().frames == 3, "the world goes on"
+
+
 def test_mixed_rates_step_in_the_order_their_frames_end():
     world = World()
     fast, slow = member(world, 0.004, "fast"), member(world, 0.01, "slow")
