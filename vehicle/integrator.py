@@ -48,7 +48,7 @@ def make_frame_stepper(params: Params, be: Backend, in_place: bool = True, rotor
     bm = a.motor_bm_radps2_per_v
 
     def step(s, volts, t_s, wind=None, pack=None):
-        command = duty(volts) if battery_on else tuple(bm * v for v in volts)
+        command = duty(volts) if battery_on else tuple([bm * v for v in volts])
         for i in range(n):
             if air_model:
                 ext = wind.update(t_s + i * h, s[i_pos])

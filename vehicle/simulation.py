@@ -159,8 +159,11 @@ class Simulation:
         if not (all(map(math.isfinite, volts_v)) if self.n is None else np.all(np.isfinite(volts_v))):
             raise ValueError(f"motor voltages must be finite, got {volts_v}")
         a = self.params.airframe
-        lo, hi = self._be.maximum, self._be.minimum
-        volts = tuple(hi(lo(v, a.vmin_v), a.vmax_v) for v in volts_v)
+        vmin, vmax = a.vmin_v, a.vmax_v
+        if self.n is None:   # min(max(v, vmin), vmax) written out: the same value, 4x faster
+            volts = tuple([vmin if v < vmin else vmax if v > vmax else v for v in volts_v])
+        else:
+            volts = tuple(self._be.minimum(self._be.maximum(v, vmin), vmax) for v in volts_v)
         if self.k == self._next_fault_k:   # faults off: this comparison is all they cost
             self._apply_faults(self.k)
             self._next_fault_k = self._changes.pop(0) if self._changes else -1
@@ -333,9 +336,9 @@ class Simulation:
         vel = self._slices["vel_enu_mps"]
         v0, v1 = self._before[vel], self.state[vel]
         f_world = ((v1[0] - v0[0]) / dt, (v1[1] - v0[1]) / dt, (v1[2] - v0[2]) / dt + g)
-        q_before = self.state_quat(self._before)
-        q_mid = frames.quat_normalise(tuple(map(operator.add, q_before, q_after)))
-        return self._broadcast(frames.quat_rotate_inverse(q_mid, f_world))
+        q_mid = frames.quat_normalise(tuple(map(operator.add, self.state_quat(self._before), q_after)))
+        f_body = frames.quat_rotate_inverse(q_mid, f_world)
+        return f_body if self.n is None else self._broadcast(f_body)   # floats of floats already
 
     @property
     def battery(self):
