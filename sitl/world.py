@@ -9,8 +9,15 @@ spawn never moves the world back. Members step in the order of their frames' END
 frames that end earliest are integrated together, then the next (one rate or mixed rates, udp
 frames beside PX4's 4 ms and ArduPilot's 1/SIM_RATE_HZ); ties in spawn order.
 
-Strict (the default): the frames that end at the next time step only once every one of them has
-its command, so that the same commands give the same bits whatever the machine's load.
+Strict (the default): the world's time moves to the next frames' end (a tick: `now_us`, the tick
+listeners) only once each of them has its command and is integrated, so that the same commands
+give the same bits whatever the machine's load. Where members do not act on each other (no
+interactions) and fewer than `batch_min` frames end together, each of them is integrated as soon
+as its command is in and answered, while the others' are still coming: no member's frame depends
+on another's, so this changes no bit, and a driver never waits for the slowest to be answered (a
+member is still never more than one frame ahead: its next frame waits for the tick). With
+interactions, or `batch_min` frames or more (integrated together on the batch core), the frames
+of a tick wait for all their commands.
 Interactive (`realtime` X): a frame is integrated when the wall clock, at X times real time,
 reaches its end; a member that has no command for it holds its last voltages (a missed tick,
 counted); a member driven before and silent for `straggler_s` of wall time is frozen (not stepped,
@@ -153,6 +160,8 @@ class World:
         """Strict: the members whose frames end next."""
         self._waiting = 0
         """Strict: how many of them still have no command."""
+        self._barrier = True
+        """Strict: the frames of this tick wait for all their commands (else each goes when its is in)."""
         self.stopping = False
         self.batch_min = batch_min
 
@@ -248,22 +257,25 @@ class World:
         return self._origin
 
     def advance(self) -> WorldReport:
-        """Integrate every frame that is due (strict: whose commands are all in; interactive: whose
-        end the wall clock has reached), each stepped member's `then` called as soon as its frame
-        is done (`_integrate`)."""
+        """Integrate every frame that is due (strict: as the module says; interactive: whose end the
+        wall clock has reached), each stepped member's `then` called as soon as its frame is done
+        (`_integrate`), the tick listeners after each complete tick."""
         report = WorldReport()
         while report.frames < MAX_FRAMES_PER_ADVANCE:
             with self.lock:
                 due = self._ready(report)
                 if not due:
                     break
-                self._integrate(due, report)
+                if not self._integrate(due, report):
+                    continue
             for listener in self.tick_listeners:
                 listener(self)
         return report
 
     def _ready(self, report: WorldReport) -> list[Member]:
         if self.realtime is None:
+            if not self._barrier:
+                return [m for m in self._due if m.pending is not None]
             return self._due if self._due and self._waiting == 0 else []
         now_s = self.clock()
         self._stragglers(now_s, report)
@@ -276,12 +288,14 @@ class World:
             return []
         return [m for m in active if m.end_us == end_us]
 
-    def _integrate(self, due: list[Member], report: WorldReport) -> None:
+    def _integrate(self, due: list[Member], report: WorldReport) -> bool:
         """The due frames, in groups (one member, or a batch); each group's members answered (their
         `then`) right after it, so that the first drivers go on while the others step. Contacts and
-        downwash come before, from the states before any of these frames: the order changes no bit."""
+        downwash come before, from the states before any of these frames: the order changes no bit.
+        True if the tick is complete (every frame that ends at its time integrated)."""
         if self.interactions is not None:
             report.contacts += self._interact()
+        end_us = due[0].end_us
         batches = {}
         for m in due:
             if m.pending is None:   # interactive: its command is late, or it was never driven
@@ -309,7 +323,14 @@ class World:
                         except Exception:   # a bug in one member's answer must not stop the world
                             log.exception("member %s: its frame's answer failed", m.vehicle_id)
         finally:
-            self._plan()
+            rest = [] if self._barrier or self.realtime is not None else [m for m in self._due if m.end_us == end_us]
+            if rest:   # strict, each as its command comes: the tick goes on with the others
+                for m in due:
+                    m.due = False
+                self._due = rest
+            else:
+                self._plan()
+        return not rest
 
     def _plan(self) -> None:
         """Strict: the members whose frames end next, and how many of them lack a command."""
@@ -325,6 +346,7 @@ class World:
         for m in self._due:
             m.due = True
         self._waiting = sum(m.pending is None for m in self._due)
+        self._barrier = self.interactions is not None or len(self._due) >= self.batch_min
 
     # --- interactive clock: stragglers ------------------------------------------------------------
 

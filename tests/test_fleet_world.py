@@ -26,8 +26,9 @@ class FakeClock:
         return self.now_s
 
 
-def test_strict_world_waits_for_every_member_and_steps_together():
-    world = World()
+def test_strict_world_with_interactions_waits_for_every_member_and_steps_together():
+    from vehicle.interactions import InteractionParams
+    world = World(InteractionParams(collisions=True))
     a, b = member(world, name="a"), member(world, name="b")
     world.submit(a, HOVER, lambda: None)
     assert world.advance().frames == 0, "b has no command yet: nothing moves"
@@ -36,6 +37,24 @@ def test_strict_world_waits_for_every_member_and_steps_together():
     world.submit(b, HOVER, lambda: done.append("b"))
     assert world.advance().frames == 2
     assert done == ["b"] and a.core.t_us == b.core.t_us == 10000 and world.now_us == 10000
+
+
+def test_strict_world_without_interactions_answers_each_member_at_once_but_ticks_only_with_all():
+    """No member acts on another: a's frame is integrated and answered as soon as its command is
+    in; the tick (its listeners) waits for b, and so does a's next frame."""
+    world = World()
+    a, b = member(world, name="a"), member(world, name="b")
+    ticks, done = [], []
+    world.tick_listeners.append(lambda w: ticks.append((a.core.t_us, b.core.t_us)))
+    world.submit(a, HOVER, lambda: done.append("a1"))
+    assert world.advance().frames == 1 and done == ["a1"] and a.core.t_us == 10000 and b.core.t_us == 0
+    assert ticks == [], "the tick waits for b"
+    world.submit(a, HOVER, lambda: done.append("a2"))
+    assert world.advance().frames == 0, "a's next frame waits for the tick"
+    world.submit(b, HOVER, lambda: done.append("b1"))
+    assert world.advance().frames == 2
+    assert done == ["a1", "b1", "a2"] and ticks == [(10000, 10000)]
+    assert (a.core.t_us, b.core.t_us) == (20000, 10000)
 
 
 def test_each_member_is_answered_as_soon_as_its_frame_is_done_and_a_failing_answer_stops_nothing():
