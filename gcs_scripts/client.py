@@ -453,7 +453,9 @@ class SitlProcess:
 
     def __enter__(self) -> "SitlProcess":
         self._log = tempfile.TemporaryFile()  # a file, not a pipe: a chatty SITL never blocks on it
-        self.proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._log)
+        # stdout unbuffered: select() on it sees every line the SITL printed, none waiting in a buffer
+        self.proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self._log,
+                                     bufsize=0)
         try:
             self.address = self._listening_line().split("listening on ")[1].split()[0]
             with LockstepClient(self.address, timeout_s=1.0, retries=max(1, int(self._start_timeout_s))) as probe:
