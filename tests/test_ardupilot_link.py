@@ -251,3 +251,14 @@ def test_a_taken_port_is_one_line_and_exit_2():
     assert out.stderr.strip().splitlines() == [
         f"quadsitl: error: --ardupilot udp:127.0.0.1:{port}: cannot bind: Address already in use "
         "(another SITL? give this one its own --instance N)"]
+
+
+def test_an_instance_arducopter_cannot_reach_is_one_line_and_exit_2():
+    """ArduPilot's -I is one byte (-I 300 is instance 44): a fleet member beyond 255 would serve a
+    port no ArduCopter connects to, so it is refused before any socket opens."""
+    out = subprocess.run([sys.executable, "-m", "sitl", "--ardupilot", "--fleet", "1", "--instance", "256",
+                          "--no-zenoh"], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines()[-1] == (
+        "quadsitl: error: --ardupilot on instance 256: ArduPilot's -I takes 0..255 (it wraps larger ones onto "
+        "other instances' ports); give this vehicle --ardupilot-port")

@@ -32,6 +32,8 @@ HELP = "ArduPilot drives the vehicle: the physics of its SITL JSON backend on UD
 SELECTOR = "--ardupilot"
 BASE_PORT = 9002
 PORT_PER_INSTANCE = 10
+MAX_INSTANCE = 255
+"""ArduPilot's -I is one byte: -I 400 is instance 144, whose port it takes."""
 OWN_SENSOR_FAULTS = {
     "gyro": ("SIM_GYR1_BIAS_X/Y/Z", "SIM_GYR1_RND", "SIM_GYR_FAIL_MSK"),
     "accel": ("SIM_ACC1_BIAS_X/Y/Z", "SIM_ACC1_RND", "SIM_ACCEL1_FAIL"),
@@ -66,6 +68,9 @@ class Plan:
 
 def prepare(opts: Options) -> Plan:
     args: argparse.Namespace = opts.args
+    if args.ardupilot_port is None and opts.instance > MAX_INSTANCE:
+        raise OptionError(f"--ardupilot on instance {opts.instance}: ArduPilot's -I takes 0..{MAX_INSTANCE} (it wraps "
+                          f"larger ones onto other instances' ports); give this vehicle --ardupilot-port")
     port = BASE_PORT + PORT_PER_INSTANCE * opts.instance if args.ardupilot_port is None else args.ardupilot_port
     if not 0 <= port <= 65535:
         raise OptionError(f"--ardupilot-port {port}: must be 0..65535")
