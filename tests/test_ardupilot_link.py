@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl.profiles.ardupilot import packets
+from sitl.profiles.ardupilot.link import CROSSING_S
 from support.processes import ROOT
 from support.profiles import ArduPilotSitl, running
 
@@ -131,6 +132,7 @@ def test_at_rest_on_the_ground_at_home_one_step_per_new_frame_count(ap):
 def test_repeat_is_answered_again_without_a_step_and_a_jump_steps_once(ap, sitl):
     ap.start()
     a = ap.run(10, (HOVER_PWM,) * 4)[-1]
+    time.sleep(CROSSING_S)   # ArduPilot re-sends a packet a second after an answer it lost
     again = ap.exchange(ap.frame_count, (2000,) * 4)       # a re-sent packet: its PWM is not applied
     assert again == a
     ap.frame_count += 50

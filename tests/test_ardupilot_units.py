@@ -133,3 +133,41 @@ def test_rate_loops_have_the_chosen_damping():
     assert (1 + k_roll * kd) / (2 * tau * wn) == pytest.approx(0.7)
     assert 1 / (2 * math.sqrt(k_yaw * values["ATC_RAT_YAW_P"] * tau)) == pytest.approx(0.7)
     assert 1 / (2 * math.sqrt(k_yaw * 0.3 * tau)) < 0.4   # copter.parm's stock yaw P: underdamped
+
+
+class _Socket:
+    """What the link sends, and nothing to read."""
+
+    def __init__(self):
+        self.sent = []
+
+    def setblocking(self, flag):
+        pass
+
+    def sendto(self, data, addr):
+        self.sent.append(json.loads(data))
+
+
+def test_a_repeat_that_crossed_its_answer_is_not_answered_twice():
+    """ArduPilot re-sends a packet only after a second without an answer: a repeat that comes
+    while its frame waits, or just after its answer went, was on its way before the answer and
+    gets none (a second answer would be read as the next frame's); a later one (the answer was
+    lost) gets the same answer again, without a step."""
+    from sitl.core import VehicleCore
+    from sitl.geo import Home
+    from sitl.profiles.ardupilot.link import CROSSING_S, ArduPilotLink
+    from sitl.telemetry import NullTelemetry
+
+    now = [10.0]
+    sock = _Socket()
+    link = ArduPilotLink(VehicleCore(Params(), Home(), 1, NullTelemetry()), sock, "x", clock=lambda: now[0])
+    source, packet = ("127.0.0.1", 5000), packets.pack(1200, 1, (1000,) * 4)
+    link.on_datagram(packet, source)
+    assert [m["timestamp"] for m in sock.sent] == [pytest.approx(1 / 1200)]
+    now[0] += CROSSING_S / 2
+    link.on_datagram(packet, source)
+    assert len(sock.sent) == 1, "crossed the answer: not answered again"
+    now[0] += CROSSING_S
+    link.on_datagram(packet, source)
+    assert len(sock.sent) == 2 and sock.sent[1] == sock.sent[0], "the answer was lost: the same one again"
+    assert link.stats["repeats"] == 2 and link.stats["crossed_repeats"] == 1 and link.core.sim.k == 1

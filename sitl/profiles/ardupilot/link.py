@@ -4,8 +4,10 @@ Each servo packet is judged by the lock-step rule (lockstep.py): a new frame_cou
 vehicle once with the packet's motor outputs (motors.py) and is answered with the new state
 (answer.py) once the frame is done (`core.submit`: at once alone; a fleet member when its world
 has integrated it, the link then served in the fleet's own loop: `read`, `duties_if_due`); a
-repeat is answered again without a step (a repeat that comes while its frame is not yet done
-waits for that frame's answer); a (re)start resets the vehicle to its initial state at t = 0 with
+repeat is answered again without a step, unless it crossed the answer: one that comes while its
+frame is not yet done, or within CROSSING_S after its answer went (ArduPilot re-sends only after
+a second without an answer: such a repeat was on its way before the answer came, and a second
+answer would be read as the next frame's); a (re)start resets the vehicle to its initial state at t = 0 with
 dt = 1 / frame_rate, then steps. Datagrams that are no servo packet,
 an out-of-range frame_rate, stale frame counts and packets of a second source while the first is
 alive (lockstep.py) are counted in core.drops and never answered; time never moves on them. The SITL's ground-station link (`gcs`, optional) is served in between.
@@ -33,6 +35,8 @@ MIN_RATE_HZ = 50
 MAX_RATE_HZ = 10000
 """frame_rate accepted, Hz (ArduPilot takes steps of (0, 0.1) s; below 50 Hz nothing flies)."""
 GCS_PERIOD_S = 0.005
+CROSSING_S = 0.2
+"""A repeat within this long after its frame's answer crossed it, s (ArduPilot re-sends after 1 s)."""
 """The ground-station link is looked at this often at least while ArduPilot steps."""
 LOG_PERIOD_S = 5.0
 
@@ -54,6 +58,8 @@ class ArduPilotLink:
         self._answer = b""
         self._to = None
         """The address whose frame is submitted and not yet done (its answer goes when it is)."""
+        self._answered_s = -math.inf
+        """Wall time at which the last frame's answer went."""
         self._next_log_s: dict[str, float] = {}
         self._gcs_due_s = 0.0
         self._spin_until_s = -math.inf
@@ -63,8 +69,8 @@ class ArduPilotLink:
             self.turn()
 
     def turn(self) -> None:
-        """Wait for a datagram (polling for spin_s after the last one), handle a burst of them
-        (sitl.datagrams), then the ground-station link when it has input or its period is up."""
+        """Wait for a datagram (polling for spin_s after the last one), handle it, then the
+        ground-station link when it has input or its period is up."""
         now = self.clock()
         rlist = [self.sock] if self.gcs is None else [self.sock, self.gcs.sock]
         timeout = 0.0 if now < self._spin_until_s else None if self.gcs is None else max(0.0, self._gcs_due_s - now)
@@ -79,10 +85,11 @@ class ArduPilotLink:
                 self._gcs_due_s = now + GCS_PERIOD_S
 
     def read(self) -> None:
-        """Handle a burst of the servo packets waiting on the socket (sitl.datagrams.pump): a
-        fleet's loop reads every waiting packet before its world advances, so that a repeat read
-        in the same burst as its frame waits for that frame's answer."""
-        datagrams.pump(self.sock, self.on_datagram, self.core.drops)
+        """Handle the next datagram waiting on the socket, if any (one per readiness: the loops
+        wait again before the next, and ArduPilot sends one packet per frame)."""
+        got = datagrams.receive(self.sock, self.core.drops)
+        if got is not None:
+            self.on_datagram(*got)
 
     def readers(self) -> list:
         """(socket, its handler) of each socket, for a loop that serves the link (sitl.fleet)."""
@@ -111,12 +118,15 @@ class ArduPilotLink:
             self._log_every("rate", "frame_rate %d Hz from %s refused (must lie in [%d, %d])",
                             pkt.frame_rate_hz, addr, MIN_RATE_HZ, MAX_RATE_HZ)
             return
-        decision = self.rule.judge(addr, pkt.frame_count, self.clock())
+        now_s = self.clock()
+        decision = self.rule.judge(addr, pkt.frame_count, now_s)
         verdict = decision.verdict
         if verdict is Verdict.REPEAT:
             self.stats["repeats"] += 1
-            if self._to is None:
+            if self._to is None and now_s - self._answered_s >= CROSSING_S:
                 self._send(addr)
+            else:
+                self.stats["crossed_repeats"] += 1
             return
         if verdict is Verdict.STALE:
             self.core.drops["ardupilot_stale_frame"] += 1
@@ -152,6 +162,7 @@ class ArduPilotLink:
         addr, self._to = self._to, None
         self._answer = answer.encode(answer.state_values(self.core.sim))
         self._send(addr)
+        self._answered_s = self.clock()
 
     def _start(self, rate_hz: int, why: str) -> None:
         """The profile's vehicle at dt = 1 / rate_hz, reset to its initial state at t = 0."""
