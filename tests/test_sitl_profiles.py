@@ -100,6 +100,12 @@ def test_a_profiles_options_keep_their_defaults_when_not_given():
 def test_the_udp_profile_streams_to_14550_plus_the_instance_unless_told():
     assert parse(build_parser(), []).gcs_stream == ("127.0.0.1", 14550)
     assert parse(build_parser(), ["--instance", "3"]).gcs_stream == ("127.0.0.1", 14553)
+    # from instance 10 on, 14550 + N is instance N - 10's own lock-step port: they stream to 14550
+    assert parse(build_parser(), ["--instance", "9"]).gcs_stream == ("127.0.0.1", 14559)
+    for n in (10, 12, 99):
+        stream = parse(build_parser(), ["--instance", str(n)]).gcs_stream
+        assert stream == ("127.0.0.1", 14550)
+        assert stream[1] != parse(build_parser(), ["--instance", str(n - 10)]).port
     assert parse(build_parser(), ["--gcs-stream", "udp:10.0.0.2:14551"]).gcs_stream == ("10.0.0.2", 14551)
     assert parse(build_parser(), ["--no-gcs-stream"]).gcs_stream is None
     with pytest.raises(OptionError, match="expected udp:HOST:PORT"):
