@@ -144,6 +144,7 @@ def figure(summaries: list[dict], out: Path) -> Path:
                      fontsize=8)
     axes[-1, 0].set_xlabel("sim time [s] (truth: our SITL)")
     fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
     path = out / "ardupilot_fleet.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
