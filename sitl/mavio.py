@@ -87,6 +87,14 @@ class Decoder:
         """Without signing, a datagram that is exactly one HIL_ACTUATOR_CONTROLS is read directly."""
         self.drops: Counter[str] = Counter() if drops is None else drops
 
+    def controls(self, data: bytes):
+        """(time_usec, controls, source system) of a datagram that is exactly one unsigned
+        HIL_ACTUATOR_CONTROLS with a good CRC, read without building the message (the lock-step
+        hot path); None for anything else, or when signing is on (`decode` then reads it)."""
+        if not self._unsigned or (t := _controls_payload(data)) is None:
+            return None
+        return t[0], list(t[2:18]), data[5]
+
     def decode(self, data: bytes, datagram: bool = True) -> list:
         """The valid messages in `data`. datagram=True: a frame left incomplete at the end is
         dropped as 'truncated' (UDP); False: it waits for the next chunk (TCP)."""
@@ -126,17 +134,25 @@ _CONTROLS_EXTRA = bytes((_CONTROLS.crc_extra,))
 _CONTROLS_ID = bytes((_CONTROLS.id & 0xFF, _CONTROLS.id >> 8 & 0xFF, _CONTROLS.id >> 16))
 
 
-def _controls_frame(data: bytes):
-    """The lock-step hot path: a datagram that is exactly one unsigned MAVLink 2
-    HIL_ACTUATOR_CONTROLS frame with a good CRC, decoded into the message pymavlink's parser would
-    give (fields, header, frame bytes); None for anything else, which that parser then reads."""
+def _controls_payload(data: bytes):
+    """HIL_ACTUATOR_CONTROLS' fields in wire order (time_usec, flags, controls[16], mode) of a
+    datagram that is exactly one unsigned MAVLink 2 frame of it with a good CRC; None otherwise."""
     n = len(data)
     if n < 13 or data[0] != mavlink2.PROTOCOL_MARKER_V2 or data[2] or n != data[1] + 12 \
             or data[1] > _CONTROLS_SIZE or data[7:10] != _CONTROLS_ID:
         return None
     if _crc(data[1:-2] + _CONTROLS_EXTRA, CRC_START) != data[-2] | data[-1] << 8:
         return None
-    t = _CONTROLS.unpacker.unpack(data[10:-2] + _ZEROS[n - 12])   # the payload untrimmed, in wire order
+    return _CONTROLS.unpacker.unpack(data[10:-2] + _ZEROS[n - 12])   # the payload untrimmed
+
+
+def _controls_frame(data: bytes):
+    """A datagram that is exactly one unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS frame with a good
+    CRC, decoded into the message pymavlink's parser would give (fields, header, frame bytes);
+    None for anything else, which that parser then reads."""
+    t = _controls_payload(data)
+    if t is None:
+        return None
     msgbuf = bytearray(data)
     fields = _CONTROLS_ATTRIBUTES.copy()
     fields["_header"] = mavlink2.MAVLink_header(_CONTROLS.id, 0, data[3], data[1], data[4], data[5], data[6])

@@ -201,6 +201,9 @@ class UdpLink:
         if len(data) > MAX_DATAGRAM_IN:
             drops["oversize_datagram"] += 1
             return
+        if addr == self.lockstep.driver and self.tlog is None and (controls := self.decoder.controls(data)):
+            self._driver_controls(addr, controls, now_s)
+            return
         known = self.peers.get(addr)
         if known is not None and addr != self.lockstep.driver and not known.heard.take(1, now_s):
             drops["peer_rate"] += 1
@@ -226,6 +229,21 @@ class UdpLink:
         finally:
             self._answer_left, self._answering = math.inf, None
 
+    def _driver_controls(self, addr, controls: tuple, now_s: float) -> None:
+        """The lock-step hot path: the driver's datagram of one unsigned HIL_ACTUATOR_CONTROLS
+        (mavio.Decoder.controls), no tlog: what `on_datagram` does with it, without building the
+        message (its answer charged as any)."""
+        peer = self._answering = self._peer(addr, now_s)
+        time_usec, values, peer.sysid = controls
+        self._answer_left = ANSWER_BYTES_PER_DATAGRAM
+        try:
+            self._on_controls(peer, time_usec, values)
+        except Exception:  # a bug on one message must not take the vehicle down
+            log.exception("internal error on HIL_ACTUATOR_CONTROLS")
+            self.core.drops["internal_error"] += 1
+        finally:
+            self._answer_left, self._answering = math.inf, None
+
     def _peer(self, addr, now_s: float) -> Peer:
         peer = self.peers.get(addr)
         if peer is None:
@@ -245,19 +263,7 @@ class UdpLink:
         mid = msg.get_msgId()
         core = self.core
         if mid == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
-            d = self.lockstep.judge(peer.addr, msg.time_usec, msg.controls[:core.rotors], core.t_us, core.t_prev_us)
-            if d.verdict is Verdict.REJECT and self.late_ok and self._late(peer.addr, msg):
-                d = STEP
-            if d.verdict is Verdict.STEP:
-                core.submit(core.volts_from_controls(msg.controls), partial(self._stepped, peer.addr))
-            elif d.verdict is Verdict.RESEND:
-                self.stats["resends"] += 1
-                self._send_bundle(peer.addr)
-            else:
-                self.stats["rejected"] += 1
-                core.drops["rejected_controls"] += 1
-                reason = d.reason if d.by is None else self._refused(peer, d.by, "step")
-                self.send(peer.addr, [core.statustext(reason, kind="rejected"), *core.bundle()])
+            self._on_controls(peer, msg.time_usec, msg.controls)
         elif mid == mavlink2.MAVLINK_MSG_ID_HEARTBEAT:
             self.send(peer.addr, core.bundle())
         elif mid == mavlink2.MAVLINK_MSG_ID_PARAM_SET:
@@ -292,6 +298,23 @@ class UdpLink:
             self._duties_now()
             if replies:
                 self.send(peer.addr, replies)
+
+    def _on_controls(self, peer: Peer, time_usec: int, controls: list) -> None:
+        """HIL_ACTUATOR_CONTROLS: the lock-step rule (sitl.lockstep) steps, resends or refuses."""
+        core = self.core
+        d = self.lockstep.judge(peer.addr, time_usec, controls[:core.rotors], core.t_us, core.t_prev_us)
+        if d.verdict is Verdict.REJECT and self.late_ok and self._late(peer.addr, time_usec, controls):
+            d = STEP
+        if d.verdict is Verdict.STEP:
+            core.submit(core.volts_from_controls(controls), partial(self._stepped, peer.addr))
+        elif d.verdict is Verdict.RESEND:
+            self.stats["resends"] += 1
+            self._send_bundle(peer.addr)
+        else:
+            self.stats["rejected"] += 1
+            core.drops["rejected_controls"] += 1
+            reason = d.reason if d.by is None else self._refused(peer, d.by, "step")
+            self.send(peer.addr, [core.statustext(reason, kind="rejected"), *core.bundle()])
 
     def _name(self, addr) -> str:
         """HOST:PORT sysid N of a peer (without the system id if it is not known)."""
@@ -329,13 +352,13 @@ class UdpLink:
         self.stats["steps"] += 1
         self._send_bundle(addr)
 
-    def _late(self, addr, msg) -> bool:
+    def _late(self, addr, time_usec: int, controls: list) -> bool:
         """With late_ok: controls for a frame the world has already stepped without them
         (time_usec < t_k, the controls finite), from the driver or, while there is none, from the
         peer that becomes it, are taken for the next frame."""
         core = self.core
-        if (self.lockstep.driver not in (None, addr) or msg.time_usec >= core.t_us
-                or not all(map(math.isfinite, msg.controls[:core.rotors]))):
+        if (self.lockstep.driver not in (None, addr) or time_usec >= core.t_us
+                or not all(map(math.isfinite, controls[:core.rotors]))):
             return False
         self.lockstep.driver = addr
         return True

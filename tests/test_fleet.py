@@ -151,8 +151,9 @@ def test_a_member_with_its_wind_seed_differs_from_the_next(spawn, tmp_path):
 
 def test_an_ardupilot_member_at_its_rate_beside_a_scripted_one(spawn, tmp_path):
     """Mixed rates in one world: ArduPilot's 1200 Hz frames and a udp member's 100 Hz frames on
-    one clock: the udp member's frame ending at 10 ms is answered only once the ArduPilot member's
-    world time has reached it (12 frames of 833 us)."""
+    one clock: the udp member's frame ending at 10 ms is integrated and answered only once the
+    world's time has reached the tick before it (11 ArduPilot frames of 833 us; no interaction:
+    it need not wait for the 12th, which ends with it)."""
     fleet = Fleet(spawn, write(tmp_path, table() + table("ardupilot", offset_m=[5.0, 0.0])), 2, "--instance", "60")
     scripted = Member(fleet.udp[61])
     ap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -168,12 +169,13 @@ def test_an_ardupilot_member_at_its_rate_beside_a_scripted_one(spawn, tmp_path):
     for frame in range(1, 13):
         ap.sendto(packets.pack(1200, frame, (1000,) * 4, packets.MAGIC_16), ("127.0.0.1", ap_port))
         answers.append(json.loads(ap.recv(65535)))
-        if frame < 12:
+        if frame < 11:
             scripted.sock.settimeout(0.0)
             with pytest.raises(BlockingIOError):
-                scripted.sock.recv(65535)   # not before the ArduPilot member's time reaches 10 ms
+                scripted.sock.recv(65535)   # not before the world's time reaches 9167 us
             scripted.sock.settimeout(20)
-    payload, msg = scripted.state()
+        elif frame == 11:
+            payload, msg = scripted.state()
     fleet.kill()
     assert msg.time_usec == DT_US
     assert [round(a["timestamp"] * 1e6) for a in answers] == [round(f / 1200 * 1e6) for f in range(1, 13)]

@@ -94,9 +94,52 @@ def test_the_controls_are_decoded_as_pymavlink_decodes_them():
         assert sorted(vars(got)) == sorted(vars(want)) and sorted(vars(got.get_header())) == sorted(vars(want.get_header()))
         assert (got.get_header().__dict__, got.get_msgbuf(), got.get_payload(), got.get_crc(), got.get_signed()) == \
             (want.get_header().__dict__, want.get_msgbuf(), want.get_payload(), want.get_crc(), want.get_signed())
+        time_usec, values, sysid = ours.controls(frame)            # the hot path's fields alone
+        assert (time_usec, str(values), sysid) == (want.time_usec, str(want.controls), want.get_srcSystem())
     frame = bytearray(frame)
     frame[-1] ^= 1                                                  # a bad CRC is pymavlink's to drop
+    assert ours.controls(bytes(frame)) is None
     assert ours.decode(bytes(frame)) == [] and ours.drops["bad_crc"] == 1
+    assert Decoder(b"k" * 32).controls(frame) is None, "with signing on, every frame is pymavlink's"
+
+
+def test_the_drivers_controls_on_the_hot_path_do_what_the_parsed_message_does():
+    """A link without a tlog reads its driver's controls without building the message
+    (UdpLink's hot path); one with a tlog parses every message. The same datagrams (steps, a
+    repeat, controls for the wrong time) give the same states, answers and counts."""
+    import socket
+
+    from sitl.server import UdpLink
+
+    class Sock:
+        def __init__(self):
+            self.sent = []
+
+        def setblocking(self, flag):
+            pass
+
+        def sendto(self, data, addr):
+            self.sent.append(data)
+
+    class Tlog:
+        def write(self, data, foreign=False):
+            pass
+
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    dt_us = round(Params().integration.dt_s * 1e6)
+    datagrams = [mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav)]
+    for t_us, c in ((0, 0.5), (dt_us, 0.6), (dt_us, 0.6), (5 * dt_us, 0.7), (2 * dt_us, float("nan")),
+                    (2 * dt_us, 0.55)):
+        datagrams.append(mavlink2.MAVLink_hil_actuator_controls_message(t_us, [c] * 4 + [0.0] * 12, 0, 0).pack(mav))
+    runs = []
+    for tlog in (None, Tlog()):
+        core, sock = VehicleCore(Params(), Home(), 1, NullTelemetry()), Sock()
+        link = UdpLink(core, sock, tlog=tlog, clock=lambda: 5.0)
+        for data in datagrams:
+            link.on_datagram(data, ("127.0.0.1", 5000), 5.0)
+        runs.append((core.sim.state, core.sim.k, sock.sent, dict(link.stats), dict(core.drops)))
+    assert runs[0] == runs[1]
+    assert runs[0][1] == 3 and runs[0][3]["rejected"] == 2 and runs[0][3]["resends"] == 1
 
 
 def test_types_of_the_encoded_messages():
