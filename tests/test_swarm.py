@@ -86,7 +86,10 @@ def test_the_crcs_and_the_encoder_are_pymavlinks():
     encoder = codec.ControlsEncoder(3)
     mav = mavlink.MAVLink(None, srcSystem=codec.SOURCE_SYSTEM, srcComponent=codec.SOURCE_COMPONENT)
     for seq in range(2):                                              # each frame's sequence number
-        frames = encoder.frames(30000 + seq, controls)
+        frames = [b""] * 3
+        for members, block in encoder.blocks(30000 + seq, controls):
+            for i, row in zip(members.tolist(), block):
+                frames[i] = row.tobytes()
         for i in range(3):
             mav.seq = seq
             want = mav.hil_actuator_controls_encode(30000 + seq, [*controls[:, i], *[0.0] * 12], 0, 0).pack(mav)
@@ -130,10 +133,11 @@ def test_the_decoder_reads_wire_bundles_of_any_payload_lengths_and_rejects_the_r
 class _FakeMembers:
     """Two members on loopback sockets, answered from a thread: a HEARTBEAT with the bundle of
     t = 0; HIL_ACTUATOR_CONTROLS of t with, for member 0, first a datagram from a stranger to
-    the link, a HEARTBEAT, the bundle of t (stale), one of t + 10 ms with a bad CRC, then the
+    the link, a HEARTBEAT, `stale` bundles of t (stale), one of t + 10 ms with a bad CRC, then the
     right one; member 1 answers the right one only, of other payload lengths."""
 
-    def __init__(self):
+    def __init__(self, stale: int = 1):
+        self.stale = stale
         self.socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
         self.stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for s in (*self.socks, self.stranger):
@@ -156,7 +160,7 @@ class _FakeMembers:
                     self.stranger.sendto(good, link)
                     stale, bad = _bundle_datagram(t_us - 10000), bytearray(good)
                     bad[-1] ^= 1
-                    replies = [heartbeat, stale, bytes(bad), good]
+                    replies = [heartbeat, *[stale] * self.stale, bytes(bad), good]
                 for r in replies:
                     sock.sendto(r, link)
                 self.sent.append(good)
@@ -167,10 +171,11 @@ class _FakeMembers:
             s.close()
 
 
-def test_the_link_takes_each_members_bundle_past_strangers_heartbeats_stale_and_broken_datagrams():
+@pytest.mark.parametrize("batched", [True, False], ids=["sendmmsg", "one-by-one"])
+def test_the_link_takes_each_members_bundle_past_strangers_heartbeats_stale_and_broken_datagrams(batched):
     members = _FakeMembers()
     try:
-        with SwarmLink(members.addresses, timeout_s=2.0, retries=2) as link:
+        with SwarmLink(members.addresses, timeout_s=2.0, retries=2, batched=batched) as link:
             assert link.connect().tolist() == [0, 0] and link.sysids.tolist() == [7, 8]
             got = link.step(np.full((4, 2), 0.5, dtype=np.float32), 10000)
             assert (link.foreign, link.rejected, link.resent) == (1, 2, 0)
@@ -182,10 +187,26 @@ def test_the_link_takes_each_members_bundle_past_strangers_heartbeats_stale_and_
         members.close()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
         silent.bind(("127.0.0.1", 0))
-        with SwarmLink([silent.getsockname()], timeout_s=0.05, retries=2) as link:
+        with SwarmLink([silent.getsockname()], timeout_s=0.05, retries=2, batched=batched) as link:
             with pytest.raises(NoAnswer, match=r"1 of 1 members did not answer a HEARTBEAT .* within 2 tries"):
                 link.connect()
             assert link.resent == 1
+
+
+def test_a_flood_of_stale_bundles_past_the_receive_slots_still_ends_in_the_right_one():
+    """200 stale bundles from member 0 fill the link's 2 N + 64 receive slots over and over (its
+    kept datagrams move to the front, the oldest dropped): the right bundle still comes through."""
+    members = _FakeMembers(stale=200)
+    try:
+        with SwarmLink(members.addresses, timeout_s=2.0, retries=2) as link:
+            link.connect()
+            got = link.step(np.full((4, 2), 0.5, dtype=np.float32), 10000)
+            assert link.resent == 0 and 2 <= link.rejected <= 201
+        for i, sent in enumerate(members.sent[2:]):
+            want = _wire_decoded(sent)
+            assert tuple(float(a[i]) for a in got.pos_enu_m) == tuple(want.pos_enu_m), i
+    finally:
+        members.close()
 
 
 @pytest.fixture(scope="module")

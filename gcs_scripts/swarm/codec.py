@@ -99,7 +99,6 @@ FIRST_MSGID = HEADER.pack(0, 0, 0, 0, 0, 0, 0, _IDS[0] & 0xFFFF, _IDS[0] >> 16)[
 """The msgid bytes (7..9) of a bundle datagram's first frame: what the link looks at as one arrives."""
 _BUNDLE_DTYPE = np.dtype([(c.msgname, d) for c, d in zip(_PARTS, _DTYPES)])
 """The four full payloads of a bundle, one after the other."""
-_PAD = bytes(len(_IDS) * (FRAME_OVERHEAD + 255))
 _ZERO_ROW = CRC_MAX_BYTES + 1
 _CRC_FLAT_ZERO = np.concatenate([_CRC_FLAT, np.zeros(256, dtype=np.uint16)])
 """_CRC_FLAT and a row of zeros (row _ZERO_ROW): for the bytes a CRC does not cover."""
@@ -177,10 +176,11 @@ class Bundles:
 
 
 class BundleDecoder:
-    """Checks and reads one datagram per member at once (`load`), then gives the bundles as
-    arrays (`bundles`). The datagrams are joined into one byte array; those of one layout (the
-    first's, in flight nearly always all of them; then the first left's, and so on) form a
-    (G, L) array whose headers, CRCs and payloads are checked and read column-wise."""
+    """Checks and reads one datagram per member at once (`load`, `load_slots`), then gives the
+    bundles as arrays (`bundles`). The datagrams are rows of one byte array (the link's receive
+    slots, gcs_scripts.swarm.datagrams); those of one layout (the first's, in flight nearly always
+    all of them; then the first left's, and so on) form a (G, L) array whose headers, CRCs and
+    payloads are checked and read column-wise."""
 
     def __init__(self, n: int):
         self.n = n
@@ -197,36 +197,44 @@ class BundleDecoder:
         CRCs right) of t_us (None: of the time its closing message says), by wire.bundle's
         same_time rule. The bundles of the members for which it holds are then `bundles`."""
         n = self.n
-        if None in datagrams:
-            datagrams = [d or b"" for d in datagrams]
-        lengths = np.fromiter(map(len, datagrams), dtype=np.int64, count=n)
-        flat = np.frombuffer(b"".join(datagrams + [_PAD]), dtype=np.uint8)
+        lengths = np.fromiter((len(d) if d else 0 for d in datagrams), dtype=np.int64, count=n)
+        rows = np.zeros((n, max(1, int(lengths.max(initial=0)))), dtype=np.uint8)
+        for i, d in enumerate(datagrams):
+            if d:
+                rows[i, :len(d)] = np.frombuffer(d, dtype=np.uint8)
+        return self.load_slots(rows, np.where(lengths > 0, np.arange(n), -1), lengths, t_us)
+
+    def load_slots(self, buffer: np.ndarray, slots: np.ndarray, lengths: np.ndarray, t_us: int | None) -> np.ndarray:
+        """`load` of datagrams held in the rows of `buffer` ((S, W) uint8): member i's is row
+        slots[i] (-1: it sent none), of lengths[slots[i]] bytes. Those of one layout (the first
+        left's, and so on) are gathered into one (G, L) array."""
+        n = self.n
+        have = slots >= 0
+        length = np.where(have, lengths[np.where(have, slots, 0)], 0)
         payloads = np.zeros((n, _BUNDLE_DTYPE.itemsize), dtype=np.uint8)
         valid = np.zeros(n, dtype=bool)
-        todo = np.arange(n)
+        todo = np.flatnonzero(have)
         while len(todo):
-            plens = _plens(datagrams[todo[0]])
+            first = int(todo[0])
+            plens = _plens(buffer[slots[first], :length[first]].tobytes())
             if plens is None:
                 todo = todo[1:]
                 continue
             layout = self._layout(plens)
             width = layout.width
-            if len(todo) == n and (lengths == width).all():
-                rows, block = slice(None), flat[:n * width].reshape(n, width)  # every member, one layout
-            else:
-                rows = todo[lengths[todo] == width]
-                block = flat[(np.cumsum(lengths) - lengths)[rows][:, None] + np.arange(width)]
+            rows = todo[length[todo] == width]
+            block = buffer[:, :width][slots[rows]]
             same = (block[:, layout.header_columns] == layout.header_values).all(axis=1)
             if not same.all():
-                rows, block = np.arange(n)[rows][same], block[same]
+                rows, block = rows[same], block[same]
             crc = np.bitwise_xor.reduceat(_CRC_FLAT_ZERO[block + layout.crc_rows], layout.frame_starts, axis=1)
             crc ^= layout.crc_constants
             good = (block[:, layout.crc_columns] == crc.astype("<u2", copy=False).view(np.uint8)).all(axis=1)
-            for first, stop, at in layout.payloads:
-                payloads[rows, at:at + stop - first] = block[:, first:stop]
+            for first_column, stop, at in layout.payloads:
+                payloads[rows, at:at + stop - first_column] = block[:, first_column:stop]
             valid[rows] = good
             self.sysid[rows] = np.where(good, block[:, 5], self.sysid[rows])
-            todo = todo[~np.isin(todo, rows)] if isinstance(rows, np.ndarray) else todo[:0]
+            todo = todo[:0] if len(rows) == len(todo) else todo[~np.isin(todo, rows)]
         self._bundles = b = payloads.view(_BUNDLE_DTYPE).reshape(n)
         lpn, att, aos, hsq = (b[c.msgname] for c in _PARTS)
         t = hsq["time_usec"].astype(np.int64) if t_us is None else t_us
@@ -278,8 +286,10 @@ class ControlsEncoder:
         self._payload = np.zeros(n, _CONTROLS_DTYPE)
         self._seq = 0
 
-    def frames(self, t_us: int, controls) -> list[bytes]:
-        """One frame per member: time_usec t_us, controls[0:rotors] = `controls` ((rotors, N) float32), mode 0."""
+    def blocks(self, t_us: int, controls) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every member's frame, time_usec t_us, controls[0:rotors] = `controls` ((rotors, N)
+        float32), mode 0: [(members (G,), their frames (G, L) uint8)], one entry per frame length
+        (the members in order within each)."""
         p = self._payload
         p["time_usec"] = t_us
         p["controls"][:] = 0.0
@@ -291,17 +301,16 @@ class ControlsEncoder:
         seq = self._seq
         self._seq = (seq + 1) & 0xFF
         if (lengths == lengths[0]).all():
-            return self._frames(raw, int(lengths[0]), seq)
-        out = [b""] * self.n
+            return [(np.arange(self.n), self._frames(raw, int(lengths[0]), seq))]
+        out = []
         for length in np.unique(lengths).tolist():
             rows = np.flatnonzero(lengths == length)
-            for i, frame in zip(rows.tolist(), self._frames(raw[rows], length, seq)):
-                out[i] = frame
+            out.append((rows, self._frames(raw[rows], length, seq)))
         return out
 
     @staticmethod
-    def _frames(raw: np.ndarray, length: int, seq: int) -> list[bytes]:
-        """The frames of payloads raw[:, :length] ((G, 81) uint8), as bytes each."""
+    def _frames(raw: np.ndarray, length: int, seq: int) -> np.ndarray:
+        """The frames of payloads raw[:, :length] ((G, 81) uint8), (G, length + FRAME_OVERHEAD) uint8."""
         width = length + FRAME_OVERHEAD
         block = np.empty((len(raw), width), dtype=np.uint8)
         msgid = _CONTROLS.id
@@ -310,5 +319,4 @@ class ControlsEncoder:
         stop = HEADER_BYTES + length
         block[:, HEADER_BYTES:stop] = raw[:, :length]
         block[:, stop:] = crcs(block[:, 1:stop], _CONTROLS.crc_extra).astype("<u2").view(np.uint8).reshape(-1, 2)
-        data = block.tobytes()
-        return [data[j:j + width] for j in range(0, len(data), width)]
+        return block

@@ -23,12 +23,16 @@ from wire.commands import MAV_CMD_RELEASE, MAV_CMD_RESET
 
 from ..client import NoAnswer, Rejected, SitlError
 from .codec import FIRST_MSGID, SOURCE_COMPONENT, SOURCE_SYSTEM, BundleDecoder, Bundles, ControlsEncoder
+from .datagrams import BatchSocket
 
 MAX_MESSAGES_PER_DATAGRAM = 16
 """Requests packed into one datagram (the SITL handles up to 32 of one datagram)."""
 RECEIVE_BUFFER_BYTES = 4 << 20
 """The socket's receive buffer asked for: a whole frame's bundles of a large swarm wait there."""
 MAX_DATAGRAM = 65535
+_FIRST_MSGID = np.frombuffer(FIRST_MSGID, dtype=np.uint8)
+SPARE_SLOTS = 64
+"""Receive slots beyond two per member (a frame's bundles, and later ones a member sent)."""
 MIN_PACE_S = 2e-6
 MAX_NAP_S = 0.02
 """Waiting for a frame's bundles: once the first has come and the queue is empty, the link naps
@@ -38,9 +42,11 @@ wake-up per datagram costs the client (and the SITL that wakes it) more than the
 
 
 class SwarmLink:
-    """Drives the members at `addresses` ((host, port) each) in lock step. Not thread-safe."""
+    """Drives the members at `addresses` ((host, port) each) in lock step; `batched`: many datagrams
+    per system call (gcs_scripts.swarm.datagrams; None: where the C library can). Not thread-safe."""
 
-    def __init__(self, addresses: list[tuple[str, int]], timeout_s: float = 0.5, retries: int = 10):
+    def __init__(self, addresses: list[tuple[str, int]], timeout_s: float = 0.5, retries: int = 10,
+                 batched: bool | None = None):
         if not timeout_s > 0 or retries < 1:
             raise ValueError(f"timeout_s {timeout_s:g} and retries {retries}: both must be positive")
         self.addresses = list(addresses)
@@ -53,6 +59,7 @@ class SwarmLink:
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         self._sock.bind(("127.0.0.1" if all(a[0].startswith("127.") for a in self.addresses) else "0.0.0.0", 0))
         self._sock.setblocking(False)
+        self._port = BatchSocket(self._sock, self.addresses, 2 * self.n + SPARE_SLOTS, batched)
         self._mav = mavlink.MAVLink(None, srcSystem=SOURCE_SYSTEM, srcComponent=SOURCE_COMPONENT)
         self._mav.robust_parsing = True
         self._encoder = ControlsEncoder(self.n)
@@ -112,7 +119,8 @@ class SwarmLink:
     def _heartbeats(self, what: str, at_us: int | None = None) -> None:
         """Every member's bundle in answer to a HEARTBEAT (of time at_us, if given: others are passed by)."""
         hb = self._mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(self._mav)
-        self._bundles([hb] * self.n, at_us, what, refusals=False)
+        block = np.frombuffer(hb * self.n, dtype=np.uint8).reshape(self.n, len(hb))
+        self._bundles([(np.arange(self.n), block)], at_us, what, refusals=False)
         self._times = self._decoder.t_us.copy()
         self.sysids = self._decoder.sysid.copy()
 
@@ -185,96 +193,133 @@ class SwarmLink:
     def step(self, controls, dt_us: int) -> Bundles:
         """One frame for every member: controls ((rotors, N) in [0, 1]) at the members' t_k; the
         bundles of t_k + dt_us."""
-        frames = self._encoder.frames(self.t_us, controls)
+        blocks = self._encoder.blocks(self.t_us, controls)
         t_next = self.t_us + dt_us
-        self._bundles(frames, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True)
+        self._bundles(blocks, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True)
         self.t_us = t_next
         return self._decoder.bundles(t_next)
 
     # --- the wire -----------------------------------------------------------------------------------
 
-    def _bundles(self, frames: list[bytes], t_us: int | None, what: str, refusals: bool) -> None:
-        """Send member i frames[i] and take its answer, the bundle of t_us (None: of any time),
-        for every member; the decoder then holds them. A datagram from a member is taken as its
-        answer if its first frame is a LOCAL_POSITION_NED; once every member has one, they are
-        checked at once (BundleDecoder.load), and a member whose datagram is not a whole bundle
-        of t_us (`rejected` counts them) gets its next such datagram (those a member sent after
-        its first are kept for this), else waits on. Its other datagrams go to `_slow` if
-        `refusals`; datagrams from elsewhere are counted (`foreign`). The members without a
-        bundle are sent their frame again once nothing has come from them for `timeout_s`."""
-        n, sock, index, addresses = self.n, self._sock, self._index, self.addresses
-        timeout_s, decoder = self.timeout_s, self._decoder
-        recv, sendto, now, first_msgid = sock.recvfrom, sock.sendto, time.monotonic, FIRST_MSGID
-        got: list = [None] * n
-        later: list[tuple[int, bytes]] = []
+    def _bundles(self, blocks: list, t_us: int | None, what: str, refusals: bool) -> None:
+        """Send member i its frame ([(members, frames (G, L) uint8)] of `blocks`) and take its
+        answer, the bundle of t_us (None: of any time), for every member; the decoder then holds
+        them. A datagram from a member is taken as its answer if its first frame is a
+        LOCAL_POSITION_NED; once every member has one, they are checked at once
+        (BundleDecoder.load_slots), and a member whose datagram is not a whole bundle of t_us
+        (`rejected` counts them) gets its next such datagram (those a member sent after its first
+        are kept for this), else waits on. Its other datagrams go to `_slow` if `refusals`;
+        datagrams from elsewhere are counted (`foreign`). The members without a bundle are sent
+        their frame again once nothing has come from them for `timeout_s`. The datagrams go out
+        and come in many per system call (gcs_scripts.swarm.datagrams): the common case, a batch
+        of first bundles from distinct members, is taken in a few array operations."""
+        n, port, timeout_s, decoder, now = self.n, self._port, self.timeout_s, self._decoder, time.monotonic
+        got = np.full(n, -1, dtype=np.int64)        # the slot of each member's candidate
+        later: list[tuple[int, int]] = []           # (member, slot) of the datagrams after its first
+        used = 0
         for attempt in range(self.retries):
             if attempt:
-                self.resent += got.count(None)
-            for d, frame, address in zip(got, frames, addresses):
-                if d is None:
-                    try:
-                        sendto(frame, address)
-                    except (BlockingIOError, ConnectionRefusedError):
-                        pass  # a full buffer or an ICMP error of an earlier datagram: the next round decides
-            missing = got.count(None)
+                self.resent += int(np.count_nonzero(got < 0))
+            for members, block in blocks:
+                wanted = got[members] < 0
+                if not wanted.all():
+                    members, block = members[wanted], block[wanted]
+                port.send(block, members)
+            missing = int(np.count_nonzero(got < 0))
             deadline = now() + timeout_s
             while True:
                 first_at, first_missing, slept = None, missing, False
                 while missing:
-                    try:
-                        data, addr = recv(MAX_DATAGRAM)
-                    except BlockingIOError:
-                        t = now()
-                        if first_at is not None and missing > 1 and not slept:
-                            pace_s = max(MIN_PACE_S, (t - first_at) / max(1, first_missing - missing - 1))
-                            time.sleep(min(missing * pace_s, MAX_NAP_S, max(0.0, deadline - t)))
-                            slept = True
+                    if used == port.slots:
+                        used = self._compact(got, later)
+                    count = port.receive(used)
+                    t = now()
+                    if count:
+                        took, heard = self._take(got, later, used, count, refusals)
+                        used += count
+                        if heard:
+                            deadline = t + timeout_s
+                        if took:
+                            missing -= took
+                            slept = False
+                            if first_at is None:
+                                first_at = t
+                        if missing < 2:
                             continue
+                    elif slept or first_at is None or missing < 2:
                         slept = False
                         left = deadline - t
-                        if left <= 0 or not select.select([sock], [], [], left)[0]:
+                        if left <= 0 or not select.select([self._sock], [], [], left)[0]:
                             break
                         continue
-                    except ConnectionRefusedError:
-                        continue
-                    i = index.get(addr)
-                    if i is None:
-                        self.foreign += 1
-                    elif data[7:10] != first_msgid:
-                        if got[i] is None:
-                            deadline = now() + timeout_s
-                        if refusals:
-                            self._slow(i, data)
-                    elif got[i] is None:
-                        got[i] = data
-                        missing -= 1
-                        slept = False
-                        deadline = now() + timeout_s
-                        if first_at is None:
-                            first_at = deadline - timeout_s
-                    else:
-                        later.append((i, data))
-                if decoder.load(got, t_us).all():
+                    if first_at is not None and not slept:
+                        pace_s = max(MIN_PACE_S, (t - first_at) / max(1, first_missing - missing - 1))
+                        time.sleep(min(missing * pace_s, MAX_NAP_S, max(0.0, deadline - t)))
+                        slept = True
+                if decoder.load_slots(port.buffer, got, port.lengths, t_us).all():
                     return
                 timed_out = missing > 0
                 missing = self._next_candidates(got, later, refusals)
                 if timed_out and missing:
                     break                          # send the ones without a bundle again
-        waiting = [i for i in range(n) if got[i] is None]
+        waiting = np.flatnonzero(got < 0).tolist()
         raise NoAnswer(f"{len(waiting)} of {n} members did not answer {what} within {self.retries} tries of "
                        f"{timeout_s:g} s, {self.name(waiting[0])} first")
 
-    def _next_candidates(self, got: list, later: list, refusals: bool) -> int:
+    def _take(self, got: np.ndarray, later: list, first: int, count: int, refusals: bool) -> tuple[int, bool]:
+        """Look at the datagrams just received (slots first..first + count - 1): a member's first
+        whose first frame is a LOCAL_POSITION_NED becomes its candidate (`got`: its slot), a later
+        one is kept (`later`), its others go to `_slow` if `refusals`, those from elsewhere are
+        counted (`foreign`). (How many members got a candidate, whether any datagram came from a
+        member without one.) A batch of candidates from distinct members that had none, the
+        common case, takes a few array operations."""
+        port, stop = self._port, first + count
+        sources = port.sources[first:stop]
+        firsts = (port.buffer[first:stop, 7:10] == _FIRST_MSGID).all(axis=1) & (port.lengths[first:stop] >= 10)
+        if firsts.all() and sources.min() >= 0 and got[sources].max() < 0:
+            slots = np.arange(first, stop)
+            got[sources] = slots
+            if (got[sources] == slots).all():                  # from distinct members
+                return count, True
+            got[sources] = -1
+        took, heard = 0, False
+        for slot, i, bundle in zip(range(first, stop), sources.tolist(), firsts.tolist()):
+            if i < 0:
+                self.foreign += 1
+                continue
+            heard = heard or got[i] < 0
+            if not bundle:
+                if refusals:
+                    self._slow(i, port.datagram(slot))
+            elif got[i] < 0:
+                got[i] = slot
+                took += 1
+            else:
+                later.append((i, slot))
+        return took, heard
+
+    def _next_candidates(self, got: np.ndarray, later: list, refusals: bool) -> int:
         """After a load: each member whose datagram was not a whole bundle drops it (to `_slow` if
         `refusals`) for its next one kept in `later`, if any; how many members are left without one."""
         for i in np.flatnonzero(self._decoder.t_us < 0).tolist():
-            if got[i] is not None:
+            if got[i] >= 0:
                 self.rejected += 1
                 if refusals:
-                    self._slow(i, got[i])
+                    self._slow(i, self._port.datagram(int(got[i])))
             j = next((j for j, (member, _) in enumerate(later) if member == i), None)
-            got[i] = None if j is None else later.pop(j)[1]
-        return got.count(None)
+            got[i] = -1 if j is None else later.pop(j)[1]
+        return int(np.count_nonzero(got < 0))
+
+    def _compact(self, got: np.ndarray, later: list) -> int:
+        """Every receive slot is used: the candidates and the kept datagrams move to the first slots
+        (the oldest kept ones dropped if they alone would fill them); the first free slot."""
+        del later[:max(0, len(later) - (self._port.slots - self.n - 1))]
+        held = np.flatnonzero(got >= 0)
+        keep = np.concatenate([got[held], np.array([slot for _, slot in later], dtype=np.int64)])
+        self._port.move(keep)
+        got[held] = np.arange(len(held))
+        later[:] = [(i, len(held) + k) for k, (i, _) in enumerate(later)]
+        return len(keep)
 
     def _slow(self, i: int, data: bytes) -> None:
         """A datagram that is not the awaited bundle: a refusal of the command (a STATUSTEXT
