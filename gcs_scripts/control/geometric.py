@@ -13,8 +13,8 @@ Per frame k (t_k, frame T = dt):
    alpha = -w_a^2 e_R - 2 zeta_a w_a e_w - w x w_d + alpha_d with e_R = vee(R_d^T R - R^T R_d) / 2,
    torques U2..U4 = J alpha + w x J w + the rotor gyroscopic term;
 5. rotors: W_i^2 from the inverse mixer, the voltage that takes each rotor from its speed to W_i
-   at the frame's end (gcs_scripts.control.motor; a batch's four rotors in one call), returned
-   unclamped (the vehicle clamps).
+   at the frame's end (gcs_scripts.control.motor; a batch's four rotors in one call, as the rows
+   of (rotors, N) arrays from the inverse mixer on), returned unclamped (the vehicle clamps).
 Every step is arithmetic and sqrt on floats or (N,) arrays alike: one vehicle and a batch member
 get the same bits.
 """
@@ -76,6 +76,8 @@ class GeometricController:
         self._spin = tuple(float(r.spin) for r in rotors)
         self._inverse_mixer = tuple(map(tuple, np.linalg.inv(mixer_matrix(rotors, a.thrust_coeff_b,
                                                                           a.drag_coeff_d)).tolist()))
+        self._inverse_mixer_columns = tuple(np.array(self._inverse_mixer)[:, j:j + 1] for j in range(4))
+        """The inverse mixer's columns as (rotors, 1) arrays: a batch's rotor targets in one expression."""
         self._kp = gains.position_radps ** 2
         self._kd = 2.0 * gains.position_damping * gains.position_radps
         self._kr = gains.attitude_radps ** 2
@@ -108,9 +110,16 @@ class GeometricController:
         am2, bm, vmin, vmax = self._motor
         dt, sqrt, lo, hi = self.dt_s, be.sqrt, be.maximum, be.minimum
         u1 = _dot(force, body[2])
-        targets = tuple(sqrt(lo(m1 * u1 + m2 * u2 + m3 * u3 + m4 * u4, 0.0)) for m1, m2, m3, m4 in self._inverse_mixer)
-        volts = tuple(d / bm for d in per_rotor(drive_for_speed, w_now, targets, am2, dt))
-        self._applied[t_us] = tuple(hi(lo(v, vmin), vmax) for v in volts)
+        if be is NUMPY:     # the rotors as the rows of (rotors, N) arrays: each element the same sums
+            m1, m2, m3, m4 = self._inverse_mixer_columns
+            volts_rows = per_rotor(drive_for_speed, w_now, sqrt(lo(m1 * u1 + m2 * u2 + m3 * u3 + m4 * u4, 0.0)),
+                                   am2, dt) / bm
+            volts, applied = tuple(volts_rows), hi(lo(volts_rows, vmin), vmax)
+        else:
+            targets = tuple(sqrt(lo(m1 * u1 + m2 * u2 + m3 * u3 + m4 * u4, 0.0)) for m1, m2, m3, m4 in self._inverse_mixer)
+            volts = tuple(d / bm for d in per_rotor(drive_for_speed, w_now, targets, am2, dt))
+            applied = tuple(hi(lo(v, vmin), vmax) for v in volts)
+        self._applied[t_us] = applied
         self._applied.pop(t_us - 4 * self._dt_us, None)
         return volts
 

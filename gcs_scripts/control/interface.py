@@ -52,6 +52,11 @@ def checked_volts(volts, k: int, t_s: float, n: int | None, rotors: int) -> tupl
     if n is None and type(volts) in (tuple, list) and len(volts) == rotors \
             and all(type(v) is float and math.isfinite(v) for v in volts):
         return tuple(volts)              # one vehicle answering floats: no numpy on scalars
+    if n is not None and type(volts) in (tuple, list) and len(volts) == rotors \
+            and all(type(v) is np.ndarray and v.shape == (n,) and v.dtype == np.float64 for v in volts):
+        rows = np.stack(volts)           # a batch answering float arrays: one check for all
+        if np.isfinite(rows).all():
+            return tuple(rows)
     where = f"at frame {k} (t = {t_s:.2f} s)"
     try:
         parts = [np.asarray(v, dtype=float) for v in volts]

@@ -9,7 +9,7 @@ speed, negative for a negative drive; phi(0) = 1 gives the unpowered spin-down W
 The impulse of the squared speed is exact too: integral of W^2 dt = (c T - (W(T) - W0)) / Am2.
 `drive_for_speed` inverts W(T) for c by Newton's method in s. Only arithmetic (phi by its
 continued fraction), on floats or numpy arrays alike, so one vehicle and a batch give the same
-bits; `per_rotor` runs a batch's four rotors in one call on (4, N) arrays. Speeds in rad/s,
+bits; `per_rotor` and `rotor_sum` run a batch's rotors in one call on (rotors, N) arrays. Speeds in rad/s,
 drives in rad/s^2, T in s.
 """
 from __future__ import annotations
@@ -53,13 +53,36 @@ def drive_for_speed(w0_radps, w1_radps, am2, t_s):
     return am2 * s
 
 
-def per_rotor(fn, a, b, *constants) -> tuple:
-    """(fn(a_i, b_i, *constants) for the four rotors i): rotor by rotor on floats, in one call on
-    the stacked (4, N) arrays of a batch (elementwise arithmetic: the same bits, a quarter of the
-    numpy calls)."""
-    if isinstance(a[0], np.ndarray):
-        return tuple(fn(np.stack(a), np.stack(b), *constants))
+def _stacked(a):
+    """A batch's per-rotor values as one (rotors, N) array (given so, or as one (N,) array per
+    rotor), or None for one vehicle's floats."""
+    if isinstance(a, np.ndarray) and a.ndim == 2:
+        return a
+    return np.stack(a) if isinstance(a[0], np.ndarray) else None
+
+
+def per_rotor(fn, a, b, *constants):
+    """(fn(a_i, b_i, *constants) for the rotors i): rotor by rotor on floats (a tuple); on a batch
+    in one call on the (rotors, N) arrays (the result one such array, a row per rotor): elementwise
+    arithmetic, the same bits, a quarter of the numpy calls."""
+    rows = _stacked(a)
+    if rows is not None:
+        return fn(rows, _stacked(b), *constants)
     return tuple(fn(ai, bi, *constants) for ai, bi in zip(a, b))
+
+
+def rotor_sum(fn, a, b, c, *constants):
+    """0.0 + fn(a_1, b_1, c_1, *constants) + fn(a_2, ...) + ..., the rotors in order: on a batch fn
+    runs once on the (rotors, N) arrays and the rows are added in the same order (the same bits)."""
+    rows = _stacked(a)
+    if rows is not None:
+        terms = fn(rows, _stacked(b), _stacked(c), *constants)
+    else:
+        terms = [fn(ai, bi, ci, *constants) for ai, bi, ci in zip(a, b, c)]
+    total = 0.0
+    for term in terms:
+        total = total + term
+    return total
 
 
 def squared_speed_impulse(w0_radps, w1_radps, drive, am2, t_s):

@@ -19,7 +19,7 @@ import math
 
 from vehicle import Params
 
-from .motor import drive_for_speed, per_rotor, squared_speed_impulse
+from .motor import drive_for_speed, per_rotor, rotor_sum, squared_speed_impulse
 
 SOFT_START_S = 0.2
 
@@ -41,10 +41,8 @@ class ForceObserver:
     def measure(self, s0, s1):
         """The force over the frame from state s0 to s1 (one frame apart), N, ENU."""
         T, am2 = self.dt_s, self.am2
-        total = 0.0
         drives = per_rotor(drive_for_speed, s0.rotor_radps, s1.rotor_radps, am2, T)
-        for w0, w1, drive in zip(s0.rotor_radps, s1.rotor_radps, drives):
-            total = total + squared_speed_impulse(w0, w1, drive, am2, T)
+        total = rotor_sum(squared_speed_impulse, s0.rotor_radps, s1.rotor_radps, drives, am2, T)
         thrust = self.b * total / T
         (w0, x0, y0, z0), (w1, x1, y1, z1) = s0.quat_wxyz_enu_flu, s1.quat_wxyz_enu_flu
         w, x, y, z = w0 + w1, x0 + x1, y0 + y1, z0 + z1

@@ -163,15 +163,16 @@ def _plens(datagram: bytes) -> tuple | None:
 @dataclass(frozen=True)
 class Bundles:
     """The members' bundles of one t_k, as wire.bundle.Bundle's fields with (N,) arrays: world
-    ENU, body FLU, SI units; `volts_v`, `rotor_radps`: one (N,) array per rotor."""
+    ENU, body FLU, SI units; `volts_v`, `rotor_radps`: (rotors, N) arrays, a row per rotor (what
+    the controller's rotor loop takes whole)."""
 
     t_us: int
     pos_enu_m: tuple
     vel_enu_mps: tuple
     quat_wxyz_enu_flu: tuple
     rates_radps_flu: tuple
-    volts_v: tuple
-    rotor_radps: tuple
+    volts_v: np.ndarray
+    rotor_radps: np.ndarray
     accel_flu_mps2: tuple
 
 
@@ -270,8 +271,8 @@ class BundleDecoder:
             vel_enu_mps=frames.ned_to_enu((f64(lpn["vx"]), f64(lpn["vy"]), f64(lpn["vz"]))),
             quat_wxyz_enu_flu=frames.quat_ned_frd_to_enu_flu(tuple(f64(att[k]) for k in ("q1", "q2", "q3", "q4"))),
             rates_radps_flu=frames.frd_to_flu((f64(att["rollspeed"]), f64(att["pitchspeed"]), f64(att["yawspeed"]))),
-            volts_v=tuple(act[:, j] for j in range(rotors)),
-            rotor_radps=tuple(act[:, rotors + j] for j in range(rotors)),
+            volts_v=np.ascontiguousarray(act[:, :rotors].T),
+            rotor_radps=np.ascontiguousarray(act[:, rotors:2 * rotors].T),
             accel_flu_mps2=frames.frd_to_flu(tuple(wire_bundle.MG_MPS2 * f64(hsq[k]) for k in ("xacc", "yacc", "zacc"))))
 
 
