@@ -189,7 +189,8 @@ class BundleDecoder:
         """Each member's system id, from its last datagram that was a whole bundle."""
         self.t_us = np.full(n, -1, dtype=np.int64)
         """Each member's bundle time of the last load, us (-1: not a whole bundle)."""
-        self._bundles = np.zeros(n, _BUNDLE_DTYPE)
+        self._payloads = np.zeros((n, _BUNDLE_DTYPE.itemsize), dtype=np.uint8)
+        self._bundles = self._payloads.view(_BUNDLE_DTYPE).reshape(n)
         self._layouts: dict[tuple, _Layout] = {}
 
     def load(self, datagrams: list, t_us: int | None) -> np.ndarray:
@@ -236,6 +237,7 @@ class BundleDecoder:
             valid[rows] = good
             self.sysid[rows] = np.where(good, block[:, 5], self.sysid[rows])
             todo = todo[:0] if len(rows) == len(todo) else todo[~np.isin(todo, rows)]
+        self._payloads = payloads
         self._bundles = b = payloads.view(_BUNDLE_DTYPE).reshape(n)
         lpn, att, aos, hsq = (b[c.msgname] for c in _PARTS)
         t = hsq["time_usec"].astype(np.int64) if t_us is None else t_us
@@ -263,17 +265,33 @@ class BundleDecoder:
                              f"{sorted({wire_bundle.rotor_count(int(a)) for a in np.unique(active)})}: a swarm "
                              "flies one airframe")
         rotors = wire_bundle.rotor_count(int(active[0])) if len(active) else 0
-        f64 = lambda a: a.astype(np.float64)
-        act = f64(aos["actuator"])
+        x, y, z, vx, vy, vz = self._rows("LOCAL_POSITION_NED", ("x", "y", "z", "vx", "vy", "vz"))
+        q1, q2, q3, q4, p, q, r = self._rows("ATTITUDE_QUATERNION",
+                                             ("q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed"))
+        actuator = self._rows("ACTUATOR_OUTPUT_STATUS", ("actuator",), 2 * rotors)
         return Bundles(
             t_us=t_us,
-            pos_enu_m=frames.ned_to_enu((f64(lpn["x"]), f64(lpn["y"]), f64(lpn["z"]))),
-            vel_enu_mps=frames.ned_to_enu((f64(lpn["vx"]), f64(lpn["vy"]), f64(lpn["vz"]))),
-            quat_wxyz_enu_flu=frames.quat_ned_frd_to_enu_flu(tuple(f64(att[k]) for k in ("q1", "q2", "q3", "q4"))),
-            rates_radps_flu=frames.frd_to_flu((f64(att["rollspeed"]), f64(att["pitchspeed"]), f64(att["yawspeed"]))),
-            volts_v=np.ascontiguousarray(act[:, :rotors].T),
-            rotor_radps=np.ascontiguousarray(act[:, rotors:2 * rotors].T),
-            accel_flu_mps2=frames.frd_to_flu(tuple(wire_bundle.MG_MPS2 * f64(hsq[k]) for k in ("xacc", "yacc", "zacc"))))
+            pos_enu_m=frames.ned_to_enu((x, y, z)),
+            vel_enu_mps=frames.ned_to_enu((vx, vy, vz)),
+            quat_wxyz_enu_flu=frames.quat_ned_frd_to_enu_flu((q1, q2, q3, q4)),
+            rates_radps_flu=frames.frd_to_flu((p, q, r)),
+            volts_v=actuator[:rotors],
+            rotor_radps=actuator[rotors:],
+            accel_flu_mps2=frames.frd_to_flu(tuple(wire_bundle.MG_MPS2
+                                                   * self._rows("HIL_STATE_QUATERNION", ("xacc", "yacc", "zacc")))))
+
+    def _rows(self, message: str, names: tuple, count: int | None = None) -> np.ndarray:
+        """(K, N) float64: the consecutive fields `names` of one message (of one type; the first
+        `count` values where given) of every member's last bundle, one row per value, in one cast."""
+        part = _BUNDLE_DTYPE.fields[message]
+        fields = part[0].fields
+        first, last = fields[names[0]], fields[names[-1]]
+        start, stop = part[1] + first[1], part[1] + last[1] + last[0].itemsize
+        kind = first[0].base
+        values = self._payloads[:, start:stop].view(kind)
+        if count is not None:
+            values = values[:, :count]
+        return np.ascontiguousarray(values.T, dtype=np.float64)
 
 
 class ControlsEncoder:
