@@ -232,10 +232,11 @@ class BundleDecoder:
             crc = np.bitwise_xor.reduceat(_CRC_FLAT_ZERO[block + layout.crc_rows], layout.frame_starts, axis=1)
             crc ^= layout.crc_constants
             good = (block[:, layout.crc_columns] == crc.astype("<u2", copy=False).view(np.uint8)).all(axis=1)
+            into = slice(None) if len(rows) == n else rows        # every member, one layout: no scatter
             for first_column, stop, at in layout.payloads:
-                payloads[rows, at:at + stop - first_column] = block[:, first_column:stop]
-            valid[rows] = good
-            self.sysid[rows] = np.where(good, block[:, 5], self.sysid[rows])
+                payloads[into, at:at + stop - first_column] = block[:, first_column:stop]
+            valid[into] = good
+            self.sysid[into] = np.where(good, block[:, 5], self.sysid[into])
             todo = todo[:0] if len(rows) == len(todo) else todo[~np.isin(todo, rows)]
         self._payloads = payloads
         self._bundles = b = payloads.view(_BUNDLE_DTYPE).reshape(n)
