@@ -42,17 +42,21 @@ def fly(root: str, n: int, frames: int, instance: int) -> dict:
             "positions": hashlib.sha256(flown.pos_local_enu_m.tobytes()).hexdigest()}
 
 
-def flown(root: Path, n: int, frames: int) -> dict:
+def flown(root: Path, n: int, frames: int, tries: int = 3) -> dict:
     """One flight in a process of its own, its working directory `root` (so that `python -m sitl`
-    is that checkout's)."""
+    is that checkout's); tried again (up to `tries` in all) if it fails, e.g. when another program
+    took the free ports found for it before its SITL bound them."""
     sys.path.insert(0, str(ROOT / "bench"))
     from fleet import free_instance
 
-    out = subprocess.run([sys.executable, __file__, "--fly", str(root), str(n), str(frames),
-                          str(free_instance(n, 999))], cwd=root, capture_output=True, text=True, check=False)
-    if out.returncode:
-        raise RuntimeError(f"the flight with {root}'s client failed: {(out.stderr.strip().splitlines() or ['?'])[-1]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    for _ in range(tries):
+        out = subprocess.run([sys.executable, __file__, "--fly", str(root), str(n), str(frames),
+                              str(free_instance(n, 999))], cwd=root, capture_output=True, text=True, check=False)
+        if not out.returncode:
+            return json.loads(out.stdout.strip().splitlines()[-1])
+        why = (out.stderr.strip().splitlines() or ["?"])[-1]
+        print(f"  the flight with {root}'s client failed: {why}", file=sys.stderr)
+    raise RuntimeError(f"the flight with {root}'s client failed {tries} times: {why}")
 
 
 def main(argv=None) -> int:
