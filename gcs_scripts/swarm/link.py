@@ -274,14 +274,15 @@ class SwarmLink:
         member without one.) A batch of candidates from distinct members that had none, the
         common case, takes a few array operations."""
         port, stop = self._port, first + count
-        sources = port.sources[first:stop]
-        firsts = (port.buffer[first:stop, 7:10] == _FIRST_MSGID).all(axis=1) & (port.lengths[first:stop] >= 10)
-        if firsts.all() and sources.min() >= 0 and got[sources].max() < 0:
+        sources, msgids = port.sources[first:stop], port.buffer[first:stop, 7:10]
+        if (msgids == _FIRST_MSGID).all() and port.lengths[first:stop].min() >= 10 and sources.min() >= 0 \
+                and got[sources].max() < 0:
             slots = np.arange(first, stop)
             got[sources] = slots
             if (got[sources] == slots).all():                  # from distinct members
                 return count, True
             got[sources] = -1
+        firsts = (msgids == _FIRST_MSGID).all(axis=1) & (port.lengths[first:stop] >= 10)
         took, heard = 0, False
         for slot, i, bundle in zip(range(first, stop), sources.tolist(), firsts.tolist()):
             if i < 0:
