@@ -56,7 +56,8 @@ _RECVMMSG = getattr(_LIBC, "recvmmsg", None)
 
 
 def _column(raw: np.ndarray, offset: int, dtype) -> np.ndarray:
-    """(rows,) view of one field of an array of structures held as (rows, size) bytes."""
+    """(rows,) view of one field of an array of structures held as (rows, size) bytes (pointers and
+    sizes as np.uintp)."""
     size = np.dtype(dtype).itemsize
     return raw[:, offset:offset + size].view(dtype)[:, 0]
 
@@ -66,8 +67,8 @@ def _messages(rows: int) -> tuple:
     each message's single iovec already linked."""
     msgs, iovs = (_MMsgHdr * rows)(), (_IoVec * rows)()
     raw = np.frombuffer(msgs, dtype=np.uint8).reshape(rows, _MMSG_BYTES)
-    _column(raw, _OFFSETS["msg_iov"], np.uint64)[:] = ctypes.addressof(iovs) + _IOVEC_BYTES * np.arange(rows)
-    _column(raw, _OFFSETS["msg_iovlen"], np.uint64)[:] = 1
+    _column(raw, _OFFSETS["msg_iov"], np.uintp)[:] = ctypes.addressof(iovs) + _IOVEC_BYTES * np.arange(rows)
+    _column(raw, _OFFSETS["msg_iovlen"], np.uintp)[:] = 1
     return msgs, iovs, raw, np.frombuffer(iovs, dtype=np.uint8).reshape(rows, _IOVEC_BYTES)
 
 
@@ -112,21 +113,20 @@ class BatchSocket:
         self.sources = np.full(slots, -1, dtype=np.int64)
         """Each slot's sender: the index of its peer, -1 for any other address."""
         self._recv_names = np.zeros((slots, SOCKADDR_IN_BYTES), dtype=np.uint8)
-        _column(self._recv_raw, _OFFSETS["msg_name"], np.uint64)[:] = \
+        _column(self._recv_raw, _OFFSETS["msg_name"], np.uintp)[:] = \
             self._recv_names.ctypes.data + SOCKADDR_IN_BYTES * np.arange(slots)
         # an AF_INET socket's senders are sockaddr_in: the kernel writes this length back unchanged
         _column(self._recv_raw, _OFFSETS["msg_namelen"], np.uint32)[:] = SOCKADDR_IN_BYTES
-        _column(recv_iov_raw, _field(_IoVec, "iov_base"), np.uint64)[:] = \
+        _column(recv_iov_raw, _field(_IoVec, "iov_base"), np.uintp)[:] = \
             self.buffer.ctypes.data + SLOT_BYTES * np.arange(slots)
-        _column(recv_iov_raw, _field(_IoVec, "iov_len"), np.uint64)[:] = SLOT_BYTES
+        _column(recv_iov_raw, _field(_IoVec, "iov_len"), np.uintp)[:] = SLOT_BYTES
 
     @property
     def slots(self) -> int:
         return len(self.lengths)
 
     def send(self, block: np.ndarray, peers: np.ndarray) -> int:
-        """Row j of `block` ((G, W) uint8, C-contiguous, kept alive by the caller during the call)
-        to peer peers[j]; how many rows went, in order (a full send buffer stops the rest; a row the
+        """Row j of `block` ((G, W) uint8) to peer peers[j] (an index into the peers); how many rows went, in order (a full send buffer stops the rest; a row the
         kernel refuses with an error of an earlier datagram, ECONNREFUSED, is skipped)."""
         rows = len(peers)
         if rows > len(self._send_raw):
@@ -138,9 +138,9 @@ class BatchSocket:
             return self._send_each(block, peers)
         width = block.shape[1]
         raw, iov = self._send_raw[:rows], self._send_iov_raw[:rows]
-        _column(raw, _OFFSETS["msg_name"], np.uint64)[:] = self._names.ctypes.data + SOCKADDR_IN_BYTES * peers
-        _column(iov, _field(_IoVec, "iov_base"), np.uint64)[:] = block.ctypes.data + width * np.arange(rows)
-        _column(iov, _field(_IoVec, "iov_len"), np.uint64)[:] = width
+        _column(raw, _OFFSETS["msg_name"], np.uintp)[:] = self._names.ctypes.data + SOCKADDR_IN_BYTES * peers
+        _column(iov, _field(_IoVec, "iov_base"), np.uintp)[:] = block.ctypes.data + width * np.arange(rows)
+        _column(iov, _field(_IoVec, "iov_len"), np.uintp)[:] = width
         done = 0
         while done < rows:
             sent = _SENDMMSG(self._fd, ctypes.byref(self._send, done * _MMSG_BYTES), rows - done, 0)
