@@ -7,7 +7,8 @@ t + 10 ms, a HEARTBEAT with the bundle of t = 0; no physics, no barrier):
 - link: gcs_scripts.swarm.link.SwarmLink.step, F frames (the encoding, sending, receiving,
   checking and decoding of the swarm client, without its controller);
 - bare: the same N frames sent with socket.sendto and N replies taken with socket.recvfrom
-  (select when none is waiting), nothing looked at: the floor of a Python client.
+  (select when none is waiting), nothing looked at: the floor of a Python client that makes one
+  system call per datagram (the link batches them: gcs_scripts.swarm.datagrams).
 Per N and round: each one's CPU (utime + stime of this process) per member frame, us, and its
 voluntary context switches per member frame; the last line per N: link over bare, best rounds.
 Rounds alternate the two so that a change of the machine's load falls on both.
