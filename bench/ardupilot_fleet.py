@@ -8,8 +8,9 @@ with its member's home, `--speedup S`), each flown by the flight check's sequenc
 its own (sitl/profiles/ardupilot/flight_check.py: GUIDED, take-off to 2.5 m, a 20 s hold judged on
 ArduPilot's estimate and on our truth, land, disarm). The real-time factor is the slope of the
 slowest member's sim time against wall time, from 5 s of sim time to the first landing command;
-the whole run's sim / wall beside it. Figures in --figures (every member's altitude, truth) and a
-JSON summary per N on stdout.
+the whole run's sim / wall beside it, and over the same span the CPU seconds per simulated second
+of our fleet, of the ArduCopters and of this process (the N flight checks' MAVLink links). Figures
+in --figures (every member's altitude, truth) and a JSON summary per N on stdout.
 """
 from __future__ import annotations
 
@@ -72,10 +73,11 @@ def run(n: int, args) -> dict:
         threads = [threading.Thread(target=fly_one, args=(i,), daemon=True) for i in range(n)]
         for t in threads:
             t.start()
-        clock = []   # (wall s, the slowest member's sim s)
+        clock = []   # (wall s, the slowest member's sim s, CPU s of: our fleet, the ArduCopters, this process)
         while any(t.is_alive() for t in threads):
             time.sleep(1.0)
-            clock.append((time.monotonic() - wall0, min(f.sim_s for f in flights)))
+            clock.append((time.monotonic() - wall0, min(f.sim_s for f in flights), cpu_s(sitl.pid),
+                          sum(cpu_s(f.ap.pid) for f in flights), time.process_time()))
         wall_s = time.monotonic() - wall0
     finally:
         for f in flights:
@@ -86,10 +88,13 @@ def run(n: int, args) -> dict:
         except subprocess.TimeoutExpired:
             sitl.kill()
     first_land_s = min((r["events_s"]["land"] for r in results.values() if "events_s" in r), default=math.inf)
-    span = [(w, s) for w, s in clock if 5.0 <= s <= first_land_s]
-    rtf = (span[-1][1] - span[0][1]) / (span[-1][0] - span[0][0]) if len(span) > 1 and span[-1][0] > span[0][0] else math.nan
+    span = [c for c in clock if 5.0 <= c[1] <= first_land_s]
+    ok = len(span) > 1 and span[-1][0] > span[0][0] and span[-1][1] > span[0][1]
+    rtf = (span[-1][1] - span[0][1]) / (span[-1][0] - span[0][0]) if ok else math.nan
+    cpu = {name: (span[-1][k] - span[0][k]) / (span[-1][1] - span[0][1]) if ok else math.nan
+           for k, name in ((2, "fleet"), (3, "arducopters"), (4, "flight_checks"))}
     summary = {"n": n, "passed": sum(1 for r in results.values() if r["ok"]), "realtime_factor": rtf,
-               "sim_s": min(f.sim_s for f in flights), "wall_s": wall_s, "members": results}
+               "cpu_s_per_sim_s": cpu, "sim_s": min(f.sim_s for f in flights), "wall_s": wall_s, "members": results}
     summary["figure_data"] = [{"t_s": f.truth.t_s, "alt_m": [-p[2] for p in f.truth.pos_ned_m]} for f in flights]
     return summary
 
