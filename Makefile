@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(PY) bench/fleet_core.py
 	$(PY) bench/udp_floor.py
 	$(PY) bench/swarm_link.py
+	$(PY) bench/swarm_client.py
 	$(PY) bench/fleet.py
 	$(PY) bench/zenoh_fleet_cost.py
 	$(PY) bench/interactions.py
