@@ -7,10 +7,11 @@ has integrated it, the link then served in the fleet's own loop: `read`, `duties
 repeat is answered again without a step, unless it crossed the answer: one that comes while its
 frame is not yet done, or within CROSSING_S after its answer went (ArduPilot re-sends only after
 a second without an answer: such a repeat was on its way before the answer came, and a second
-answer would be read as the next frame's); a (re)start resets the vehicle to its initial state at t = 0 with
-dt = 1 / frame_rate, then steps. Datagrams that are no servo packet,
-an out-of-range frame_rate, stale frame counts and packets of a second source while the first is
-alive (lockstep.py) are counted in core.drops and never answered; time never moves on them. The SITL's ground-station link (`gcs`, optional) is served in between.
+answer would be read as the next frame's); a (re)start resets the vehicle to its initial state
+at t = 0 with dt = 1 / frame_rate, then steps. Datagrams that are no servo packet, an
+out-of-range frame_rate, stale frame counts and packets of a second source while the first is
+alive (lockstep.py) are counted in core.drops and never answered; time never moves on them. The
+SITL's ground-station link (`gcs`, optional) is served in between.
 """
 from __future__ import annotations
 
