@@ -159,3 +159,18 @@ def test_a_reset_keeps_only_the_new_flights_marks():
     fleet.receive("quadsitl/1/state", _state(0))
     vehicle = fleet.message(cursor)["vehicles"]["1"]
     assert vehicle["reset"] and vehicle["marks"] == [{"t": 0.0, "kind": "fault", "text": "fault start: gps off"}]
+
+
+def test_a_new_flights_mark_that_overtook_the_old_flights_last_frames_stays():
+    """Zenoh delivers each key in its own bursts: the new flight's t = 0 fault may come before the
+    old flight's last frames; it is still the new flight's, and the old flight's late marks are not."""
+    fleet, cursor = Fleet(), {}
+    for t_us in (0, 100_000, 200_000):
+        fleet.receive("quadsitl/1/state", _state(t_us))
+    fleet.receive("quadsitl/1/events", _event(150_000, "fault", "fault start: motor 1 off"))   # late, old flight
+    fleet.receive("quadsitl/1/events", _event(0, "fault", "fault start: gps off"))             # the new flight's
+    fleet.receive("quadsitl/1/motors", _motors(210_000))                                       # old frames after it
+    fleet.receive("quadsitl/1/state", _state(210_000))
+    fleet.receive("quadsitl/1/state", _state(0))
+    vehicle = fleet.message(cursor)["vehicles"]["1"]
+    assert vehicle["reset"] and vehicle["marks"] == [{"t": 0.0, "kind": "fault", "text": "fault start: gps off"}]

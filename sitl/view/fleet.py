@@ -7,9 +7,10 @@ publishes one; its real-time factor (sim seconds per wall second, over RTF_WINDO
 time); the wall time since its last sample (stale beyond STALE_S); its marks: the events of
 MARK_KINDS (a fault's start, end or clearing, a collision, the vehicle held), at most MAX_MARKS,
 each at its sim time. A sample whose t_us goes back (a reset) starts the history and the marks
-afresh (a new epoch; marks that came after the old epoch's last frame, of a time not after the new
-one's first sample, are the new flight's: its faults at t = 0 are reported before its first
-frame). A fleet's collision event (`<prefix>/fleet<K>/events`) marks each vehicle it names, once
+afresh (a new epoch; marks of a time not after the new one's first sample that came after the old
+epoch's last frame, or behind its frames (of a time before its latest: Zenoh delivers each key
+in its own bursts, so the old flight's last frames may come after the new flight's first events),
+are the new flight's: its faults at t = 0 are reported before its first frame). A fleet's collision event (`<prefix>/fleet<K>/events`) marks each vehicle it names, once
 per collision however many keys report it. Malformed samples are counted, with the last reason.
 Every method is thread-safe and holds the lock only to copy.
 
@@ -74,7 +75,8 @@ class Vehicle:
         self.reference: dict | None = None
         self.reference_version = 0
         self.marks: deque = deque(maxlen=MAX_MARKS)
-        """(sequence number, mark {t: sim s, kind, text}), oldest first."""
+        """(sequence number, mark {t: sim s, kind, text}, behind: its time before the epoch's latest
+        frame when it came), oldest first."""
         self.frame_seq = 0
         """The sequence number taken at the latest frame sample (state, motors, wind)."""
 
@@ -82,9 +84,10 @@ class Vehicle:
         """An event of MARK_KINDS (the vehicle's own or a fleet's): a mark at its sim time; a
         collision already marked at that time is not marked twice."""
         t_s, kind = event["t_us"] / 1e6, event["kind"]
-        if kind == "collision" and any(m["t"] == t_s and m["kind"] == kind for _, m in self.marks):
+        if kind == "collision" and any(m["t"] == t_s and m["kind"] == kind for _, m, _ in self.marks):
             return
-        self.marks.append((next(seq), {"t": t_s, "kind": kind, "text": event["text"]}))
+        behind = t_s < max(self.last_t_s.values())
+        self.marks.append((next(seq), {"t": t_s, "kind": kind, "text": event["text"]}, behind))
 
     def take(self, topic: str, sample: dict, now: float, seq) -> None:
         if topic == "reference":
@@ -104,7 +107,7 @@ class Vehicle:
                 history.clear()
             self.last_t_s = dict.fromkeys(HISTORY_TOPICS, -math.inf)
             self.anchor, self.rtf = None, None
-            kept = [(q, m) for q, m in self.marks if q > self.frame_seq and m["t"] <= t_s]
+            kept = [(q, m, b) for q, m, b in self.marks if (q > self.frame_seq or b) and m["t"] <= t_s]
             self.marks.clear()
             self.marks.extend(kept)
         self.frame_seq = next(seq)
@@ -126,7 +129,7 @@ class Vehicle:
 
     def marks_after(self, last: int) -> list[dict]:
         """The marks numbered after `last`, oldest first."""
-        return [m for q, m in self.marks if q > last]
+        return [m for q, m, _ in self.marks if q > last]
 
     def last_point(self) -> int:
         """The sequence number of the latest history point or mark."""
