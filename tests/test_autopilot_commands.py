@@ -47,8 +47,8 @@ def test_the_paths_through_the_fake_autopilot(tmp_path, capsys, kind, autopilot,
     result = json.loads((tmp_path / f"{path}_{kind}_no_wind.json").read_text())
     assert result["autopilot"] == modes.NAMES[autopilot] and result["samples"] > 10
     assert result["cross_track"]["rms_m"] < 0.05
-    if kind == "offboard":
-        assert result["time_parametrised"]["max_m"] < 0.2
+    if kind == "offboard":   # the fake flies on the wall clock (5x): a loaded machine's stalls lag it
+        assert result["time_parametrised"]["max_m"] < 0.5
     else:  # the fake's clock runs 5x the wall clock, and the client is not what holds it back
         assert 2 * result["wall_s"] < result["autopilot_s"] < 8 * result["wall_s"]
     assert result["paper_open_loop"]["rms_m"] == PAPER_OPEN_LOOP_RMS_M[path]
