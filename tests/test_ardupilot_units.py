@@ -15,6 +15,7 @@ from sitl.profiles.ardupilot.lockstep import FrameRule, Verdict
 from sitl.profiles.ardupilot.motors import PWM_INDEX, controls_from_pwm
 from sitl.profiles.ardupilot.params_file import PARM_FILE, parm_text, parse_parm
 from sitl.profiles.ardupilot.profile import ardupilot_vehicle
+from support.sitl import SocketStub
 from vehicle import Params, Simulation
 
 A = Params().airframe
@@ -135,19 +136,6 @@ def test_rate_loops_have_the_chosen_damping():
     assert 1 / (2 * math.sqrt(k_yaw * 0.3 * tau)) < 0.4   # copter.parm's stock yaw P: underdamped
 
 
-class _Socket:
-    """What the link sends, and nothing to read."""
-
-    def __init__(self):
-        self.sent = []
-
-    def setblocking(self, flag):
-        pass
-
-    def sendto(self, data, addr):
-        self.sent.append(json.loads(data))
-
-
 def test_a_repeat_that_crossed_its_answer_is_not_answered_twice():
     """ArduPilot re-sends a packet only after a second without an answer: a repeat that comes
     while its frame waits, or just after its answer went, was on its way before the answer and
@@ -159,11 +147,11 @@ def test_a_repeat_that_crossed_its_answer_is_not_answered_twice():
     from sitl.telemetry import NullTelemetry
 
     now = [10.0]
-    sock = _Socket()
+    sock = SocketStub()
     link = ArduPilotLink(VehicleCore(Params(), Home(), 1, NullTelemetry()), sock, "x", clock=lambda: now[0])
     source, packet = ("127.0.0.1", 5000), packets.pack(1200, 1, (1000,) * 4)
     link.on_datagram(packet, source)
-    assert [m["timestamp"] for m in sock.sent] == [pytest.approx(1 / 1200)]
+    assert [json.loads(m)["timestamp"] for m in sock.sent] == [pytest.approx(1 / 1200)]
     now[0] += CROSSING_S / 2
     link.on_datagram(packet, source)
     assert len(sock.sent) == 1, "crossed the answer: not answered again"

@@ -13,7 +13,7 @@ from sitl.gcs_stream import GcsStream
 from sitl.geo import EARTH_RADIUS_M, Home, MapProjection
 from sitl.lockstep import LockStep, Verdict
 from sitl.mavio import Decoder, Encoder
-from support.sitl import setup_signing
+from support.sitl import SocketStub, setup_signing
 from sitl.telemetry import NullTelemetry
 from vehicle import Params
 
@@ -107,19 +107,7 @@ def test_the_drivers_controls_on_the_hot_path_do_what_the_parsed_message_does():
     """A link without a tlog reads its driver's controls without building the message
     (UdpLink's hot path); one with a tlog parses every message. The same datagrams (steps, a
     repeat, controls for the wrong time) give the same states, answers and counts."""
-    import socket
-
     from sitl.server import UdpLink
-
-    class Sock:
-        def __init__(self):
-            self.sent = []
-
-        def setblocking(self, flag):
-            pass
-
-        def sendto(self, data, addr):
-            self.sent.append(data)
 
     class Tlog:
         def write(self, data, foreign=False):
@@ -133,7 +121,7 @@ def test_the_drivers_controls_on_the_hot_path_do_what_the_parsed_message_does():
         datagrams.append(mavlink2.MAVLink_hil_actuator_controls_message(t_us, [c] * 4 + [0.0] * 12, 0, 0).pack(mav))
     runs = []
     for tlog in (None, Tlog()):
-        core, sock = VehicleCore(Params(), Home(), 1, NullTelemetry()), Sock()
+        core, sock = VehicleCore(Params(), Home(), 1, NullTelemetry()), SocketStub()
         link = UdpLink(core, sock, tlog=tlog, clock=lambda: 5.0)
         for data in datagrams:
             link.on_datagram(data, ("127.0.0.1", 5000), 5.0)

@@ -32,6 +32,20 @@ def setup_signing(mav: mavlink2.MAVLink, key: bytes | None, sign_outgoing: bool)
     mav.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100_000)
 
 
+class SocketStub:
+    """A UDP socket's stand-in for a link driven in-process (its `on_datagram` called directly):
+    keeps every datagram sent, in order; nothing to read."""
+
+    def __init__(self):
+        self.sent: list[bytes] = []
+
+    def setblocking(self, flag: bool) -> None:
+        pass
+
+    def sendto(self, data: bytes, addr) -> None:
+        self.sent.append(data)
+
+
 class SitlProcess:
     def __init__(self, *args: str):
         cmd = [sys.executable, "-m", "sitl", "--listen", "udp:127.0.0.1:0", "--no-zenoh", "--no-gcs-stream", *args]
