@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from gcs_scripts.swarm.link import RECEIVE_BUFFER_BYTES, SwarmLink  # noqa: E402
+from udp_floor import loopback_sockets  # noqa: E402  (bench/ is this script's folder)
 from wire import bundle as wire_bundle  # noqa: E402
 
 DT_US = 10000
@@ -55,12 +56,7 @@ def bundle(t_us: int) -> bytes:
 def serve(n: int, ticks: int) -> None:
     """The stand-in: prints its N ports as one JSON line, then answers until killed."""
     bundles = [bundle(k * DT_US) for k in range(ticks + 2)]
-    socks = []
-    for _ in range(n):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        s.setblocking(False)
-        socks.append(s)
+    socks = loopback_sockets(n)
     poller = select.epoll()
     by_fd = {}
     for s in socks:

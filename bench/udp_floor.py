@@ -32,14 +32,20 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def echo(n: int, ports_fd: int) -> None:
-    """Bind n sockets, write their ports to ports_fd, answer every datagram until killed."""
+def loopback_sockets(n: int) -> list[socket.socket]:
+    """n non-blocking UDP sockets on free loopback ports (the members' endpoints of a stand-in)."""
     socks = []
     for _ in range(n):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", 0))
         s.setblocking(False)
         socks.append(s)
+    return socks
+
+
+def echo(n: int, ports_fd: int) -> None:
+    """Bind n sockets, write their ports to ports_fd, answer every datagram until killed."""
+    socks = loopback_sockets(n)
     os.write(ports_fd, (",".join(str(s.getsockname()[1]) for s in socks) + "\n").encode())
     by_fd = {s.fileno(): s for s in socks}
     poll = select.epoll()
