@@ -12,12 +12,13 @@ frames beside PX4's 4 ms and ArduPilot's 1/SIM_RATE_HZ); ties in spawn order.
 Strict (the default): the world's time moves to the next frames' end (a tick: `now_us`, the tick
 listeners) only once each of them has its command and is integrated, so that the same commands
 give the same bits whatever the machine's load. Where members do not act on each other (no
-interactions) and fewer than `batch_min` frames end together, each of them is integrated as soon
-as its command is in and answered, while the others' are still coming: no member's frame depends
-on another's, so this changes no bit, and a driver never waits for the slowest to be answered (a
-member is still never more than one frame ahead: its next frame waits for the tick). With
-interactions, or `batch_min` frames or more (integrated together on the batch core), the frames
-of a tick wait for all their commands.
+interactions), the frames whose commands are in are integrated at each `advance` (the fleet's
+loop calls it after each burst of datagrams) and answered, while the others' are still coming:
+together on the batch core when `batch_min` or more came at once, else one by one. No member's
+frame depends on another's, so this changes no bit; a driver never waits for the slowest to be
+answered, and a client that drives its members in groups has the first group's answers while
+the world integrates the next (a member is still never more than one frame ahead: its next
+frame waits for the tick). With interactions the frames of a tick wait for all their commands.
 Interactive (`realtime` X): a frame is integrated when the wall clock, at X times real time,
 reaches its end; a member that has no command for it holds its last voltages (a missed tick,
 counted); a member driven before and silent for `straggler_s` of wall time is frozen (not stepped,
@@ -50,9 +51,9 @@ log = logging.getLogger("sitl.world")
 BLOCK_POLL_S = 0.2
 """A member thread waiting for its frame looks this often whether it was despawned or stopped."""
 BATCH_MIN = 32
-"""Frames that end together are integrated on the batch core (vehicle.Simulation.step_together,
-the same bits) from this many on, one by one below: where the batch's gathering costs more than it
-saves (bench/fleet_core.py measures the crossing)."""
+"""Frames integrated at once (that end together and whose commands are in) go on the batch core
+(vehicle.Simulation.step_together, the same bits) from this many on, one by one below: where the
+batch's gathering costs more than it saves (bench/fleet_core.py measures the crossing)."""
 MAX_FRAMES_PER_ADVANCE = 100000
 """Frames one `advance` integrates at most (interactive mode catching up after a stall)."""
 
@@ -161,7 +162,8 @@ class World:
         self._waiting = 0
         """Strict: how many of them still have no command."""
         self._barrier = True
-        """Strict: the frames of this tick wait for all their commands (else each goes when its is in)."""
+        """Strict: the frames of this tick wait for all their commands (interactions; else those whose
+        commands are in go at each advance)."""
         self.stopping = False
         self.batch_min = batch_min
 
@@ -346,7 +348,7 @@ class World:
         for m in self._due:
             m.due = True
         self._waiting = sum(m.pending is None for m in self._due)
-        self._barrier = self.interactions is not None or len(self._due) >= self.batch_min
+        self._barrier = self.interactions is not None
 
     # --- interactive clock: stragglers ------------------------------------------------------------
 

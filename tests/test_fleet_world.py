@@ -219,21 +219,26 @@ def test_downwash_makes_the_lower_member_sink_faster():
 
 
 def test_members_on_the_batch_core_or_one_by_one_give_the_same_bits():
-    """The world integrates frames that end together on the batch core from batch_min members
-    on (vehicle.Simulation.step_together): the same bits as one by one, and as alone."""
+    """The world integrates the frames whose commands came together on the batch core from
+    batch_min members on (vehicle.Simulation.step_together): the same bits as one by one, and as
+    alone, whatever the sizes of the bursts."""
     from vehicle import Simulation
 
-    def run(batch_min: int):
+    def run(batch_min: int, bursts=(7,)):
         world = World(batch_min=batch_min)
-        members = [member(world, name=str(i)) for i in range(5)]
+        members = [member(world, name=str(i)) for i in range(7)]
         for k in range(40):
-            for i, m in enumerate(members):
-                world.submit(m, tuple(v + 0.02 * ((k + i + r) % 6) for r, v in enumerate(HOVER)), lambda: None)
-            assert world.advance().frames == 5
+            first = 0
+            for size in bursts:   # the commands that came before each advance
+                for i, m in enumerate(members[first:first + size], first):
+                    world.submit(m, tuple(v + 0.02 * ((k + i + r) % 6) for r, v in enumerate(HOVER)), lambda: None)
+                assert world.advance().frames == size
+                first += size
         return [m.core.sim.state for m in members]
 
     batched, alone = run(2), run(10 ** 9)
     assert batched == alone
+    assert run(2, (3, 4)) == run(2, (2, 5)) == alone, "batches of any size (padded engines), as they come"
     sim = Simulation(Params())
     for k in range(40):
         sim.step(tuple(v + 0.02 * ((k + 3 + r) % 6) for r, v in enumerate(HOVER)))

@@ -206,22 +206,31 @@ class Simulation:
         batch core at once: each ends as its own step(volts[i]) would, bit for bit. A non-finite
         voltage is a ValueError and changes nothing. Returns the batch simulation, whose views
         (pos_enu_m, specific_force_flu, ...) are those of every vehicle in order, as (n,) arrays,
-        until the next step_together."""
-        first = sims[0]
-        engine = _engines.get((first.batch_key()[0], len(sims)))
+        until the next step_together. The batch is one of a power-of-two size (the rows beyond n
+        repeat the first vehicle's), so that batches of varying sizes reuse a few engines."""
+        first, n = sims[0], len(sims)
+        size = 1 << (n - 1).bit_length()   # engines of a few sizes: building one costs ~10 ms
+        engine = _engines.get((first.batch_key()[0], size))
         if engine is None:
             if len(_engines) >= MAX_ENGINES:
                 _engines.clear()
-            engine = _engines[first.batch_key()[0], len(sims)] = Simulation(first.params, n=len(sims))
-        engine.state = tuple(np.array(c, dtype=float) for c in zip(*(s.state for s in sims)))
+            engine = _engines[first.batch_key()[0], size] = Simulation(first.params, n=size)
+        pad = size - n   # rows of the first vehicle again: a row's arithmetic is its own
+        engine.state = tuple(np.array(c, dtype=float) for c in zip(*(s.state for s in sims), *[first.state] * pad))
         engine.k = first.k
-        engine.step(tuple(np.array(c, dtype=float) for c in zip(*volts)))
+        engine.step(tuple(np.array(c, dtype=float) for c in zip(*volts, *[volts[0]] * pad)))
         states = list(zip(*(c.tolist() for c in engine.state)))
         applied = list(zip(*(c.tolist() for c in engine.volts_v)))
         for s, state, v in zip(sims, states, applied):
             s._before, s.state, s.volts_v = s.state, state, v
             s.k += 1
-        return engine
+        if not pad:
+            return engine
+        view = _shallow_copy(engine)
+        view.n = n
+        view.state, view._before, view.volts_v = (tuple(c[:n] for c in x) for x in (engine.state, engine._before,
+                                                                                   engine.volts_v))
+        return view
 
     @property
     def t_s(self) -> float:
