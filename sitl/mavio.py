@@ -232,13 +232,10 @@ class Encoder:
             else:
                 msg_id, crc_extra, payload = self._fields(msg)
             payload = payload.rstrip(b"\0") or b"\0"
-            header = header_of(len(payload), signed, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16)
+            body = header_of(len(payload), signed, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16) + payload
             seq = (seq + 1) & 0xFF
-            frame = (_MAGIC, header, payload, _CRC16.pack(_crc(_CRC_EXTRA[crc_extra], _crc(payload, _crc(header, CRC_START)))))
-            if signed:
-                parts.append(self._signed(b"".join(frame)))
-            else:
-                parts += frame
+            frame = _MAGIC + body + _CRC16.pack(_crc(body + _CRC_EXTRA[crc_extra], CRC_START))
+            parts.append(self._signed(frame) if signed else frame)
         self.seq = seq
         return b"".join(parts)
 
