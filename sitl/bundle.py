@@ -154,13 +154,13 @@ def packed_bundles(s: VehicleStates) -> list[list[Packed]]:
     n = len(s.alt_m)
     payloads = []
     with np.errstate(all="ignore"):   # a held vehicle's values (not used) may not fit
-        for (msg_id, crc_extra, dtype), values in zip(_RECORDS, bundle_values(s, saturate_array, np.sqrt)):
+        for (_, _, dtype), values in zip(_RECORDS, bundle_values(s, saturate_array, np.sqrt)):
             record = np.empty(n, dtype)
             for name, value in zip(dtype.names, values):
                 record[name] = value
-            data, size = record.tobytes(), dtype.itemsize
-            payloads.append([(msg_id, crc_extra, data[i:i + size]) for i in range(0, n * size, size)])
-    return [list(bundle) for bundle in zip(*payloads)]
+            payloads.append(record.view(np.dtype((np.void, dtype.itemsize))).tolist())   # bytes, one a vehicle
+    (i0, x0, _), (i1, x1, _), (i2, x2, _), (i3, x3, _) = _RECORDS
+    return [[(i0, x0, p0), (i1, x1, p1), (i2, x2, p2), (i3, x3, p3)] for p0, p1, p2, p3 in zip(*payloads)]
 
 
 def state_bundle(s: VehicleState) -> list:

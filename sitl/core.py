@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 from collections import Counter
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from vehicle import ParamError, Params, Simulation
@@ -151,8 +152,9 @@ class VehicleCore:
             for c, v in zip(cores, volts):
                 VehicleCore.step(c, v)
             return
-        for c, (state, k) in zip(cores, before):
-            c._settle(state, k, True)
+        for c, (state, k), ok in zip(cores, before, _within_limit(batch.state)):
+            if not ok:
+                c._settle(state, k, True)
             c._framed()
         packed = bundle.packed_bundles(bundle.VehicleStates(batch, [c.home for c in cores],
                                                             [c._projection for c in cores]))
@@ -398,3 +400,11 @@ class VehicleCore:
             return [self._ack(cmd, mavlink2.MAV_RESULT_ACCEPTED), reply]
         return [self._ack(cmd, mavlink2.MAV_RESULT_UNSUPPORTED)]
 
+
+def _within_limit(state) -> list[bool]:
+    """For a batch's state ((n,) arrays): each vehicle's sum of |x| < STATE_LIMIT, as `_settle`
+    computes it (the same additions in the same order: the same verdict, False for NaN and inf)."""
+    total = np.abs(state[0])
+    for x in state[1:]:
+        total = total + np.abs(x)
+    return (total < STATE_LIMIT).tolist()
