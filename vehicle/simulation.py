@@ -206,10 +206,11 @@ class Simulation:
         batch core at once: each ends as its own step(volts[i]) would, bit for bit. A non-finite
         voltage is a ValueError and changes nothing. Returns the batch simulation, whose views
         (pos_enu_m, specific_force_flu, ...) are those of every vehicle in order, as (n,) arrays,
-        until the next step_together. The batch is one of a power-of-two size (the rows beyond n
-        repeat the first vehicle's), so that batches of varying sizes reuse a few engines."""
+        until the next step_together. The batch runs on an engine of one of a few sizes
+        (`_engine_size`; the rows beyond n repeat the first vehicle's), so that batches of varying
+        sizes reuse a few engines."""
         first, n = sims[0], len(sims)
-        size = 1 << (n - 1).bit_length()   # engines of a few sizes: building one costs ~10 ms
+        size = _engine_size(n)
         engine = _engines.get((first.batch_key()[0], size))
         if engine is None:
             if len(_engines) >= MAX_ENGINES:
@@ -418,8 +419,16 @@ but for their initial states and wind seeds share a key without comparing them f
 every frame."""
 _INITIAL = InitialState()
 _engines: dict[tuple[int, int], Simulation] = {}
-"""The batch simulations of `step_together`, by (canonical parameters' id, n)."""
-MAX_ENGINES = 16
+"""The batch simulations of `step_together`, by (canonical parameters' id, size)."""
+MAX_ENGINES = 64
+
+
+def _engine_size(n: int) -> int:
+    """The engine size for a batch of n: n rounded up to an eighth of its power of two (at least 8),
+    so that a batch wastes at most an eighth of its rows and a few engines serve any sizes
+    (building one costs ~10 ms)."""
+    step = max(8, (1 << (n - 1).bit_length()) // 8)
+    return -(-n // step) * step
 MAX_CANONICAL = 1024
 
 
