@@ -40,8 +40,8 @@ def saturate(x: float, lim: tuple[int, int]) -> int:
 
 def saturate_array(x, lim: tuple[int, int]):
     """`saturate` of each element of the float array x (round half to even, as round() does)."""
-    lo, hi = lim
-    return np.where(x != x, 0.0, np.where(x <= lo, lo, np.where(x >= hi, hi, np.rint(x))))
+    lo, hi = lim   # integers: rint(x) of x inside (lo, hi) stays inside [lo, hi]
+    return np.where(x == x, np.minimum(np.maximum(np.rint(x), lo), hi), 0.0)
 
 
 class VehicleState:

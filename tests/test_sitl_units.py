@@ -65,6 +65,19 @@ def test_the_packed_bundle_is_framed_as_pymavlink_frames_its_messages(key):
             mav.seq = (mav.seq + 1) & 0xFF
 
 
+@pytest.mark.parametrize("lim", [bundle.I16, bundle.I32, bundle.U16])
+def test_saturate_array_is_saturate_elementwise(lim):
+    """The batch core's integer fields (bundle.saturate_array) round and saturate as one
+    vehicle's (bundle.saturate): half-integers to even, the bounds and just past them, NaN to 0,
+    the infinities to the bounds."""
+    import numpy as np
+    lo, hi = lim
+    x = np.concatenate([np.random.default_rng(3).normal(0.0, 1.5 * hi, 5000), np.arange(-4.0, 4.0, 0.25),
+                        [math.nan, math.inf, -math.inf, lo, hi, lo - 0.5, lo + 0.5, hi - 0.5, hi + 0.5,
+                         lo + 0.49, hi - 0.51]])
+    assert bundle.saturate_array(x, lim).tolist() == [float(bundle.saturate(float(v), lim)) for v in x]
+
+
 def test_the_core_sends_the_bundle_of_its_state_packed_once_a_frame():
     core = VehicleCore(Params(), Home(), 1, NullTelemetry())
     first = core.bundle()
