@@ -319,9 +319,10 @@ class Fleet:
         self._after(self.world.advance())
         now = self.clock()
         if now >= self._next_duty_s:
-            for running in list(self.running.values()):
-                if running.link is not None:
-                    running.link.duties_if_due(now)
+            for running in list(self.running.values()):   # a look at each (1000 members: ~50 us)
+                link = running.link
+                if link is not None and now >= link.duty_due_s:
+                    link.duties_if_due(now)
             self._next_duty_s = now + DUTY_PERIOD_S
         if now >= self._next_report_s:
             self._report_missed()

@@ -128,7 +128,8 @@ class UdpLink:
         self.peers: dict[tuple, Peer] = {}
         self.stats = {"steps": 0, "resends": 0, "rejected": 0}
         self._next_free_step_s: float | None = None
-        self._duty_due_s = 0.0
+        self.duty_due_s = 0.0
+        """Wall time (the link's clock) from which a duty is due: `duties_if_due` acts from then on."""
         self.spin_s = spin_s
         self._spin_until_s = -math.inf
         self._answer_left = math.inf
@@ -168,16 +169,16 @@ class UdpLink:
 
     def duties_if_due(self, now_s: float) -> None:
         """The wall-clock duties (heartbeats, streams, peer expiry, free-run) if one is due."""
-        if now_s >= self._duty_due_s:
+        if now_s >= self.duty_due_s:
             self._duties(now_s)
-            self._duty_due_s = self._next_deadline_s()
+            self.duty_due_s = self._next_deadline_s()
 
     def _timeout(self) -> float | None:
         """Seconds until the next duty, None if there is none (sleep until a datagram, or at most
         datagrams.MAX_WAIT_S)."""
-        if self._duty_due_s == math.inf:
+        if self.duty_due_s == math.inf:
             return None
-        return max(0.0, self._duty_due_s - self.clock())
+        return max(0.0, self.duty_due_s - self.clock())
 
     def _next_deadline_s(self) -> float:
         """The earliest heartbeat, stream message, peer expiry or free-run step (inf if none)."""
@@ -192,7 +193,7 @@ class UdpLink:
 
     def _duties_now(self) -> None:
         """Something changed the schedule (a new peer, a stream request, a reset)."""
-        self._duty_due_s = 0.0
+        self.duty_due_s = 0.0
 
     # --- input -------------------------------------------------------------------------------------
 

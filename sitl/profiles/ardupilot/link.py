@@ -96,6 +96,11 @@ class ArduPilotLink:
         """(socket, its handler) of each socket, for a loop that serves the link (sitl.fleet)."""
         return [(self.sock, self.read)] + ([] if self.gcs is None else [(self.gcs.sock, self.gcs.read)])
 
+    @property
+    def duty_due_s(self) -> float:
+        """Wall time from which the ground-station link has a duty due (inf without one)."""
+        return math.inf if self.gcs is None else self.gcs.duty_due_s
+
     def duties_if_due(self, now_s: float) -> None:
         """The ground-station link's wall-clock duties, if one is due (a loop that serves the link)."""
         if self.gcs is not None:
