@@ -319,7 +319,7 @@ class Fleet:
         self._after(self.world.advance())
         now = self.clock()
         if now >= self._next_duty_s:
-            for running in list(self.running.values()):   # a look at each (1000 members: ~50 us)
+            for running in list(self.running.values()):   # a look at each (1000 members: ~90 us)
                 link = running.link
                 if link is not None and now >= link.duty_due_s:
                     link.duties_if_due(now)
