@@ -101,6 +101,23 @@ def test_a_batch_member_equals_its_single_run_bit_for_bit():
     assert single.pos_enu_m != Simulation(p).pos_enu_m
 
 
+def test_a_batch_drawing_smaller_wind_blocks_equals_its_single_runs():
+    """A large batch draws the paper's random wind in blocks of fewer steps than one vehicle does
+    (vehicle.wind.BLOCK_VALUES in all): each member still gets its generator's stream in order,
+    across the blocks' ends."""
+    p = Params().replace("ground", enabled=False).replace("wind", enabled=True, sigma_n=0.5)
+    batch = Simulation(p, n=1500)
+    assert batch.wind.block_steps == 16
+    singles = {i: Simulation(p.replace("wind", seed=p.wind.seed + i)) for i in (0, 777, 1499)}
+    for _ in range(40):
+        batch.step((2.2,) * 4)
+        for sim in singles.values():
+            sim.step((2.2,) * 4)
+    for i, sim in singles.items():
+        assert sim.wind.block_steps == 1024
+        assert [float(c[i]) for c in batch.state] == list(sim.state)
+
+
 def test_a_batch_drawing_smaller_blocks_in_chunks_equals_its_single_runs(monkeypatch):
     """A large batch draws its deviates in blocks of fewer steps than one vehicle does, a chunk of
     vehicles at a time: each member still gets its generator's stream in order."""

@@ -19,6 +19,10 @@ import numpy as np
 from .params import Wind
 
 _BLOCK = 1024
+"""Steps of deviates drawn at once, at most; a batch draws fewer, BLOCK_VALUES in all."""
+BLOCK_VALUES = 1 << 16
+"""Deviates drawn at once by a batch, all vehicles together (a batch's first block is drawn when it
+is built, with the wind off too: a fleet's batch engines of 1000 vehicles are built in a flight)."""
 
 
 def gust_force_enu(p: Wind, t_s: float) -> tuple[float, float, float]:
@@ -37,7 +41,9 @@ class WindField:
     def __init__(self, p: Wind, h_s: float, rngs):
         self.batch = isinstance(rngs, (list, tuple))
         self._rngs = list(rngs) if self.batch else [rngs]
-        self._k = _BLOCK
+        self.block_steps = max(16, min(_BLOCK, BLOCK_VALUES // (3 * len(self._rngs))))
+        """Steps of deviates drawn at once (each vehicle's stream is the same whatever it is)."""
+        self._k = self.block_steps
         self._noise = None
         self.set_params(p, h_s)
         n0 = self._next_noise()
@@ -50,8 +56,8 @@ class WindField:
         self._b = p.sigma_n * math.sqrt(1.0 - self._a * self._a)
 
     def _next_noise(self):
-        if self._k == _BLOCK:
-            block = np.stack([g.standard_normal((_BLOCK, 3)) for g in self._rngs], axis=-1)
+        if self._k == self.block_steps:
+            block = np.stack([g.standard_normal((self.block_steps, 3)) for g in self._rngs], axis=-1)
             self._noise = block if self.batch else block[..., 0].tolist()
             self._k = 0
         n = self._noise[self._k]
