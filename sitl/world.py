@@ -161,6 +161,10 @@ class World:
         """Strict: the members whose frames end next."""
         self._waiting = 0
         """Strict: how many of them still have no command."""
+        self._left = 0
+        """Strict: how many of them are not integrated yet."""
+        self._arrived: list[Member] = []
+        """Strict, without the barrier: those of them whose commands are in, not integrated yet."""
         self._barrier = True
         """Strict: the frames of this tick wait for all their commands (interactions; else those whose
         commands are in go at each advance)."""
@@ -226,6 +230,8 @@ class World:
             member.driven, member.heard_s = True, self.clock()
             if first and member.due:
                 self._waiting -= 1
+                if not self._barrier:
+                    self._arrived.append(member)
         if self.wake is not None:
             self.wake()
 
@@ -277,7 +283,8 @@ class World:
     def _ready(self, report: WorldReport) -> list[Member]:
         if self.realtime is None:
             if not self._barrier:
-                return [m for m in self._due if m.pending is not None]
+                due, self._arrived = self._arrived, []
+                return due
             return self._due if self._due and self._waiting == 0 else []
         now_s = self.clock()
         self._stragglers(now_s, report)
@@ -308,6 +315,7 @@ class World:
                 m.dv_ned = None
             key = m.core.batch_key() if len(due) >= self.batch_min else None
             batches.setdefault(key if key is not None else id(m), []).append(m)
+        done = 0
         try:
             for group in batches.values():
                 if len(group) > 1:
@@ -317,6 +325,7 @@ class World:
                 for m in group:
                     self.now_us = m.end_us
                     m.timed()
+                    done += 1
                     then, m.pending, m.then = m.then, None, None
                     report.frames += 1
                     if then is not None:
@@ -325,14 +334,26 @@ class World:
                         except Exception:   # a bug in one member's answer must not stop the world
                             log.exception("member %s: its frame's answer failed", m.vehicle_id)
         finally:
-            rest = [] if self._barrier or self.realtime is not None else [m for m in self._due if m.end_us == end_us]
-            if rest:   # strict, each as its command comes: the tick goes on with the others
-                for m in due:
-                    m.due = False
-                self._due = rest
-            else:
-                self._plan()
-        return not rest
+            complete = self._integrated(due, end_us, done)
+        return complete
+
+    def _integrated(self, due: list[Member], end_us: int, done: int) -> bool:
+        """After `_integrate` of `due` (frames ending at end_us), `done` of them integrated: the next
+        tick planned once this one is complete (True); strict without the barrier, the tick goes on
+        with the others (False), and a member of `due` left over (an error) goes again."""
+        if self._barrier or self.realtime is not None:
+            self._plan()
+            return True
+        self._left -= done
+        for m in due:
+            if m.end_us != end_us:
+                m.due = False
+            elif m.pending is not None:
+                self._arrived.append(m)
+        if self._left:
+            return False
+        self._plan()
+        return True
 
     def _plan(self) -> None:
         """Strict: the members whose frames end next, and how many of them lack a command."""
@@ -340,15 +361,17 @@ class World:
             return
         for m in self._due:
             m.due = False
+        self._barrier = self.interactions is not None
         if not self.members:
-            self._due, self._waiting = [], 0
+            self._due, self._waiting, self._left, self._arrived = [], 0, 0, []
             return
         end_us = min(m.end_us for m in self.members)
         self._due = [m for m in self.members if m.end_us == end_us]
         for m in self._due:
             m.due = True
         self._waiting = sum(m.pending is None for m in self._due)
-        self._barrier = self.interactions is not None
+        self._left = len(self._due)
+        self._arrived = [] if self._barrier else [m for m in self._due if m.pending is not None]
 
     # --- interactive clock: stragglers ------------------------------------------------------------
 
