@@ -78,6 +78,29 @@ def test_each_member_is_answered_as_soon_as_its_frame_is_done_and_a_failing_answ
     assert world.advance().frames == 3, "the world goes on"
 
 
+def test_a_frame_whose_integration_failed_goes_again_at_the_next_advance():
+    """An error out of one member's frame (a bug) leaves the world consistent: the frames done
+    stay done, the failed one is integrated at the next advance, and the tick then completes."""
+    world = World()
+    a, b = member(world, name="a"), member(world, name="b")
+    ticks = []
+    world.tick_listeners.append(lambda w: ticks.append(w.now_us))
+    integrate, failures = b.core.integrate, [RuntimeError("once")]
+
+    def flaky(volts):
+        if failures:
+            raise failures.pop()
+        integrate(volts)
+
+    b.core.integrate = flaky
+    world.submit(a, HOVER, lambda: None)
+    world.submit(b, HOVER, lambda: None)
+    with pytest.raises(RuntimeError):
+        world.advance()
+    assert (a.core.t_us, b.core.t_us, ticks) == (10000, 0, [])
+    assert world.advance().frames == 1 and b.core.t_us == 10000 and ticks == [10000]
+
+
 def test_mixed_rates_step_in_the_order_their_frames_end():
     world = World()
     fast, slow = member(world, 0.004, "fast"), member(world, 0.01, "slow")
