@@ -1,9 +1,10 @@
 """One UDP socket driving every member of a swarm in lock step (each member as `python -m sitl`'s
 udp profile serves it: gcs_scripts.client's contract, member by member).
 
-A frame: every member's HIL_ACTUATOR_CONTROLS is sent at once, then the replies are collected as
-they come, in any order (the member is known by the address a datagram comes from). A member whose
-bundle has not come is sent its command again once nothing at all has arrived for `timeout_s`
+A frame: every member's HIL_ACTUATOR_CONTROLS is sent at once (`send`), then the replies are
+collected as they come (`collect`; `step` is both), in any order (the member is known by the
+address a datagram comes from). A member whose bundle has not come is sent its command again
+once nothing at all has arrived for `timeout_s`
 (the SITL re-sends a bundle for a repeated command and never steps twice); `retries` such rounds
 without it is an error naming the member. Setup requests (PARAM_REQUEST_READ, PARAM_SET, the reset)
 go the same way, all of one member's requests in one datagram (at most MAX_MESSAGES_PER_DATAGRAM),
@@ -75,6 +76,8 @@ class SwarmLink:
         """Datagrams from addresses that are no member's (passed by)."""
         self._drove = False
         """A reset was sent: close() gives the members up."""
+        self._sent = None
+        """(blocks, t_us awaited) of the frame `send` sent and `collect` has not taken yet."""
 
     def close(self) -> None:
         """Give the members up if this link drove them (MAV_CMD_RELEASE, once, best effort: a SITL
@@ -192,17 +195,38 @@ class SwarmLink:
 
     def step(self, controls, dt_us: int) -> Bundles:
         """One frame for every member: controls ((rotors, N) in [0, 1]) at the members' t_k; the
-        bundles of t_k + dt_us."""
+        bundles of t_k + dt_us (`send`, then `collect`)."""
+        self.send(controls, dt_us)
+        return self.collect()
+
+    def send(self, controls, dt_us: int) -> None:
+        """The first half of a frame: every member's command, controls ((rotors, N) in [0, 1]) at
+        the members' t_k, sent at once; `collect` then awaits the bundles of t_k + dt_us. Between
+        the two the caller may do other work (drive other members) while the SITL integrates."""
+        if self._sent is not None:
+            raise RuntimeError("a frame was sent and not collected: collect() before the next send()")
         blocks = self._encoder.blocks(self.t_us, controls)
-        t_next = self.t_us + dt_us
-        self._bundles(blocks, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True)
+        for members, block in blocks:
+            self._port.send(block, members)
+        self._sent = (blocks, self.t_us + dt_us)
+
+    def collect(self) -> Bundles:
+        """The second half of a frame: the bundles of t_k + dt_us of the frame `send` sent (the
+        members whose bundle does not come sent their command again, as `step` does); the
+        members' time then moves on."""
+        if self._sent is None:
+            raise RuntimeError("no frame was sent: send() before collect()")
+        blocks, t_next = self._sent
+        self._sent = None
+        self._bundles(blocks, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True, sent=True)
         self.t_us = t_next
         return self._decoder.bundles(t_next)
 
     # --- the wire -----------------------------------------------------------------------------------
 
-    def _bundles(self, blocks: list, t_us: int | None, what: str, refusals: bool) -> None:
-        """Send member i its frame ([(members, frames (G, L) uint8)] of `blocks`) and take its
+    def _bundles(self, blocks: list, t_us: int | None, what: str, refusals: bool, sent: bool = False) -> None:
+        """Send member i its frame ([(members, frames (G, L) uint8)] of `blocks`; `sent`: the
+        first time was already) and take its
         answer, the bundle of t_us (None: of any time), for every member; the decoder then holds
         them. A datagram from a member is taken as its answer if its first frame is a
         LOCAL_POSITION_NED; once every member has one, they are checked at once
@@ -220,7 +244,7 @@ class SwarmLink:
         for attempt in range(self.retries):
             if attempt:
                 self.resent += int(np.count_nonzero(got < 0))
-            for members, block in blocks:
+            for members, block in blocks if attempt or not sent else ():
                 wanted = got[members] < 0
                 if not wanted.all():
                     members, block = members[wanted], block[wanted]
