@@ -1,6 +1,8 @@
 """A swarm's flight closed loop: every member set up on its start point, reset, then flown frame
-by frame in lock step with one vectorised reference controller (gcs_scripts.control: its
-arithmetic runs on (N,) arrays, a member's bits the same as alone).
+by frame in lock step with the vectorised reference controller (gcs_scripts.control: its
+arithmetic runs on (N,) arrays, a member's bits the same as alone), one instance per group of
+members (gcs_scripts.swarm.groups: the client controls one group while the SITL integrates the
+others).
 
 Setup, through gcs_scripts.swarm.link: the vehicle every member holds is read back (all model
 and wind parameters; they must be the same vehicle, the controller's), then each member gets its
@@ -109,10 +111,13 @@ def start_values(formation: Formation, params: Params, wind: bool, seed: int) ->
 def fly(formation: Formation, link, controller_cls, wind: bool, seed: int, frames: int | None = None,
         changed: dict | None = None, progress=None, mark=None) -> SwarmFlight:
     """Set up and fly every member of `formation` through `link` (a
-    gcs_scripts.swarm.link.SwarmLink) with one controller_cls(vehicle held) for all; `frames`: only
-    the first so many. `changed`, if given, receives {name: (N,) value before} of what was set;
-    progress() is called after each frame; mark("start") and mark("stop"), if given, just before
-    the first frame and after the last (a benchmark's meters)."""
+    gcs_scripts.swarm.groups.GroupedLink) with a controller_cls(vehicle held) per group of
+    members; `frames`: only the first so many. A frame: for each group in turn, its bundles
+    collected, its controller run, its commands sent (the SITL integrates one group while the
+    next is controlled); a member's bits are those of one group of all. `changed`, if given,
+    receives {name: (N,) value before} of what was set; progress() is called after each frame;
+    mark("start") and mark("stop"), if given, just before the first frame and after the last (a
+    benchmark's meters)."""
     link.connect()
     params, held = held_vehicle(link)
     params = params.replace("wind", enabled=wind, seed=seed).replace("ground", enabled=False)
@@ -127,36 +132,49 @@ def fly(formation: Formation, link, controller_cls, wind: bool, seed: int, frame
     if changed is not None:
         changed.update({name: held[name] for name in setting})
     link.set_params(setting)
-    state = link.reset()
+    states = link.reset()
 
-    controller = controller_cls(params)
-    controller.reset()
+    groups = list(zip(link.slices, link.links, (controller_cls(params) for _ in link.slices)))
+    for _, _, controller in groups:
+        controller.reset()
     a = params.airframe
     rotors = a.rotor_count
-    n = formation.n
-    pos = np.empty((n_frames + 1, 3, n))
-    pos[0] = state.pos_enu_m
+    pos = np.empty((n_frames + 1, 3, formation.n))
+    for s, state in zip(link.slices, states):
+        pos[0, :, s] = state.pos_enu_m
+    out = [None] * len(groups)          # per group, the frame whose bundles it awaits (sent, not collected)
     error, k = None, 0
     if mark:
         mark("start")
     wall0, cpu0 = time.perf_counter(), time.process_time()
     for chunk in range(0, n_frames, REFERENCE_CHUNK_FRAMES):
-        refs = formation.flat_outputs(t_s[chunk:min(n_frames, chunk + REFERENCE_CHUNK_FRAMES)])
-        for j, ref in enumerate(refs):
+        refs = formation.flat_outputs(t_s[chunk:min(n_frames, chunk + REFERENCE_CHUNK_FRAMES)], link.slices)
+        for j, group_refs in enumerate(refs):
             k = chunk + j
-            try:
-                volts = checked_volts(controller.update(float(t_s[k]), state, ref), k, float(t_s[k]), n, rotors)
-            except ControllerError as e:
-                error = str(e)
+            for g, ((s, member_link, controller), ref) in enumerate(zip(groups, group_refs)):
+                if out[g] is not None:
+                    states[g] = member_link.collect()
+                    pos[out[g], :, s] = states[g].pos_enu_m
+                    out[g] = None
+                try:
+                    volts = checked_volts(controller.update(float(t_s[k]), states[g], ref), k, float(t_s[k]),
+                                          s.stop - s.start, rotors)
+                except ControllerError as e:
+                    error = str(e)
+                    break
+                member_link.send(controls_from_volts(np.array(volts), a), dt_us)
+                out[g] = k + 1
+            if error:
                 break
-            state = link.step(controls_from_volts(np.array(volts), a), dt_us)
-            pos[k + 1] = state.pos_enu_m
             if progress:
                 progress()
         if error:
             break
     else:
         k = n_frames
+    for g, (s, member_link, _) in enumerate(groups):   # the last frame's bundles (after an error: frame k's)
+        if out[g] is not None:
+            pos[out[g], :, s] = member_link.collect().pos_enu_m
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     if mark:
         mark("stop")

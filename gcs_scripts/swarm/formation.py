@@ -61,10 +61,12 @@ class Formation:
         out[0, :, 1] -= north
         return out
 
-    def flat_outputs(self, t_s) -> list[FlatOutput]:
-        """Per time of t_s, the members' references (local frames) as one FlatOutput of (N,) arrays, yaw 0."""
+    def flat_outputs(self, t_s, groups=(slice(None),)) -> list[list[FlatOutput]]:
+        """Per time of t_s, per slice of members in `groups`, their references (local frames) as
+        one FlatOutput of (members,) arrays, yaw 0."""
         d = self.local(self.reference.derivatives(t_s))
-        return [FlatOutput(*(tuple(d[k, i]) for k in range(ORDERS))) for i in range(d.shape[1])]
+        return [[FlatOutput(*(tuple(d[k, i][:, s]) for k in range(ORDERS))) for s in groups]
+                for i in range(d.shape[1])]
 
 
 def formation(name: str, n: int, spacing_m: float, radius_m: float | None = None) -> Formation:

@@ -44,15 +44,17 @@ wake-up per datagram costs the client (and the SITL that wakes it) more than the
 
 class SwarmLink:
     """Drives the members at `addresses` ((host, port) each) in lock step; `batched`: many datagrams
-    per system call (gcs_scripts.swarm.datagrams; None: where the C library can). Not thread-safe."""
+    per system call (gcs_scripts.swarm.datagrams; None: where the C library can); `first`: the
+    number of its member 0 in a larger swarm (gcs_scripts.swarm.groups), as messages name them.
+    Not thread-safe."""
 
     def __init__(self, addresses: list[tuple[str, int]], timeout_s: float = 0.5, retries: int = 10,
-                 batched: bool | None = None):
+                 batched: bool | None = None, first: int = 0):
         if not timeout_s > 0 or retries < 1:
             raise ValueError(f"timeout_s {timeout_s:g} and retries {retries}: both must be positive")
         self.addresses = list(addresses)
         self.n = len(self.addresses)
-        self.timeout_s, self.retries = timeout_s, retries
+        self.timeout_s, self.retries, self.first = timeout_s, retries, first
         self._index = {a: i for i, a in enumerate(self.addresses)}
         if len(self._index) != self.n:
             raise ValueError("two members share an address")
@@ -109,7 +111,7 @@ class SwarmLink:
 
     def name(self, i: int) -> str:
         host, port = self.addresses[i]
-        return f"member {i} (udp:{host}:{port})"
+        return f"member {self.first + i} (udp:{host}:{port})"
 
     # --- setup ----------------------------------------------------------------------------------
 
