@@ -14,10 +14,12 @@ from pymavlink.generator.mavcrc import x25crc
 
 from gcs_scripts.__main__ import main
 from gcs_scripts.client import LockstepClient, NoAnswer, Rejected
-from gcs_scripts.swarm import codec
+from gcs_scripts.control import loader
+from gcs_scripts.swarm import codec, flight
 from gcs_scripts.swarm.formation import formation
+from gcs_scripts.swarm.groups import GroupedLink, group_slices
 from gcs_scripts.swarm.link import SwarmLink
-from gcs_scripts.swarm.sitls import SeparateSitls
+from gcs_scripts.swarm.sitls import FleetSitl, SeparateSitls
 from support.processes import port_free
 from wire import bundle as wire_bundle
 
@@ -209,6 +211,50 @@ def test_a_flood_of_stale_bundles_past_the_receive_slots_still_ends_in_the_right
         members.close()
 
 
+def test_a_frame_is_sent_then_collected_once():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as member:
+        member.bind(("127.0.0.1", 0))
+        with SwarmLink([member.getsockname()], timeout_s=0.05, retries=1) as link:
+            with pytest.raises(RuntimeError, match=r"send\(\) before collect\(\)"):
+                link.collect()
+            link.send(np.full((4, 1), 0.5, dtype=np.float32), 10000)
+            assert len(member.recv(65535)) > 0                        # the command went at send()
+            with pytest.raises(RuntimeError, match=r"collect\(\) before the next send\(\)"):
+                link.send(np.full((4, 1), 0.5, dtype=np.float32), 10000)
+            with pytest.raises(NoAnswer, match=r"member 0 \(udp:127\.0\.0\.1:\d+\) first"):
+                link.collect()                                        # a silent member: its retries end
+
+
+def test_groups_are_contiguous_and_even():
+    assert group_slices(7, 3) == [slice(0, 2), slice(2, 4), slice(4, 7)]
+    assert group_slices(1000, 2) == [slice(0, 500), slice(500, 1000)]
+    assert group_slices(3, 1) == [slice(0, 3)]
+    for groups in (0, 4):
+        with pytest.raises(ValueError, match="1 to 3 groups"):
+            group_slices(3, groups)
+
+
+def test_members_in_groups_fly_the_bits_of_one_group_in_the_wind():
+    """One fleet of 5 members flown in 1, 2 and 5 groups (a link, a socket and a controller each,
+    pipelined with the fleet), then in 1 again: the same positions bit for bit; a group's link
+    names its members by their number in the swarm."""
+    f = formation("circle", 5, 2.0)
+    flown = {}
+    with FleetSitl(_free_instance(5), f.offsets_ne_m) as sitl:
+        for groups in (1, 2, 5, 1):
+            with GroupedLink(sitl.addresses, groups, timeout_s=2.0) as link:
+                assert [s.stop - s.start for s in link.slices] == {1: [5], 2: [2, 3], 5: [1] * 5}[groups]
+                assert link.name(3) == f"member 3 (udp:{sitl.addresses[3][0]}:{sitl.addresses[3][1]})"
+                got = flight.fly(f, link, loader.controller_class(loader.DEFAULT), True, 11, 80)
+            assert got.error is None and len(got.t_s) == 81
+            flown.setdefault(groups, []).append(got)
+    one = flown[1][0].pos_local_enu_m
+    assert np.abs(one[-1] - one[0]).max() > 0.01                       # they moved
+    for groups, flights in flown.items():
+        for got in flights:
+            assert got.pos_local_enu_m.tobytes() == one.tobytes(), groups
+
+
 @pytest.fixture(scope="module")
 def running_fleet():
     """Three members running before the test, as separate SITLs at the line's homes 1.5 m apart."""
@@ -231,8 +277,8 @@ def _fly(tmp_path, capsys, scenario: str, *extra: str) -> dict:
 
 
 def test_three_members_fly_the_circle_phase_shifted_apart(tmp_path, capsys):
-    m = _fly(tmp_path, capsys, "circle")
-    assert m["frames"] == FRAMES and m["error"] is None
+    m = _fly(tmp_path, capsys, "circle", "--groups", "2")
+    assert m["frames"] == FRAMES and m["error"] is None and m["groups"] == 2
     assert m["datagrams_foreign"] == 0                          # a stale bundle only follows a command sent again:
     assert m["datagrams_rejected"] <= m["datagrams_resent"]     # the SITL's answer to it, or the first one, late
     assert max(m["rms_m"]) < 1e-4 and max(m["max_m"]) < 1e-4      # float32 telemetry's resolution, as alone
@@ -270,6 +316,8 @@ def test_three_running_members_fly_the_line_abreast_in_the_wind_member_0_as_alon
     (["circle", "--fleet", "50", "--instance", "990"], "beyond 999"),
     (["circle", "--fleet", "1001"], "--fleet"),
     (["line", "--fleet", "3", "--spacing", "-1"], "--spacing"),
+    (["circle", "--fleet", "3", "--groups", "4"], "at most one group per member"),
+    (["circle", "--fleet", "3", "--groups", "0"], "--groups"),
 ])
 def test_bad_options_are_one_line_and_exit_2(capsys, argv, says):
     with pytest.raises(SystemExit) as e:

@@ -23,7 +23,7 @@ from ..control import loader
 from . import flight as swarm_flight
 from . import report
 from .formation import SCENARIOS, formation
-from .link import SwarmLink
+from .groups import PIPELINE_FROM_MEMBERS, GroupedLink, default_groups
 from .sitls import BASE_PORT, FleetSitl, SeparateSitls
 
 MODES = {"fleet": FleetSitl, "separate": SeparateSitls}
@@ -60,6 +60,9 @@ def add_parser(sub, address_type) -> None:
     p.add_argument("--seed", type=integer(*SEED_RANGE), default=0, metavar="N",
                    help=f"wind seed of member 0, {SEED_RANGE[0]}..{SEED_RANGE[1]} (default 0)")
     p.add_argument("--frames", type=integer(1), metavar="N", help="fly only the first N >= 1 frames (quick checks)")
+    p.add_argument("--groups", type=integer(1, MAX_MEMBERS), metavar="G",
+                   help="drive the members in G groups, pipelined with the SITL (1..N; default "
+                        f"{default_groups(PIPELINE_FROM_MEMBERS)} from {PIPELINE_FROM_MEMBERS} members on, 1 below)")
     p.add_argument("--keep-params", action="store_true",
                    help="with --connect: leave the parameters the run set (default: restore them at the end)")
     p.add_argument("--out", type=Path, default=Path("out"), metavar="DIR", help="output folder (default out/)")
@@ -74,6 +77,8 @@ def check(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--spacing is the line's formation: the circle's members are spaced by the circle (--radius)")
     if args.radius is not None and args.scenario != "circle":
         parser.error("--radius is the circle's")
+    if args.groups is not None and args.groups > args.fleet:
+        parser.error(f"--groups {args.groups} of --fleet {args.fleet}: at most one group per member")
     mode = args.sitl or "fleet"
     if not args.connect and args.instance + args.fleet - 1 > MAX_INSTANCE[mode]:
         parser.error(f"--fleet {args.fleet} from --instance {args.instance}: the {mode} members take instances "
@@ -94,8 +99,8 @@ def cmd_swarm(args) -> int:
     case = "wind" if args.wind else "no_wind"
     changed: dict = {}
     with contextlib.ExitStack() as stack:
-        link = stack.enter_context(SwarmLink(_addresses(args, stack, f.offsets_ne_m),
-                                             timeout_s=max(0.5, TIMEOUT_PER_MEMBER_S * args.fleet)))
+        link = stack.enter_context(GroupedLink(_addresses(args, stack, f.offsets_ne_m), args.groups,
+                                               timeout_s=max(0.5, TIMEOUT_PER_MEMBER_S * args.fleet)))
         if args.connect and not args.keep_params:
             stack.callback(_restore, link, changed)
         with tqdm(desc=f"swarm {args.scenario}", unit="frame", leave=False, file=sys.stderr, disable=None) as bar:
@@ -108,16 +113,16 @@ def cmd_swarm(args) -> int:
     fig = report.figure(Path(f"{stem}.png"), title, flown, frames, sep)
     report.write_csv(Path(f"{stem}_members.csv"), errors, flown.offsets_ne_m)
     n_frames = len(flown.t_s) - 1
-    metrics = {"scenario": args.scenario, "members": args.fleet, "wind": args.wind, "seed": args.seed,
-               "frames": n_frames, "rms_m": errors["rms_m"].tolist(), "max_m": errors["max_m"].tolist(),
+    metrics = {"scenario": args.scenario, "members": args.fleet, "groups": len(link.links), "wind": args.wind,
+               "seed": args.seed, "frames": n_frames, "rms_m": errors["rms_m"].tolist(), "max_m": errors["max_m"].tolist(),
                "min_separation_m": float(sep.min()) if args.fleet > 1 else None, "separation_stride": stride,
                "wall_s": flown.wall_s, "client_cpu_s": flown.cpu_s, "real_time_factor": flown.real_time_factor,
                "datagrams_resent": link.resent, "datagrams_rejected": link.rejected,
                "datagrams_foreign": link.foreign, "error": flown.error}
     Path(f"{stem}_metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     print(report.table(title, errors, float(np.min(sep)), stride))
-    print(f"{n_frames} frames of {args.fleet} members in {flown.wall_s:.2f} s: {flown.real_time_factor:.2f}x real "
-          f"time, the client's CPU {flown.cpu_s:.2f} s")
+    print(f"{n_frames} frames of {args.fleet} members ({len(link.links)} group{'s' * (len(link.links) > 1)}) in "
+          f"{flown.wall_s:.2f} s: {flown.real_time_factor:.2f}x real time, the client's CPU {flown.cpu_s:.2f} s")
     if link.resent or link.rejected or link.foreign:
         print(f"datagrams: {link.resent} sent again, {link.rejected} not a whole bundle of the awaited time, "
               f"{link.foreign} from no member's address (passed by)")
@@ -127,7 +132,7 @@ def cmd_swarm(args) -> int:
     return 0
 
 
-def _restore(link: SwarmLink, changed: dict) -> None:
+def _restore(link: GroupedLink, changed: dict) -> None:
     """Give a shared fleet back the parameters the run changed (on success, error or Ctrl-C)."""
     if changed:
         link.set_params(changed)
