@@ -2,7 +2,8 @@
 included, measured side by side in one run (`python bench/fleet.py`).
 
 For each N: `python -m gcs_scripts swarm circle`'s flight (gcs_scripts.swarm, the reference
-controller vectorised over the members, one socket) of F frames on
+controller vectorised over the members, the members in G groups pipelined with the SITLs, a
+socket each: --groups, default the client's by N) of F frames on
 - fleet: one `python -m sitl --fleet FILE` process serving every member (when this tree's SITL
   has --fleet; the row says so otherwise),
 - separate: N `python -m sitl --instance K+i` processes (up to --max-separate members: beyond,
@@ -14,7 +15,7 @@ left out); then each one's CPU per member frame, us. The last lines: the load av
 fleet's real-time factor over the separate processes' at N = 10 (issue 20 asks >= 1.5). Rounds
 alternate the modes so that a change of the machine's load falls on both.
 
-    python bench/fleet.py [--members 1,10,100,1000] [--frames F] [--max-separate N] [--rounds R]
+    python bench/fleet.py [--members 1,10,100,1000] [--frames F] [--max-separate N] [--rounds R] [--groups G]
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ from gcs_scripts.client import SitlError  # noqa: E402
 from gcs_scripts.control import loader  # noqa: E402
 from gcs_scripts.swarm import flight, sitls  # noqa: E402
 from gcs_scripts.swarm.formation import formation  # noqa: E402
-from gcs_scripts.swarm.link import SwarmLink  # noqa: E402
+from gcs_scripts.swarm.groups import GroupedLink  # noqa: E402
 
 TICKS_S = os.sysconf("SC_CLK_TCK")
 
@@ -79,13 +80,14 @@ def has_fleet() -> bool:
     return "--fleet" in out
 
 
-def fly_once(mode: str, n: int, frames: int) -> dict:
-    """One swarm flight of n members on `mode`'s SITLs: its measures."""
+def fly_once(mode: str, n: int, frames: int, groups: int | None = None) -> dict:
+    """One swarm flight of n members on `mode`'s SITLs, driven in `groups` groups (None: the
+    client's default for n): its measures."""
     f = formation("circle", n, 2.0)
     started = sitls.FleetSitl if mode == "fleet" else sitls.SeparateSitls
     marks = {}
     instance = free_instance(n, 999 if mode == "fleet" else 99)
-    with started(instance, f.offsets_ne_m) as s, SwarmLink(s.addresses, timeout_s=2.0) as link:
+    with started(instance, f.offsets_ne_m) as s, GroupedLink(s.addresses, groups, timeout_s=2.0) as link:
         pids = [p.pid for p in s.procs]
         flown = flight.fly(f, link, loader.controller_class(loader.DEFAULT), False, 0, frames,
                            mark=lambda label: marks.__setitem__(label, _cpu_s(pids)))
@@ -96,7 +98,7 @@ def fly_once(mode: str, n: int, frames: int) -> dict:
             "sitl_cpu_s": sitl_cpu, "rtf": flown.real_time_factor,
             "cpu_per_member": (flown.cpu_s + sitl_cpu) / (n * sim_s),
             "client_us": 1e6 * flown.cpu_s / member_frames, "sitl_us": 1e6 * sitl_cpu / member_frames,
-            "error": flown.error}
+            "groups": len(link.links), "error": flown.error}
 
 
 def main(argv=None) -> int:
@@ -105,6 +107,8 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=300, help="frames per flight (default 300: 3 s simulated)")
     p.add_argument("--max-separate", type=int, default=100, help="the largest N flown as separate processes")
     p.add_argument("--rounds", type=int, default=1, help="flights per mode and N (alternating); the best counts")
+    p.add_argument("--groups", type=int, help="the groups the client drives the members in, pipelined with the "
+                   "SITLs (default the client's by N: gcs_scripts.swarm.groups.default_groups)")
     args = p.parse_args(argv)
     sizes = [int(x) for x in args.members.split(",")]
     modes = ["fleet"] if has_fleet() else []
@@ -119,20 +123,22 @@ def main(argv=None) -> int:
                 if mode == "separate" and n > args.max_separate:
                     continue
                 try:
-                    row = fly_once(mode, n, frames)
+                    row = fly_once(mode, n, frames, None if args.groups is None else min(args.groups, n))
                 except SitlError as e:
                     print(f"  {mode:>8} N={n:<5} failed: {e}", file=sys.stderr)
                     continue
                 key = (mode, n)
                 if key not in best or row["rtf"] > best[key]["rtf"]:
                     best[key] = row
-                print(f"  {mode:>8} N={n:<5} {row['rtf']:6.2f}x real time ({row['sim_s']:.2f} s in "
+                print(f"  {mode:>8} N={n:<5} G={row['groups']:<3} {row['rtf']:6.2f}x real time ({row['sim_s']:.2f} s in "
                       f"{row['wall_s']:.2f} s)", file=sys.stderr)
     print(f"{'mode':>9} {'N':>5} {'real time':>10} {'CPU s per member per sim s':>28} {'client':>8} {'SITLs':>8}"
           f" {'client us':>10} {'SITLs us':>9} (CPU per member frame)")
     for (mode, n), r in sorted(best.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         print(f"{mode:>9} {n:>5} {r['rtf']:>9.2f}x {r['cpu_per_member']:>28.4f} {r['client_cpu_s']:>7.2f}s "
               f"{r['sitl_cpu_s']:>7.2f}s {r['client_us']:>10.1f} {r['sitl_us']:>9.1f}")
+    print("groups (the client's, pipelined with the SITLs): " + ", ".join(
+        f"N={n} G={r['groups']}" for (mode, n), r in sorted(best.items(), key=lambda kv: kv[0][1]) if mode == "fleet"))
     print("load average (1, 5, 15 min) at the end: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     for n in sizes:
         if n > args.max_separate:

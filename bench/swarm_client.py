@@ -4,7 +4,8 @@ vectorised reference controller), optionally next to another checkout's, measure
 
 Each flight is a process of its own that imports the client of one checkout (this one, or the
 one of `--baseline DIR`, e.g. `git worktree add /tmp/base HEAD~5`) and flies the circle, no wind,
-on a `python -m sitl --fleet` process of that checkout for F frames (setup left out). Per N and
+on a `python -m sitl --fleet` process of that checkout for F frames (setup left out), the
+members in the groups that checkout's client drives them in by default (one, before the groups). Per N and
 round, alternating the checkouts so that a change of the machine's load falls on both: the
 client's CPU (utime + stime) per member frame, us, and the real-time factor (100 Hz frames).
 The last lines per N: ours over the baseline's client CPU (the median of the rounds' ratios, and
@@ -32,10 +33,13 @@ def fly(root: str, n: int, frames: int, instance: int) -> dict:
     from gcs_scripts.control import loader
     from gcs_scripts.swarm import flight, sitls
     from gcs_scripts.swarm.formation import formation
-    from gcs_scripts.swarm.link import SwarmLink
+    try:
+        from gcs_scripts.swarm.groups import GroupedLink as link_type     # its default groups by N
+    except ImportError:                                                  # a checkout before the groups
+        from gcs_scripts.swarm.link import SwarmLink as link_type
 
     f = formation("circle", n, 2.0)
-    with sitls.FleetSitl(instance, f.offsets_ne_m) as s, SwarmLink(s.addresses, timeout_s=2.0) as link:
+    with sitls.FleetSitl(instance, f.offsets_ne_m) as s, link_type(s.addresses, timeout_s=2.0) as link:
         flown = flight.fly(f, link, loader.controller_class(loader.DEFAULT), False, 0, frames)
     member_frames = n * (len(flown.t_s) - 1)
     return {"client_us": 1e6 * flown.cpu_s / member_frames, "rtf": flown.real_time_factor, "error": flown.error,
