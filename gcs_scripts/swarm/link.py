@@ -35,11 +35,15 @@ _FIRST_MSGID = np.frombuffer(FIRST_MSGID, dtype=np.uint8)
 SPARE_SLOTS = 64
 """Receive slots beyond two per member (a frame's bundles, and later ones a member sent)."""
 MIN_PACE_S = 2e-6
-MAX_NAP_S = 0.02
+MAX_NAP_S = 0.002
 """Waiting for a frame's bundles: once the first has come and the queue is empty, the link naps
 for as long as the missing ones took each so far (at least MIN_PACE_S each, at most MAX_NAP_S
 in all), then takes what came; only when a nap brought nothing does it wait on the socket. A
-wake-up per datagram costs the client (and the SITL that wakes it) more than the datagram."""
+wake-up per datagram costs the client (and the SITL that wakes it) more than the datagram. A
+fleet answers in bursts (the frames whose commands are in after each burst it reads), a whole
+integration apart, so the pace of the first ones can promise a long wait that the next burst
+cuts short: a longer nap sleeps through it while the fleet waits (at N = 100, 20 ms halved the
+real-time factor against 2 ms; docs/swarm.md section 4)."""
 
 
 class SwarmLink:
