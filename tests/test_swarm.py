@@ -27,12 +27,13 @@ MEMBERS = 3
 FRAMES = 150
 
 
-def _free_instance(n: int) -> int:
-    """An instance K whose udp ports 14560+K..K+n-1 are free now (the separate SITLs bind them)."""
-    for k in range(97 - n, 40, -n):
+def _free_instance(n: int, last: int = 97) -> int:
+    """An instance K whose udp ports 14560+K..K+n-1 are free now (the SITLs bind them), from the
+    top of 40..last down (separate SITLs: up to instance 99; a fleet's members: 999)."""
+    for k in range(last - n, 40, -n):
         if all(port_free(14560 + k + i, socket.SOCK_DGRAM) for i in range(n)):
             return k
-    pytest.skip("no free block of udp ports 14600..14656")
+    pytest.skip(f"no free block of udp ports 14600..{14560 + last}")
 
 
 def test_the_circle_phase_shifts_the_members_and_the_line_puts_them_abreast():
@@ -240,7 +241,7 @@ def test_members_in_groups_fly_the_bits_of_one_group_in_the_wind():
     names its members by their number in the swarm."""
     f = formation("circle", 5, 2.0)
     flown = {}
-    with FleetSitl(_free_instance(5), f.offsets_ne_m) as sitl:
+    with FleetSitl(_free_instance(5, 999), f.offsets_ne_m) as sitl:
         for groups in (1, 2, 5, 1):
             with GroupedLink(sitl.addresses, groups, timeout_s=2.0) as link:
                 assert [s.stop - s.start for s in link.slices] == {1: [5], 2: [2, 3], 5: [1] * 5}[groups]
