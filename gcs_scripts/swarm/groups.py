@@ -34,7 +34,7 @@ def default_groups(n: int) -> int:
 
 def group_slices(n: int, groups: int) -> list[slice]:
     """`groups` contiguous slices of members 0..n-1, their sizes differing by one at most (the
-    first ones the larger)."""
+    last ones the larger)."""
     if not 1 <= groups <= n:
         raise ValueError(f"{groups} groups of {n} members: 1 to {n} groups")
     bounds = [n * g // groups for g in range(groups + 1)]
