@@ -1,9 +1,10 @@
 """One UDP socket driving every member of a swarm in lock step (each member as `python -m sitl`'s
 udp profile serves it: gcs_scripts.client's contract, member by member).
 
-A frame: every member's HIL_ACTUATOR_CONTROLS is sent at once, then the replies are collected as
-they come, in any order (the member is known by the address a datagram comes from). A member whose
-bundle has not come is sent its command again once nothing at all has arrived for `timeout_s`
+A frame: every member's HIL_ACTUATOR_CONTROLS is sent at once (`send`), then the replies are
+collected as they come (`collect`; `step` is both), in any order (the member is known by the
+address a datagram comes from). A member whose bundle has not come is sent its command again
+once nothing at all has arrived for `timeout_s`
 (the SITL re-sends a bundle for a repeated command and never steps twice); `retries` such rounds
 without it is an error naming the member. Setup requests (PARAM_REQUEST_READ, PARAM_SET, the reset)
 go the same way, all of one member's requests in one datagram (at most MAX_MESSAGES_PER_DATAGRAM),
@@ -34,24 +35,30 @@ _FIRST_MSGID = np.frombuffer(FIRST_MSGID, dtype=np.uint8)
 SPARE_SLOTS = 64
 """Receive slots beyond two per member (a frame's bundles, and later ones a member sent)."""
 MIN_PACE_S = 2e-6
-MAX_NAP_S = 0.02
+MAX_NAP_S = 0.002
 """Waiting for a frame's bundles: once the first has come and the queue is empty, the link naps
 for as long as the missing ones took each so far (at least MIN_PACE_S each, at most MAX_NAP_S
 in all), then takes what came; only when a nap brought nothing does it wait on the socket. A
-wake-up per datagram costs the client (and the SITL that wakes it) more than the datagram."""
+wake-up per datagram costs the client (and the SITL that wakes it) more than the datagram. A
+fleet answers in bursts (the frames whose commands are in after each burst it reads), a whole
+integration apart, so the pace of the first ones can promise a long wait that the next burst
+cuts short: a longer nap sleeps through it while the fleet waits (at N = 100, 20 ms halved the
+real-time factor against 2 ms; docs/swarm.md section 4)."""
 
 
 class SwarmLink:
     """Drives the members at `addresses` ((host, port) each) in lock step; `batched`: many datagrams
-    per system call (gcs_scripts.swarm.datagrams; None: where the C library can). Not thread-safe."""
+    per system call (gcs_scripts.swarm.datagrams; None: where the C library can); `first`: the
+    number of its member 0 in a larger swarm (gcs_scripts.swarm.groups), as messages name them.
+    Not thread-safe."""
 
     def __init__(self, addresses: list[tuple[str, int]], timeout_s: float = 0.5, retries: int = 10,
-                 batched: bool | None = None):
+                 batched: bool | None = None, first: int = 0):
         if not timeout_s > 0 or retries < 1:
             raise ValueError(f"timeout_s {timeout_s:g} and retries {retries}: both must be positive")
         self.addresses = list(addresses)
         self.n = len(self.addresses)
-        self.timeout_s, self.retries = timeout_s, retries
+        self.timeout_s, self.retries, self.first = timeout_s, retries, first
         self._index = {a: i for i, a in enumerate(self.addresses)}
         if len(self._index) != self.n:
             raise ValueError("two members share an address")
@@ -75,6 +82,8 @@ class SwarmLink:
         """Datagrams from addresses that are no member's (passed by)."""
         self._drove = False
         """A reset was sent: close() gives the members up."""
+        self._sent = None
+        """(blocks, t_us awaited) of the frame `send` sent and `collect` has not taken yet."""
 
     def close(self) -> None:
         """Give the members up if this link drove them (MAV_CMD_RELEASE, once, best effort: a SITL
@@ -106,7 +115,7 @@ class SwarmLink:
 
     def name(self, i: int) -> str:
         host, port = self.addresses[i]
-        return f"member {i} (udp:{host}:{port})"
+        return f"member {self.first + i} (udp:{host}:{port})"
 
     # --- setup ----------------------------------------------------------------------------------
 
@@ -192,17 +201,38 @@ class SwarmLink:
 
     def step(self, controls, dt_us: int) -> Bundles:
         """One frame for every member: controls ((rotors, N) in [0, 1]) at the members' t_k; the
-        bundles of t_k + dt_us."""
+        bundles of t_k + dt_us (`send`, then `collect`)."""
+        self.send(controls, dt_us)
+        return self.collect()
+
+    def send(self, controls, dt_us: int) -> None:
+        """The first half of a frame: every member's command, controls ((rotors, N) in [0, 1]) at
+        the members' t_k, sent at once; `collect` then awaits the bundles of t_k + dt_us. Between
+        the two the caller may do other work (drive other members) while the SITL integrates."""
+        if self._sent is not None:
+            raise RuntimeError("a frame was sent and not collected: collect() before the next send()")
         blocks = self._encoder.blocks(self.t_us, controls)
-        t_next = self.t_us + dt_us
-        self._bundles(blocks, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True)
+        for members, block in blocks:
+            self._port.send(block, members)
+        self._sent = (blocks, self.t_us + dt_us)
+
+    def collect(self) -> Bundles:
+        """The second half of a frame: the bundles of t_k + dt_us of the frame `send` sent (the
+        members whose bundle does not come sent their command again, as `step` does); the
+        members' time then moves on."""
+        if self._sent is None:
+            raise RuntimeError("no frame was sent: send() before collect()")
+        blocks, t_next = self._sent
+        self._sent = None
+        self._bundles(blocks, t_next, f"HIL_ACTUATOR_CONTROLS at t = {self.t_us} us", refusals=True, sent=True)
         self.t_us = t_next
         return self._decoder.bundles(t_next)
 
     # --- the wire -----------------------------------------------------------------------------------
 
-    def _bundles(self, blocks: list, t_us: int | None, what: str, refusals: bool) -> None:
-        """Send member i its frame ([(members, frames (G, L) uint8)] of `blocks`) and take its
+    def _bundles(self, blocks: list, t_us: int | None, what: str, refusals: bool, sent: bool = False) -> None:
+        """Send member i its frame ([(members, frames (G, L) uint8)] of `blocks`; `sent`: the
+        first time was already) and take its
         answer, the bundle of t_us (None: of any time), for every member; the decoder then holds
         them. A datagram from a member is taken as its answer if its first frame is a
         LOCAL_POSITION_NED; once every member has one, they are checked at once
@@ -220,7 +250,7 @@ class SwarmLink:
         for attempt in range(self.retries):
             if attempt:
                 self.resent += int(np.count_nonzero(got < 0))
-            for members, block in blocks:
+            for members, block in blocks if attempt or not sent else ():
                 wanted = got[members] < 0
                 if not wanted.all():
                     members, block = members[wanted], block[wanted]
