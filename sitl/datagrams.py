@@ -7,6 +7,7 @@ handler runs when it next executes Python code; with a bounded wait that is with
 """
 from __future__ import annotations
 
+import gc
 import select
 import socket
 import threading
@@ -18,6 +19,21 @@ MAX_WAIT_S = 0.2
 MAX_DATAGRAM = 65535
 BURST = 64
 """Datagrams read in one turn before the caller's wall-clock duties are looked at again."""
+
+
+COLLECT_EVERY = 100_000
+"""Allocations between the cyclic collector's passes over its youngest generation while a loop
+serves (Python's default: 700). A frame's objects die young, by reference counting; each pass
+scans those still alive and promotes them, and the older generations' passes follow. A fleet of
+1000 members spent 9% of its CPU in the collector at the default, 1% at this."""
+
+
+def settle_collector() -> None:
+    """Before a loop serves: the start-up objects (numpy, pymavlink's tables, the members) out of
+    the cyclic collector's scans for good (gc.freeze), and its passes COLLECT_EVERY allocations
+    apart (the older generations' ratios kept)."""
+    gc.freeze()
+    gc.set_threshold(COLLECT_EVERY, *gc.get_threshold()[1:])
 
 
 _cancelled: set[int] = set()

@@ -17,7 +17,6 @@ ground stations get a STATUSTEXT, its autopilot's connection is closed, its endp
 from __future__ import annotations
 
 import dataclasses
-import gc
 import logging
 import selectors
 import signal
@@ -303,7 +302,7 @@ class Fleet:
     # --- loop ------------------------------------------------------------------------------------
 
     def serve_forever(self) -> None:
-        gc.freeze()
+        datagrams.settle_collector()
         self.waker.loop_thread = threading.get_ident()
         while True:
             self.turn()

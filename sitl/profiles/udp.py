@@ -4,10 +4,10 @@ udp:127.0.0.1:14560+N (docs/sitl.md), and a ground-station stream towards udp:12
 the vehicle without being told an address, as it finds PX4's and ArduPilot's SITLs."""
 from __future__ import annotations
 
-import gc
 import logging
 import socket
 
+from sitl import datagrams
 from sitl.core import VehicleCore
 from sitl.lockstep import DRIVER_LAPSE_S
 from sitl.options import DEFAULT_HOST, DEFAULT_PORT, OptionError, Options, check_host, seconds
@@ -67,7 +67,7 @@ def run(core: VehicleCore, opts: Options) -> int:
     print(f"quadsitl: listening on udp:{host}:{port} sysid {opts.sysid}", flush=True)
     link = UdpLink(core, sock, opts.signing_key, opts.tlog, opts.realtime, spin_s=opts.spin_s,
                    announce_to=opts.gcs_stream, driver_lapse_s=opts.driver_lapse_s)
-    gc.freeze()   # start-up objects (numpy, pymavlink's tables) out of the collector's scans
+    datagrams.settle_collector()
     try:
         link.serve_forever()
     finally:

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import functools
-import gc
 import logging
 import socket
 from dataclasses import dataclass
 
+from sitl import datagrams
 from sitl.core import VehicleCore
 from sitl.options import OptionError, Options, check_host
 from vehicle import ParamError, Params
@@ -105,7 +105,7 @@ def open_link(core: VehicleCore, plan: Plan) -> ArduPilotLink:
 
 def run(core: VehicleCore, plan: Plan) -> int:
     link = open_link(core, plan)
-    gc.freeze()   # start-up objects out of the collector's scans
+    datagrams.settle_collector()
     try:
         link.serve_forever()
     finally:
