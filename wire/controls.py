@@ -44,7 +44,7 @@ def volts_from_controls(controls, airframe: Airframe):
     first as the wire would) gives an array of the same shape."""
     vmin = airframe.vmin_v
     span = airframe.vmax_v - vmin
-    if isinstance(controls, (np.ndarray, np.generic)):
+    if not isinstance(controls, (list, tuple)) and isinstance(controls, (np.ndarray, np.generic)):
         c = np.clip(np.asarray(controls, dtype=np.float32).astype(float), 0.0, 1.0)
         return vmin + c * span
     # clamp(c, 0, 1) inline (NaN -> 0, as min(1, max(0, c)) gives it): the SITL's per-frame path
