@@ -108,14 +108,8 @@ def test_a_batch_drawing_smaller_wind_blocks_equals_its_single_runs():
     p = Params().replace("ground", enabled=False).replace("wind", enabled=True, sigma_n=0.5)
     batch = Simulation(p, n=1500)
     assert batch.wind.block_steps == 16
-    singles = {i: Simulation(p.replace("wind", seed=p.wind.seed + i)) for i in (0, 777, 1499)}
-    for _ in range(40):
-        batch.step((2.2,) * 4)
-        for sim in singles.values():
-            sim.step((2.2,) * 4)
-    for i, sim in singles.items():
-        assert sim.wind.block_steps == 1024
-        assert [float(c[i]) for c in batch.state] == list(sim.state)
+    singles = _batch_and_singles_stepped(batch, p, (0, 777, 1499))
+    assert all(sim.wind.block_steps == 1024 for sim in singles.values())
 
 
 def test_a_batch_drawing_smaller_blocks_in_chunks_equals_its_single_runs(monkeypatch):
@@ -127,11 +121,18 @@ def test_a_batch_drawing_smaller_blocks_in_chunks_equals_its_single_runs(monkeyp
          .replace("air", model="air", speed_mps=4.0, turb_sigma_mps=1.0))
     batch = Simulation(p, n=70)
     assert batch.air.block_steps == 17
-    singles = {i: Simulation(p.replace("wind", seed=p.wind.seed + i)) for i in (0, 63, 64, 69)}
-    for _ in range(40):
+    singles = _batch_and_singles_stepped(batch, p, (0, 63, 64, 69))
+    assert all(sim.air.block_steps == 1024 for sim in singles.values())
+
+
+def _batch_and_singles_stepped(batch, p, members, steps: int = 40):
+    """`batch` (of parameters p, seeds p.wind.seed + i) and single runs of its `members` stepped
+    alike; each single's state asserted equal to its member's, bit for bit. The singles, by member."""
+    singles = {i: Simulation(p.replace("wind", seed=p.wind.seed + i)) for i in members}
+    for _ in range(steps):
         batch.step((2.2,) * 4)
         for sim in singles.values():
             sim.step((2.2,) * 4)
     for i, sim in singles.items():
-        assert sim.air.block_steps == 1024
-        assert [float(c[i]) for c in batch.state] == list(sim.state)
+        assert [float(c[i]) for c in batch.state] == list(sim.state), f"member {i}"
+    return singles
