@@ -165,7 +165,7 @@ class World:
         """Strict: how many of them are not integrated yet."""
         self._arrived: list[Member] = []
         """Strict, without the barrier: those of them whose commands are in, not integrated yet."""
-        self._barrier = True
+        self._barrier = self.interactions is not None
         """Strict: the frames of this tick wait for all their commands (interactions; else those whose
         commands are in go at each advance)."""
         self.stopping = False
@@ -361,7 +361,6 @@ class World:
             return
         for m in self._due:
             m.due = False
-        self._barrier = self.interactions is not None
         if not self.members:
             self._due, self._waiting, self._left, self._arrived = [], 0, 0, []
             return
