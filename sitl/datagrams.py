@@ -78,6 +78,39 @@ def receive(sock: socket.socket, drops: Counter) -> tuple[bytes, tuple] | None:
         return None
 
 
+class Readers:
+    """What reads each of many sockets, and which are ready: a loop serving a thousand (a fleet)
+    waits on one epoll (poll where there is none) and calls the handlers of those ready, each
+    ready socket costing a dictionary lookup (the selectors module builds a key tuple for each)."""
+
+    def __init__(self):
+        self._poll = select.epoll() if hasattr(select, "epoll") else select.poll()
+        self._scale = 1.0 if hasattr(select, "epoll") else 1000.0
+        """epoll waits in seconds, poll in milliseconds."""
+        self._handlers: dict[int, Callable[[], None]] = {}
+
+    def register(self, fileobj, handler: Callable[[], None]) -> None:
+        """handler() when `fileobj` (a socket, or a file descriptor) is readable."""
+        fd = fileobj if isinstance(fileobj, int) else fileobj.fileno()
+        self._poll.register(fd, select.POLLIN)
+        self._handlers[fd] = handler
+
+    def unregister(self, fileobj) -> None:
+        fd = fileobj if isinstance(fileobj, int) else fileobj.fileno()
+        self._poll.unregister(fd)
+        del self._handlers[fd]
+
+    def ready(self, timeout_s: float) -> list[Callable[[], None]]:
+        """The handlers of the sockets readable within timeout_s (at most MAX_WAIT_S)."""
+        handlers = self._handlers
+        return [handlers[fd] for fd, _ in self._poll.poll(min(max(0.0, timeout_s), MAX_WAIT_S) * self._scale)]
+
+    def close(self) -> None:
+        if hasattr(self._poll, "close"):
+            self._poll.close()
+        self._handlers.clear()
+
+
 def pump(sock: socket.socket, handle: Callable[[bytes, tuple], None], drops: Counter,
          burst: int = BURST) -> int:
     """Read up to `burst` datagrams from the non-blocking `sock` (`receive`), handle(data, addr)

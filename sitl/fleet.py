@@ -5,7 +5,7 @@ members by their lock-step link (sitl.server.UdpLink) and ArduPilot members by t
 backend's link (the profile's `open_link`) in this process's one loop, their frames answered once
 the world has integrated them; PX4 members by their profile's own `run` in a thread of their own,
 whose frames block until then (sitl.world). The loop waits on the sockets of the members it serves
-(an epoll selector, so that a thousand members cost what their datagrams cost), on a wake-up
+(sitl.datagrams.Readers: one epoll, so that a thousand members cost what their datagrams cost), on a wake-up
 socket for the autopilot threads and on the telemetry's spawn/despawn queries; after each burst
 it lets the world advance, reports contacts, stragglers and missed ticks, and runs the members'
 wall-clock duties (heartbeats, streams).
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import selectors
 import signal
 import socket
 import sys
@@ -141,13 +140,13 @@ class Fleet:
         self.world = World(interactions, world_spec.realtime, world_spec.straggler_s, clock)
         self.running: dict[str, Running] = {}
         self.spawned = 0
-        self.selector = selectors.DefaultSelector()
+        self.readers = datagrams.Readers()
         self.waker = WakeUp()
-        self.selector.register(self.waker.reader, selectors.EVENT_READ, self.waker.drain)
+        self.readers.register(self.waker.reader, self.waker.drain)
         self.world.wake = self.waker.wake
         fd = telemetry.fileno()
         if fd is not None:   # a fan-out (not --no-zenoh): its queries, and the world's ticks for it
-            self.selector.register(fd, selectors.EVENT_READ, self._serve_requests)
+            self.readers.register(fd, self._serve_requests)
             self.world.tick_listeners.append(lambda w: telemetry.world(w.now_us, w.summary()))
         self.schedule: list[tuple[int, int, str, MemberSpec]] = []
         """(world time us, order, 'spawn' or 'despawn', member) of the fleet file's later spawns and
@@ -206,7 +205,7 @@ class Fleet:
         link.late_ok = self.world.realtime is not None
         running.link, running.sockets = link, [sock]
         self._spin_s = max(self._spin_s, opts.spin_s)
-        self.selector.register(sock, selectors.EVENT_READ, link.read_one)
+        self.readers.register(sock, link.read_one)
 
     def _check_ports(self, running: Running) -> None:
         """An autopilot member's ports are free (its thread binds them: a port in use is told
@@ -229,7 +228,7 @@ class Fleet:
         running.link = link
         for sock, handler in link.readers():
             running.sockets.append(sock)
-            self.selector.register(sock, selectors.EVENT_READ, handler)
+            self.readers.register(sock, handler)
         self._spin_s = max(self._spin_s, running.opts.spin_s)
 
     def _start_thread(self, running: Running) -> None:
@@ -266,7 +265,7 @@ class Fleet:
             datagrams.cancel(running.thread.ident)
             running.thread.join(JOIN_TIMEOUT_S)
         for sock in running.sockets:
-            self.selector.unregister(sock)
+            self.readers.unregister(sock)
             sock.close()
         if running.opts.tlog:
             running.opts.tlog.close()
@@ -310,10 +309,10 @@ class Fleet:
     def turn(self) -> None:
         now = self.clock()
         timeout = 0.0 if now < self._spin_until_s else self._timeout(now)
-        events = self.selector.select(timeout)
-        for key, _ in events:
-            key.data()
-        if events:
+        ready = self.readers.ready(timeout)
+        for handler in ready:
+            handler()
+        if ready:
             self._spin_until_s = self.clock() + self._spin_s
         self._after(self.world.advance())
         now = self.clock()
@@ -416,7 +415,7 @@ class Fleet:
             if running.link is not None:
                 log.info("member %s: %s", vid, ", ".join(f"{k} {v}" for k, v in sorted(running.link.stats.items())))
         self.running.clear()
-        self.selector.close()
+        self.readers.close()
         self.waker.close()
 
 

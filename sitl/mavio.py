@@ -88,12 +88,12 @@ class Decoder:
         self.drops: Counter[str] = Counter() if drops is None else drops
 
     def controls(self, data: bytes):
-        """(time_usec, controls, source system) of a datagram that is exactly one unsigned
+        """(time_usec, controls (a tuple of 16), source system) of a datagram that is exactly one unsigned
         HIL_ACTUATOR_CONTROLS with a good CRC, read without building the message (the lock-step
         hot path); None for anything else, or when signing is on (`decode` then reads it)."""
         if not self._unsigned or (t := _controls_payload(data)) is None:
             return None
-        return t[0], list(t[2:18]), data[5]
+        return t[0], t[2:18], data[5]
 
     def decode(self, data: bytes, datagram: bool = True) -> list:
         """The valid messages in `data`. datagram=True: a frame left incomplete at the end is

@@ -83,15 +83,18 @@ class Peer:
     last_seen_s: float
     next_heartbeat_s: float = 0.0
     announced: bool = False
+    """The `announce_to` peer: served before it speaks, never forgotten nor evicted."""
     sysid: int = 0
     """The MAVLink system id of its last message (named in the refusals)."""
-    """The `announce_to` peer: served before it speaks, never forgotten nor evicted."""
     answers: TokenBucket = field(init=False)
     """Answer bytes left to this peer (PEER_ANSWER_BYTES_PER_S)."""
     streamed: TokenBucket = field(init=False)
     """Stream messages left to this peer (STREAM_MESSAGES_PER_S)."""
     heard: TokenBucket = field(init=False)
     """Datagrams of this peer still read (PEER_DATAGRAMS_PER_S; not for the driver)."""
+    answer: object = None
+    """Its lock-step answer once its frame is done (the link's bound `_stepped` for its address, made
+    once: a fleet member's world calls it every frame)."""
 
     def __post_init__(self):
         self.heard = TokenBucket(PEER_DATAGRAMS_PER_S, 2 * PEER_DATAGRAMS_PER_S, self.last_seen_s)
@@ -138,7 +141,8 @@ class UdpLink:
         """The peer whose datagram is being handled (its answer budget is charged)."""
         if announce_to is not None:
             now_s = clock()
-            self.peers[announce_to] = Peer(announce_to, GcsStream(now_s), now_s, now_s, announced=True)
+            self.peers[announce_to] = Peer(announce_to, GcsStream(now_s), now_s, now_s, announced=True,
+                                           answer=partial(self._stepped, announce_to))
 
     # --- loop --------------------------------------------------------------------------------------
 
@@ -162,10 +166,16 @@ class UdpLink:
 
     def read_one(self) -> None:
         """Handle the next datagram waiting on the socket, if any: a fleet's loop, which waits on
-        many sockets, reads one per readiness and the rest after its next wait."""
-        got = datagrams.receive(self.sock, self.core.drops)
-        if got is not None:
-            self.on_datagram(got[0], got[1], self.clock())
+        many sockets, reads one per readiness and the rest after its next wait (datagrams.receive,
+        written out: a fleet member's every frame comes this way)."""
+        try:
+            data, addr = self.sock.recvfrom(datagrams.MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self.core.drops["recv_error"] += 1
+            return
+        self.on_datagram(data, addr, self.clock())
 
     def duties_if_due(self, now_s: float) -> None:
         """The wall-clock duties (heartbeats, streams, peer expiry, free-run) if one is due."""
@@ -234,7 +244,9 @@ class UdpLink:
         """The lock-step hot path: the driver's datagram of one unsigned HIL_ACTUATOR_CONTROLS
         (mavio.Decoder.controls), no tlog: what `on_datagram` does with it, without building the
         message (its answer charged as any)."""
-        peer = self._answering = self._peer(addr, now_s)
+        peer = self.peers.get(addr) or self._peer(addr, now_s)
+        peer.last_seen_s = now_s
+        self._answering = peer
         time_usec, values, peer.sysid = controls
         self._answer_left = ANSWER_BYTES_PER_DATAGRAM
         try:
@@ -253,7 +265,7 @@ class UdpLink:
                              key=lambda p: p.last_seen_s)
                 del self.peers[oldest.addr]
                 self.core.drops["peer_evicted"] += 1
-            peer = Peer(addr, GcsStream(now_s), now_s, next_heartbeat_s=now_s)
+            peer = Peer(addr, GcsStream(now_s), now_s, next_heartbeat_s=now_s, answer=partial(self._stepped, addr))
             self.peers[addr] = peer
             self._duties_now()
             log.info("peer %s:%d known", *addr[:2])
@@ -307,7 +319,7 @@ class UdpLink:
         if d.verdict is Verdict.REJECT and self.late_ok and self._late(peer.addr, time_usec, controls):
             d = STEP
         if d.verdict is Verdict.STEP:
-            core.submit(core.volts_from_controls(controls), partial(self._stepped, peer.addr))
+            core.submit(core.volts_from_controls(controls), peer.answer)
         elif d.verdict is Verdict.RESEND:
             self.stats["resends"] += 1
             self._send_bundle(peer.addr)

@@ -108,7 +108,7 @@ def test_the_controls_are_decoded_as_pymavlink_decodes_them():
         assert (got.get_header().__dict__, got.get_msgbuf(), got.get_payload(), got.get_crc(), got.get_signed()) == \
             (want.get_header().__dict__, want.get_msgbuf(), want.get_payload(), want.get_crc(), want.get_signed())
         time_usec, values, sysid = ours.controls(frame)            # the hot path's fields alone
-        assert (time_usec, str(values), sysid) == (want.time_usec, str(want.controls), want.get_srcSystem())
+        assert (time_usec, str(list(values)), sysid) == (want.time_usec, str(want.controls), want.get_srcSystem())
     frame = bytearray(frame)
     frame[-1] ^= 1                                                  # a bad CRC is pymavlink's to drop
     assert ours.controls(bytes(frame)) is None
@@ -302,3 +302,30 @@ def test_a_profile_asks_the_core_for_its_vehicle_once_and_keeps_it_over_resets()
     core.reset()
     assert core.sim.params.airframe.frame == core.requested.airframe.frame == "x"
     assert core.sim.params.integration.dt_s == 0.004
+
+
+def test_readers_call_the_handlers_of_the_readable_sockets_only():
+    import socket
+
+    from sitl.datagrams import Readers
+    readers, called = Readers(), []
+    pairs = [socket.socketpair() for _ in range(3)]
+    try:
+        for i, (a, _) in enumerate(pairs):
+            readers.register(a, lambda i=i: called.append(i))
+        assert readers.ready(0.0) == []                         # nothing written: none ready, no wait
+        pairs[2][1].send(b"x")
+        pairs[0][1].send(b"x")
+        for handler in readers.ready(1.0):
+            handler()
+        assert sorted(called) == [0, 2]
+        readers.unregister(pairs[0][0])                          # still readable, no longer asked
+        called.clear()
+        for handler in readers.ready(0.0):
+            handler()
+        assert called == [2]
+    finally:
+        readers.close()
+        for a, b in pairs:
+            a.close()
+            b.close()
