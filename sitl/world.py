@@ -97,8 +97,12 @@ class Member:
 
     def timed(self) -> None:
         """After a frame, a reset or a spawn: the end of its next frame."""
-        sim = self.core.sim
-        self.end_us = self.epoch_us + round((sim.k + 1) * sim.params.integration.dt_s * 1e6)
+        self.end_us = self.epoch_us + _next_end_us(self.core.sim)
+
+
+def _next_end_us(sim) -> int:
+    """The end of a simulation's next frame, us of its own time (t_(k+1))."""
+    return round((sim.k + 1) * sim.params.integration.dt_s * 1e6)
 
 
 class MemberCore(VehicleCore):
@@ -322,9 +326,10 @@ class World:
                     VehicleCore.step_together([m.core for m in group], [m.pending for m in group])
                 else:
                     group[0].core.integrate(group[0].pending)
+                self.now_us = end_us
+                next_us = _next_end_us(group[0].core.sim)   # a batch's members share k and dt
                 for m in group:
-                    self.now_us = m.end_us
-                    m.timed()
+                    m.end_us = m.epoch_us + next_us
                     done += 1
                     then, m.pending, m.then = m.then, None, None
                     report.frames += 1
