@@ -216,12 +216,12 @@ class Simulation:
             if len(_engines) >= MAX_ENGINES:
                 _engines.clear()
             engine = _engines[first.batch_key()[0], size] = Simulation(first.params, n=size)
-        pad = size - n   # rows of the first vehicle again: a row's arithmetic is its own
-        engine.state = tuple(np.array(c, dtype=float) for c in zip(*(s.state for s in sims), *[first.state] * pad))
+        engine.state = _columns([s.state for s in sims], size)
         engine.k = first.k
-        engine.step(tuple(np.array(c, dtype=float) for c in zip(*volts, *[volts[0]] * pad)))
-        states = list(zip(*(c.tolist() for c in engine.state)))
-        applied = list(zip(*(c.tolist() for c in engine.volts_v)))
+        engine.step(_columns(volts, size))
+        states = list(zip(*(c[:n].tolist() for c in engine.state)))
+        applied = list(zip(*(c[:n].tolist() for c in engine.volts_v)))
+        pad = size - n
         for s, state, v in zip(sims, states, applied):
             s._before, s.state, s.volts_v = s.state, state, v
             s.k += 1
@@ -424,11 +424,22 @@ MAX_ENGINES = 64
 
 
 def _engine_size(n: int) -> int:
-    """The engine size for a batch of n: n rounded up to an eighth of its power of two (at least 8),
-    so that a batch wastes at most an eighth of its rows and a few engines serve any sizes
-    (building one costs ~10 ms)."""
-    step = max(8, (1 << (n - 1).bit_length()) // 8)
+    """The engine size for a batch of n: n rounded up to a quarter of its power of two (at least 8),
+    so that four engines serve each octave of sizes (building one costs 3-30 ms, a flight's first
+    frames see many sizes) and a spare row costs only its arithmetic (~0.3 us a frame, against
+    ~600 us for the engine's numpy calls, whatever its size)."""
+    step = max(8, (1 << (n - 1).bit_length()) // 4)
     return -(-n // step) * step
+
+
+def _columns(rows, size: int) -> tuple:
+    """Rows (one tuple of floats per vehicle) as a batch's components: one (size,) float array per
+    entry, the rows beyond len(rows) repeating the first (a row's arithmetic is its own)."""
+    n = len(rows)
+    columns = np.empty((len(rows[0]), size))
+    columns[:, :n] = np.array(rows, dtype=float).T
+    columns[:, n:] = columns[:, :1]
+    return tuple(columns)
 MAX_CANONICAL = 1024
 
 
