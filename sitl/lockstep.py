@@ -73,10 +73,13 @@ class LockStep:
         self.driver = None
         return True
 
-    def holder(self, peer):
+    def holder(self, peer, now_s: float | None = None):
         """The live driver that keeps `peer` from stepping or resetting, or None (there is no
-        driver, `peer` is the driver, or the driver's role has lapsed)."""
-        if self.driver is None or peer == self.driver or self.clock() - self._driven_s >= self.lapse_s:
+        driver, `peer` is the driver, or the driver's role has lapsed); now_s: the clock's time
+        (read here if None)."""
+        if self.driver is None or peer == self.driver:
+            return None
+        if (self.clock() if now_s is None else now_s) - self._driven_s >= self.lapse_s:
             return None
         return self.driver
 
@@ -86,13 +89,14 @@ class LockStep:
         for c in controls:
             if not math.isfinite(c):
                 return Decision(Verdict.REJECT, f"rejected: non-finite control, t={t_k_us}")
-        driver = self.holder(peer)
+        now_s = self.clock()
+        driver = self.holder(peer, now_s)
         if driver is not None:
             return Decision(Verdict.REJECT, by=driver)
         if time_usec == t_k_us:
-            self.driver, self._driven_s = peer, self.clock()
+            self.driver, self._driven_s = peer, now_s
             return STEP
         if t_prev_us is not None and time_usec == t_prev_us and self.driver == peer:
-            self._driven_s = self.clock()
+            self._driven_s = now_s
             return RESEND
         return Decision(Verdict.REJECT, f"rejected: expected time_usec={t_k_us}")

@@ -310,6 +310,7 @@ class World:
             report.contacts += self._interact()
         end_us = due[0].end_us
         batches = {}
+        batching = len(due) >= self.batch_min
         for m in due:
             if m.pending is None:   # interactive: its command is late, or it was never driven
                 m.pending = m.core.sim.volts_v
@@ -317,8 +318,12 @@ class World:
             if m.dv_ned is not None:
                 m.core.sim.add_velocity_ned(tuple(m.dv_ned.tolist()))
                 m.dv_ned = None
-            key = m.core.batch_key() if len(due) >= self.batch_min else None
-            batches.setdefault(key if key is not None else id(m), []).append(m)
+            key = m.core.batch_key() if batching else None
+            group = None if key is None else batches.get(key)
+            if group is None:
+                batches[id(m) if key is None else key] = [m]
+            else:
+                group.append(m)
         done = 0
         try:
             for group in batches.values():

@@ -144,6 +144,8 @@ class Simulation:
         self._stepper = make_frame_stepper(p, self._be, in_place, rotors)
         _, self._battery, self._applied = build_extended(p, self._be is FLOAT, in_place, rotors)   # None, None: battery off
         self._pack = (None, None)  # (a state, the battery's status at it)
+        self._batch_id = _UNKNOWN
+        """`batch_key`'s part besides k, found at its next call."""
         if rotors is None:
             self._mixer = mixer_matrix(rotor_layout(a.frame, a.arm_length_m), a.thrust_coeff_b, a.drag_coeff_d).tolist()
         else:
@@ -188,7 +190,13 @@ class Simulation:
         with others' (`step_together`): what must be equal among them (the parameters a frame
         reads, and k; not the initial state or the wind seed, which only a reset reads).
         None where it cannot: a batch itself, a fault timeline, the battery or the air model on,
-        wind on (its random part is drawn per vehicle), or external air."""
+        wind on (its random part is drawn per vehicle), or external air. The part besides k is
+        found again only after what it reads changed (`_build`, external air)."""
+        if self._batch_id is _UNKNOWN:
+            self._batch_id = self._batch_identity()
+        return None if self._batch_id is None else (self._batch_id, self.k)
+
+    def _batch_identity(self):
         p = self.params
         if (self.n is not None or self.faults.faults or self._battery is not None or self.air is not None
                 or p.wind.enabled or self.external_air_enu is not None):
@@ -198,7 +206,7 @@ class Simulation:
                 _CANONICAL.clear()
             framed = dataclasses.replace(p, initial=_INITIAL, wind=dataclasses.replace(p.wind, seed=0))
             self._canonical = (p, _CANONICAL.setdefault(framed, framed))
-        return id(self._canonical[1]), self.k
+        return id(self._canonical[1])
 
     @staticmethod
     def step_together(sims, volts) -> Simulation:
@@ -211,11 +219,12 @@ class Simulation:
         sizes reuse a few engines."""
         first, n = sims[0], len(sims)
         size = _engine_size(n)
-        engine = _engines.get((first.batch_key()[0], size))
+        key = first.batch_key()[0], size
+        engine = _engines.get(key)
         if engine is None:
             if len(_engines) >= MAX_ENGINES:
                 _engines.clear()
-            engine = _engines[first.batch_key()[0], size] = Simulation(first.params, n=size)
+            engine = _engines[key] = Simulation(first.params, n=size)
         engine.state = _columns([s.state for s in sims], size)
         engine.k = first.k
         engine.step(_columns(volts, size))
@@ -259,6 +268,7 @@ class Simulation:
         under the air model also as air velocity added to the wind's, which the drag sees."""
         air = None if air_ned is None else self._broadcast(frames.ned_to_enu(air_ned))
         self.external_air_enu = air if air is not None and any(np.any(c != 0.0) for c in air) else None
+        self._batch_id = _UNKNOWN
 
     def inflow_force_enu(self):
         """The thrust change the external air makes at this state [N, ENU]: (T - T_h) along the
@@ -418,6 +428,7 @@ _CANONICAL: dict[Params, Params] = {}
 but for their initial states and wind seeds share a key without comparing them field by field
 every frame."""
 _INITIAL = InitialState()
+_UNKNOWN = object()
 _engines: dict[tuple[int, int], Simulation] = {}
 """The batch simulations of `step_together`, by (canonical parameters' id, size)."""
 MAX_ENGINES = 64
