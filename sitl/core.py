@@ -145,16 +145,15 @@ class VehicleCore:
         """One frame of each of `cores` (of one batch_key) with volts[i], on the batch core at once
         (vehicle.Simulation.step_together): each as its own `step` would be, bit for bit; where the
         batch cannot step (a non-finite voltage), each steps alone."""
-        before = [(c.sim.state, c.sim.k) for c in cores]
         try:
             batch = Simulation.step_together([c.sim for c in cores], volts)
         except (ArithmeticError, ValueError):
             for c, v in zip(cores, volts):
                 VehicleCore.step(c, v)
             return
-        for c, (state, k), ok in zip(cores, before, _within_limit(batch.state)):
+        for c, ok in zip(cores, _within_limit(batch.state)):
             if not ok:
-                c._settle(state, k, True)
+                c._settle(c.sim._before, c.sim.k - 1, True)
             c._framed()
         packed = bundle.packed_bundles(bundle.VehicleStates(batch, [c.home for c in cores],
                                                             [c._projection for c in cores]))

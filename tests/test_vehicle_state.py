@@ -163,3 +163,35 @@ def test_quaternion_stays_unit_and_rotors_in_range_while_tumbling():
         assert abs(math.fsum(c * c for c in sim.quat_wxyz_enu_flu) - 1.0) < 1e-15
         assert all(0.0 <= w <= a.wmax_radps for w in sim.rotor_radps)
     assert min(sim.rotor_radps) == 0.0 and max(sim.rotor_radps) == a.wmax_radps
+
+
+def test_vehicles_kept_in_batch_rows_step_as_alone_in_any_grouping():
+    """After Simulation.step_together each vehicle keeps its state as its row of the batch's arrays
+    until read: batches of changing membership (members coming from several earlier batches and
+    from steps alone), states read and set between them, give every vehicle the bits of its own
+    single run, and its views (the specific force reads the state before the step) those too."""
+    p = Params()
+    h = hover_voltage_v(p.airframe)
+    starts = [p.replace("initial", pos_enu_m=(0.3 * i, -0.2 * i, 1.0 + 0.1 * i), euler_rad=(0.02 * i, 0.0, 0.1 * i))
+              for i in range(9)]
+    batched, alone = [Simulation(q) for q in starts], [Simulation(q) for q in starts]
+    rng = np.random.default_rng(7)
+    for k in range(24):
+        volts = [tuple(h + rng.normal(0.0, 0.3, 4)) for _ in starts]
+        order = rng.permutation(len(starts)).tolist()
+        cut = int(rng.integers(1, len(starts)))
+        for group in (order[:cut], order[cut:]):
+            if len(group) == 1:
+                batched[group[0]].step(volts[group[0]])
+            else:
+                Simulation.step_together([batched[i] for i in group], [volts[i] for i in group])
+        for s, v in zip(alone, volts):
+            s.step(v)
+        if k % 5 == 2:
+            assert batched[k % 9].state == alone[k % 9].state                 # read between batches
+        if k == 11:
+            for s in (batched[4], alone[4]):
+                s.set_state(tuple(x + 1e-3 for x in s.state))                 # set between batches
+    for b, a in zip(batched, alone):
+        assert (b.state, b.volts_v, b.k) == (a.state, a.volts_v, a.k)
+        assert b.specific_force_flu == a.specific_force_flu

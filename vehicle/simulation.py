@@ -225,14 +225,17 @@ class Simulation:
             if len(_engines) >= MAX_ENGINES:
                 _engines.clear()
             engine = _engines[key] = Simulation(first.params, n=size)
-        engine.state = _columns([s.state for s in sims], size)
+        before = _gather(sims, size)
+        engine.state = tuple(before)
         engine.k = first.k
         engine.step(_columns(volts, size))
-        states = list(zip(*(c[:n].tolist() for c in engine.state)))
+        after = np.stack(engine.state)
         applied = list(zip(*(c[:n].tolist() for c in engine.volts_v)))
         pad = size - n
-        for s, state, v in zip(sims, states, applied):
-            s._before, s.state, s.volts_v = s.state, state, v
+        for i, (s, v) in enumerate(zip(sims, applied)):   # each keeps its rows until they are read
+            s._before_state, s._before_row = None, (before, i)
+            s._state, s._state_row = None, (after, i)
+            s.volts_v = v
             s.k += 1
         if not pad:
             return engine
@@ -241,6 +244,32 @@ class Simulation:
         view.state, view._before, view.volts_v = (tuple(c[:n] for c in x) for x in (engine.state, engine._before,
                                                                                    engine.volts_v))
         return view
+
+    # --- the state: a tuple, or a vehicle's row of a batch's arrays until it is read --------------
+
+    @property
+    def state(self) -> tuple:
+        """The state of t_k, a tuple laid out by `layout` (floats; (n,) arrays for a batch). A
+        vehicle stepped on the batch core (`step_together`) keeps it as its row of the batch's
+        arrays until it is read (then once as a tuple), so that the next batch takes it from there."""
+        if self._state is None:
+            self._state = _row_of(self._state_row)
+        return self._state
+
+    @state.setter
+    def state(self, value) -> None:
+        self._state, self._state_row = value, None
+
+    @property
+    def _before(self):
+        """The state before the last step, as `state` (None before the first and after a reset)."""
+        if self._before_state is None and self._before_row is not None:
+            self._before_state = _row_of(self._before_row)
+        return self._before_state
+
+    @_before.setter
+    def _before(self, value) -> None:
+        self._before_state, self._before_row = value, None
 
     @property
     def t_s(self) -> float:
@@ -441,6 +470,39 @@ def _engine_size(n: int) -> int:
     ~600 us for the engine's numpy calls, whatever its size)."""
     step = max(8, (1 << (n - 1).bit_length()) // 4)
     return -(-n // step) * step
+
+
+def _row_of(row) -> tuple:
+    """A vehicle's state from its row (batch array (entries, size), column) as a tuple of floats."""
+    array, i = row
+    return tuple(array[:, i].tolist())
+
+
+def _gather(sims, size: int) -> np.ndarray:
+    """The states of single vehicles as one (entries, size) float array, column j that of sims[j]
+    (taken from its batch row where it has one, else from its tuple), the columns beyond len(sims)
+    repeating the first (a row's arithmetic is its own)."""
+    n = len(sims)
+    sources: dict[int, tuple] = {}   # id(batch array) -> (the array, columns here, its columns there)
+    loose = []
+    for j, s in enumerate(sims):
+        row = s._state_row
+        if row is None:
+            loose.append(j)
+            continue
+        source = sources.get(id(row[0]))
+        if source is None:
+            sources[id(row[0])] = (row[0], [j], [row[1]])
+        else:
+            source[1].append(j)
+            source[2].append(row[1])
+    out = np.empty((sims[0].layout.size, size))
+    for array, here, there in sources.values():
+        out[:, here] = array[:, there]
+    if loose:
+        out[:, loose] = np.array([sims[j].state for j in loose], dtype=float).T
+    out[:, n:] = out[:, :1]
+    return out
 
 
 def _columns(rows, size: int) -> tuple:
