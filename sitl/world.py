@@ -34,6 +34,7 @@ links) only `step_blocking`, which waits until their frame is done.
 from __future__ import annotations
 
 import logging
+import operator
 import threading
 import time
 from dataclasses import dataclass, field
@@ -56,6 +57,7 @@ BATCH_MIN = 32
 batch's gathering costs more than it saves (bench/fleet_core.py measures the crossing)."""
 MAX_FRAMES_PER_ADVANCE = 100000
 """Frames one `advance` integrates at most (interactive mode catching up after a stall)."""
+_END_US = operator.attrgetter("end_us")
 
 
 @dataclass(eq=False)
@@ -369,18 +371,21 @@ class World:
         """Strict: the members whose frames end next, and how many of them lack a command."""
         if self.realtime is not None:
             return
-        for m in self._due:
+        for m in self._due:   # a member removed since is due no more
             m.due = False
         if not self.members:
             self._due, self._waiting, self._left, self._arrived = [], 0, 0, []
             return
-        end_us = min(m.end_us for m in self.members)
-        self._due = [m for m in self.members if m.end_us == end_us]
-        for m in self._due:
-            m.due = True
-        self._waiting = sum(m.pending is None for m in self._due)
-        self._left = len(self._due)
-        self._arrived = [] if self._barrier else [m for m in self._due if m.pending is not None]
+        end_us = min(map(_END_US, self.members))
+        due, arrived = [], []
+        for m in self.members:
+            m.due = m.end_us == end_us
+            if m.due:
+                due.append(m)
+                if m.pending is not None:
+                    arrived.append(m)
+        self._due, self._waiting, self._left = due, len(due) - len(arrived), len(due)
+        self._arrived = [] if self._barrier else arrived
 
     # --- interactive clock: stragglers ------------------------------------------------------------
 
