@@ -151,14 +151,13 @@ class VehicleCore:
             for c, v in zip(cores, volts):
                 VehicleCore.step(c, v)
             return
-        for c, ok in zip(cores, _within_limit(batch.state)):
+        packed = bundle.packed_bundles(bundle.VehicleStates(batch, [c.home for c in cores],
+                                                            [c._projection for c in cores]))
+        for c, ok, b in zip(cores, _within_limit(batch.state), packed):
             if not ok:
                 c._settle(c.sim._before, c.sim.k - 1, True)
             c._framed()
-        packed = bundle.packed_bundles(bundle.VehicleStates(batch, [c.home for c in cores],
-                                                            [c._projection for c in cores]))
-        for c, b in zip(cores, packed):   # a held core's state is its last finite one: packed when asked
-            if c.held is None:
+            if c.held is None:   # a held core's state is its last finite one: packed when asked
                 c._bundle = (c._frame, b)
 
     def _settle(self, before, k: int, stepped: bool) -> None:

@@ -392,8 +392,11 @@ class UdpLink:
         """The state bundle of t_k, the lock-step answer (not charged), in one datagram."""
         if self.tlog:
             self.send(addr, self.core.bundle(), answer=False)
-        else:
-            self._sendto(self.encoder.encode_all(self.core.bundle()), addr)
+            return
+        try:   # `_sendto`, written out: a fleet member's every frame
+            self.sock.sendto(self.encoder.encode_all(self.core.bundle()), addr)
+        except OSError:
+            self.core.drops["send_error"] += 1
 
     def send(self, addr, msgs, answer: bool = True) -> None:
         """Pack `msgs` and send them to addr, as few datagrams as DATAGRAM_PAYLOAD allows. An answer
