@@ -66,7 +66,10 @@ class Simulation:
         seeds = self._seeds
         if seeds is None:
             seeds = p.wind.seed if self.n is None else [p.wind.seed + i for i in range(self.n)]
-        rngs = np.random.default_rng(seeds) if self.n is None else [np.random.default_rng(s) for s in seeds]
+        if seeds is _ONE_STREAM:   # an engine of step_together: its wind is off, nothing reads its draws
+            rngs = [np.random.default_rng(0)] * self.n
+        else:
+            rngs = np.random.default_rng(seeds) if self.n is None else [np.random.default_rng(s) for s in seeds]
         h = p.integration.dt_s / p.integration.substeps
         self.wind = WindField(self._force_wind(p), h, rngs)
         """The paper's wind force (switched off under the air model)."""
@@ -224,7 +227,7 @@ class Simulation:
         if engine is None:
             if len(_engines) >= MAX_ENGINES:
                 _engines.clear()
-            engine = _engines[key] = Simulation(first.params, n=size)
+            engine = _engines[key] = Simulation(first.params, n=size, seeds=_ONE_STREAM)
         before = _gather(sims, size)
         engine.state = tuple(before)
         engine.k = first.k
@@ -458,6 +461,9 @@ but for their initial states and wind seeds share a key without comparing them f
 every frame."""
 _INITIAL = InitialState()
 _UNKNOWN = object()
+_ONE_STREAM = object()
+"""The seeds of an engine of `step_together`: its vehicles' wind is off (their batch key says so),
+so its rows share one generator (building a thousand takes ~14 ms)."""
 _engines: dict[tuple[int, int], Simulation] = {}
 """The batch simulations of `step_together`, by (canonical parameters' id, size)."""
 MAX_ENGINES = 64
