@@ -219,7 +219,8 @@ class Simulation:
         (pos_enu_m, specific_force_flu, ...) are those of every vehicle in order, as (n,) arrays,
         until the next step_together. The batch runs on an engine of one of a few sizes
         (`_engine_size`; the rows beyond n repeat the first vehicle's), so that batches of varying
-        sizes reuse a few engines."""
+        sizes reuse a few engines. Each vehicle then keeps its state as its row of the batch's
+        arrays (`state`), where its next batch takes it from."""
         first, n = sims[0], len(sims)
         size = _engine_size(n)
         key = first.batch_key()[0], size
@@ -471,7 +472,7 @@ MAX_ENGINES = 64
 
 def _engine_size(n: int) -> int:
     """The engine size for a batch of n: n rounded up to a quarter of its power of two (at least 8),
-    so that four engines serve each octave of sizes (building one costs 3-30 ms, a flight's first
+    so that four engines serve each octave of sizes (building one costs 3-6 ms, a flight's first
     frames see many sizes) and a spare row costs only its arithmetic (~0.3 us a frame, against
     ~600 us for the engine's numpy calls, whatever its size)."""
     step = max(8, (1 << (n - 1).bit_length()) // 4)
@@ -519,6 +520,8 @@ def _columns(rows, size: int) -> tuple:
     columns[:, :n] = np.array(rows, dtype=float).T
     columns[:, n:] = columns[:, :1]
     return tuple(columns)
+
+
 MAX_CANONICAL = 1024
 
 
