@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import random
+import struct
 
 import pytest
 
@@ -89,6 +91,28 @@ def test_answer_is_strict_json_with_the_frames_of_the_contract():
     h = math.sqrt(0.5)   # INIT_YAW 0 is east in ENU: heading 90 deg, NED <- FRD
     assert msg["quaternion"] == pytest.approx([h, 0.0, 0.0, h])
     assert msg["position"] == pytest.approx([0.0, 0.0, A.mass_kg * A.gravity_mps2 / p.ground.stiffness_npm], abs=1e-7)
+
+
+def _float32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def test_answer_reads_back_as_ardupilot_stores_each_number():
+    """Doubles (timestamp, position) read back exactly; floats (gyro, accel_body, velocity,
+    quaternion) as the float32 nearest the value, what strtof gives for the value's own text, also
+    for values next to a midpoint between two float32s (where rounding their 9 digits would err)."""
+    rng = random.Random(7)
+    for trial in range(2000):
+        values = [rng.uniform(-1, 1) * 10.0 ** rng.randint(-8, 4) for _ in range(17)]
+        if trial % 2:   # just above a float32 midpoint: 9 digits of the double itself round down
+            values = [math.nextafter((_float32(v) + math.nextafter(_float32(v), math.inf)) / 2, math.inf)
+                      for v in values]
+        msg = json.loads(answer.encode(tuple(values)))
+        read = [msg["timestamp"], *msg["imu"]["gyro"], *msg["imu"]["accel_body"], *msg["position"],
+                *msg["velocity"], *msg["quaternion"]]
+        doubles = {0, 7, 8, 9}
+        assert [r if i in doubles else _float32(r) for i, r in enumerate(read)] == \
+               [v if i in doubles else _float32(v) for i, v in enumerate(values)]
 
 
 def test_profile_vehicle_from_the_frame_rate():

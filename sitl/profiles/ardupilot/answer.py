@@ -7,11 +7,18 @@ quaternion: (w, x, y, z), NED <- FRD. Frames through vehicle.frames only.
 """
 from __future__ import annotations
 
+import struct
+
 from vehicle import frames
 
-TEMPLATE = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},'
-            '"position":[%r,%r,%r],"velocity":[%r,%r,%r],"quaternion":[%r,%r,%r,%r]}\n')
-"""repr of a float is its shortest round-trip text (Python floats only: the FLOAT backend's views)."""
+AS_STORED = struct.Struct("<d6f3d7f")
+"""The 17 numbers as ArduPilot's JSON backend stores them (SIM_JSON's keytable): timestamp and
+position double (atof, sscanf "%lf"), gyro, accel_body, velocity and quaternion float (sscanf "%f")."""
+
+TEMPLATE = ('\n{"timestamp":%r,"imu":{"gyro":[%.9g,%.9g,%.9g],"accel_body":[%.9g,%.9g,%.9g]},'
+            '"position":[%r,%r,%r],"velocity":[%.9g,%.9g,%.9g],"quaternion":[%.9g,%.9g,%.9g,%.9g]}\n')
+"""A double as repr writes it, its shortest round-trip text; a float as its float32 value's 9
+significant digits, which read back as that float32 exactly (a third of repr's cost)."""
 
 
 def state_values(sim) -> tuple[float, ...]:
@@ -22,4 +29,7 @@ def state_values(sim) -> tuple[float, ...]:
 
 
 def encode(values: tuple[float, ...]) -> bytes:
-    return (TEMPLATE % values).encode("ascii")
+    """The answer's text of the 17 numbers (Python floats), each as ArduPilot stores it (AS_STORED:
+    the floats rounded to float32 here, as its parser rounds them). Every value lies within
+    float32's range: the core holds a vehicle whose state leaves it (sitl.core.STATE_LIMIT)."""
+    return (TEMPLATE % AS_STORED.unpack(AS_STORED.pack(*values))).encode("ascii")
