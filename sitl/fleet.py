@@ -168,7 +168,8 @@ class Fleet:
         try:
             specs = faults_mod.specs_from_args(ns, opts.params, opts.profile)
             offset = (*spec.offset_ne_m, 0.0)
-            core = MemberCore(opts.params, opts.home, opts.sysid, self.telemetry.member(spec.default_id, offset))
+            telemetry = self.telemetry.member(spec.default_id, offset, opts.home)
+            core = MemberCore(opts.params, opts.home, opts.sysid, telemetry)
             core.faults.configure(specs, opts.profile)
             running = Running(spec, opts, core)
             if opts.profile.NAME == "udp":

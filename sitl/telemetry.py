@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import re
 from typing import Protocol
 
 from wire.zenoh import DEFAULT_PREFIX, VIEW_ENDPOINT, local_endpoint
@@ -63,10 +62,11 @@ class NullTelemetry:
 class FleetTelemetry(Protocol):
     """A fleet's telemetry (docs/zenoh.md section 9): its members', the world's, the fleet's queries."""
 
-    def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float]) -> Telemetry:
+    def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float], home=None) -> Telemetry:
         """A new member's Telemetry, its keys and samples exactly as the vehicle alone; offset_ned_m:
-        its home from the world origin (m, NED). Its close() means despawned: its keys go. Raises
-        ValueError (one line) for an id that cannot be a key chunk or is taken."""
+        its home from the world origin (m, NED); home: its sitl.geo.Home (its ROS 2 GNSS fix's
+        origin; None: the default home). Its close() means despawned: its keys go. Raises ValueError (one line) for an id
+        that cannot be a key chunk or is taken."""
 
     def world(self, t_us: int, members: list[tuple[str, int, bool]]) -> None:
         """Once a world tick at world time t_us: (vehicle id, missed ticks so far, frozen) of every
@@ -91,7 +91,7 @@ class FleetTelemetry(Protocol):
 class NullFleetTelemetry:
     """No fan-out (--no-zenoh): members get NullTelemetry, no query ever comes."""
 
-    def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float]) -> Telemetry:
+    def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float], home=None) -> Telemetry:
         return NullTelemetry()
 
     def world(self, t_us: int, members: list[tuple[str, int, bool]]) -> None:
@@ -158,21 +158,25 @@ def from_args(args: argparse.Namespace, vehicle_id: int, instance: int = 0) -> T
 def fleet_from_args(args: argparse.Namespace, instance: int) -> FleetTelemetry:
     """The fleet telemetry the parsed options ask for: one publisher process for every member, its
     session as instance `instance` (the fleet's first) would open it alone; NullFleetTelemetry with
-    --no-zenoh. Raises OptionError with a one-line message (as from_args, and for --ros2 or
-    --vehicle-id, which name one vehicle's topics)."""
-    if args.ros2:
-        raise OptionError("--ros2 is not available with a fleet (its members publish on Zenoh only): leave it out")
+    --no-zenoh. With --ros2, every member's ROS 2 topics in its namespace /PREFIX/vehicle<id> and
+    the world's /clock (docs/ros2.md). Raises OptionError with a one-line message (as from_args,
+    and for --vehicle-id or --ros2-namespace, which name one vehicle's keys or topics)."""
     if args.no_zenoh:
+        if args.ros2:
+            raise OptionError("--ros2 publishes on Zenoh: it cannot go with --no-zenoh")
         return NullFleetTelemetry()
     if args.vehicle_id is not None:
         raise OptionError("--vehicle-id names one vehicle's keys: a fleet's members have their own ids")
+    if args.ros2_namespace is not None:
+        raise OptionError("--ros2-namespace names one vehicle's topics: a fleet's members have "
+                          "/PREFIX/vehicle<id> each")
     from .zenoh_telemetry import ZenohFleetTelemetry
 
     session = instance_session(args, instance)
     try:
         session_config(session, serves=True)  # the options' mistakes found here, before a process starts
         telemetry = ZenohFleetTelemetry(session_argv(session), args.zenoh_prefix, instance, args.zenoh_every,
-                                        args.zenoh_priority)
+                                        args.zenoh_priority, ros2_domain_id=fleet_ros2_domain(args, instance))
     except ValueError as e:
         raise OptionError(str(e)) from None
     log.info("Zenoh fleet telemetry on %s/*: %s", args.zenoh_prefix, telemetry.description)
@@ -203,13 +207,24 @@ def session_argv(args: argparse.Namespace) -> list[str]:
 def ros2_namespace(args: argparse.Namespace, vehicle_id: str) -> str:
     """--ros2-namespace, or /PREFIX/vehicleID ('/' chunks of the prefix kept, other characters
     ROS 2 names refuse replaced by '_'); raises ValueError if it is no valid ROS 2 name."""
-    from wire.ros2_graph import check_name
+    from wire.ros2_graph import check_name, default_namespace
 
     if args.ros2_namespace is not None:
         return check_name(args.ros2_namespace, "--ros2-namespace")
-    chunks = [re.sub(r"\W", "_", chunk) for chunk in args.zenoh_prefix.split("/")]
-    return check_name("/" + "/".join([*chunks, re.sub(r"\W", "_", f"vehicle{vehicle_id}")]),
-                      "the ROS 2 namespace from --zenoh-prefix (give --ros2-namespace)")
+    return default_namespace(args.zenoh_prefix, f"vehicle{vehicle_id}",
+                             "the ROS 2 namespace from --zenoh-prefix (give --ros2-namespace)")
+
+
+def fleet_ros2_domain(args: argparse.Namespace, instance: int) -> int | None:
+    """The ROS 2 domain of a fleet's members with --ros2 (None without); raises ValueError if the
+    prefix makes no valid namespace."""
+    if not args.ros2:
+        return None
+    from wire.fleet import fleet_id
+    from wire.ros2_graph import default_namespace, domain_id
+
+    default_namespace(args.zenoh_prefix, fleet_id(instance))   # every member's: /PREFIX/vehicle<id>
+    return domain_id(args.ros2_domain_id, os.environ)
 
 
 def ros2_argv(args: argparse.Namespace, vehicle_id: str) -> list[str]:

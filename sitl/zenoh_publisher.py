@@ -25,7 +25,8 @@ under <prefix>/fleet<K>/:
           wildcard's (`<prefix>/**` must not spawn anything).
 
 A frame nobody subscribes to is not even unpickled. With --ros2-namespace it also publishes every
-frame of its vehicle as ROS 2 topics (sitl.ros2_publisher). The publisher waits for a record, lets
+frame of its vehicle as ROS 2 topics (sitl.ros2_publisher); with --fleet and --ros2, every member's
+in its namespace, and the world's /clock. The publisher waits for a record, lets
 more gather for BURST_WINDOW_S (QUIET_WINDOW_S while nobody subscribes to frames), then handles
 them all in order. It runs at the lowest CPU priority unless told `--priority normal`
 (PRIORITIES). On stdout it writes one line: "ready <how it joined Zenoh>" once the session is
@@ -49,8 +50,9 @@ import time
 import orjson
 import zenoh
 
-from vehicle import Simulation
+from vehicle import Simulation, frames
 from wire.fleet import FLEET_QUERIES, FLEET_TOPICS, fleet_id, fleet_key
+from wire.ros2_graph import default_namespace
 from wire.zenoh import FRAME_TOPICS, TOPICS, key
 
 from .zenoh_records import request_line, split_records
@@ -181,7 +183,10 @@ class FleetPublisher:
     own; forwards the fleet's queries to the SITL through `requests_fd` (non-blocking)."""
 
     def __init__(self, session: zenoh.Session, prefix: str, instance: int, requests_fd: int,
-                 answer_timeout_s: float = ANSWER_TIMEOUT_S):
+                 answer_timeout_s: float = ANSWER_TIMEOUT_S, ros2_domain_id: int | None = None):
+        """ros2_domain_id: also every member's ROS 2 topics in that domain (its namespace
+        /PREFIX/vehicle<id>, map the world frame) and the world's /clock (node /PREFIX/fleet<K>);
+        None: no ROS 2."""
         self.fleet_id = fleet_id(instance)
         self.keys = {name: fleet_key(prefix, instance, name) for name in (*FLEET_TOPICS, *FLEET_QUERIES)}
         self._session = session
@@ -205,6 +210,13 @@ class FleetPublisher:
         self._queryables = [session.declare_queryable(self.keys["state"], self._reply_state)]
         self._queryables += [session.declare_queryable(self.keys[name], lambda q, name=name: self._forward(name, q))
                              for name in FLEET_QUERIES]
+        self._ros2_domain_id = ros2_domain_id
+        self._clock = None
+        if ros2_domain_id is not None:
+            from .ros2_publisher import Ros2Clock
+
+            self._clock = Ros2Clock(session, default_namespace(prefix, self.fleet_id), ros2_domain_id)
+            self._next_node_id = self._clock.next_id
 
     def handle(self, kind: str, slot: int, body: bytes) -> None:
         """One record of the fleet or of the member in `slot`."""
@@ -212,6 +224,8 @@ class FleetPublisher:
             self._world = body
             if self._state_subscribed:
                 put(self._publishers["state"], self._sample())
+            if self._clock is not None and self._clock.wanted:
+                self._clock.tick(pickle.loads(body)[0])
         elif kind == "fleet_event":
             t_us, what, text, ids = pickle.loads(body)
             put(self._publishers["events"], fleet_event_sample(self.fleet_id, t_us, what, text, ids))
@@ -222,8 +236,9 @@ class FleetPublisher:
                 if member_slot in self._members:
                     self._members[member_slot].take_frame(frame, publish=not latest_only)
         elif kind == "join":
-            vehicle_id, offset_ned_m = pickle.loads(body)
-            member = self._members[slot] = VehiclePublisher(self._session, self._prefix, vehicle_id)
+            vehicle_id, offset_ned_m, home = pickle.loads(body)
+            member = self._members[slot] = VehiclePublisher(self._session, self._prefix, vehicle_id,
+                                                            self._ros2(vehicle_id, offset_ned_m, home))
             self._by_id[vehicle_id] = (member, offset_ned_m)
         elif kind == "leave":
             member = self._members.pop(slot, None)
@@ -232,6 +247,20 @@ class FleetPublisher:
                 member.close()
         elif slot in self._members:
             self._members[slot].handle(kind, body)
+
+    def _ros2(self, vehicle_id: str, offset_ned_m, home):
+        """A joining member's ROS 2 node (without /clock), None without ROS 2; home: its (lat, lon,
+        alt) for the GNSS model."""
+        if self._ros2_domain_id is None:
+            return None
+        from .geo import Home
+        from .ros2_publisher import Ros2Publisher
+
+        node = Ros2Publisher(self._session, default_namespace(self._prefix, f"vehicle{vehicle_id}"),
+                             self._ros2_domain_id, Home(*home), origin_enu_m=frames.ned_to_enu(offset_ned_m),
+                             clock=False, node_id=self._next_node_id)
+        self._next_node_id = node.next_id
+        return node
 
     @property
     def busy(self) -> bool:
@@ -252,6 +281,8 @@ class FleetPublisher:
         self.expire(float("inf"), "the SITL stopped")
         for member in self._members.values():
             member.close()
+        if self._clock is not None:
+            self._clock.close()
         for declared in (self._listener, *self._queryables, *self._publishers.values()):
             try:
                 declared.undeclare()
@@ -436,6 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--priority", choices=PRIORITIES, default="idle")
     parser.add_argument("--ros2-namespace", help="publish the ROS 2 topics in this namespace (docs/ros2.md)")
     parser.add_argument("--ros2-domain-id", type=int, default=0)
+    parser.add_argument("--ros2", action="store_true", help="with --fleet: every member's ROS 2 topics too")
     parser.add_argument("--home", default="47.397742,8.545594,488.0", help="LAT,LON,ALT of the GNSS model")
     args = parser.parse_args(argv)
     if args.priority == "idle":
@@ -451,7 +483,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.fleet is not None:
         os.set_blocking(sys.stdout.fileno(), False)
         publisher = Publisher(session, fleet=FleetPublisher(session, args.zenoh_prefix, args.fleet,
-                                                            sys.stdout.fileno(), args.answer_timeout_s))
+                                                            sys.stdout.fileno(), args.answer_timeout_s,
+                                                            args.ros2_domain_id if args.ros2 else None))
     else:
         ros2 = None
         if args.ros2_namespace:

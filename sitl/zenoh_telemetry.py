@@ -31,6 +31,7 @@ import threading
 from wire.fleet import FLEET_QUERIES, FLEET_TOPICS, fleet_id, fleet_key
 from wire.zenoh import DEFAULT_PREFIX, TOPICS
 
+from .geo import Home
 from .zenoh_records import record, split_requests
 
 PIPE_BYTES = 1 << 20
@@ -377,16 +378,19 @@ class ZenohFleetTelemetry:
     members included."""
 
     def __init__(self, session_argv: list[str], prefix: str = DEFAULT_PREFIX, instance: int = 0, every: int = 1,
-                 priority: str = "idle", answer_timeout_s: float | None = None):
+                 priority: str = "idle", answer_timeout_s: float | None = None, ros2_domain_id: int | None = None):
         """As ZenohTelemetry's; every: members' frames and the fleet sample every every-th
         (frame, world tick); answer_timeout_s: how long the publisher waits for an answer to a
-        forwarded query (default sitl.zenoh_publisher.ANSWER_TIMEOUT_S)."""
+        forwarded query (default sitl.zenoh_publisher.ANSWER_TIMEOUT_S); ros2_domain_id: every
+        member's ROS 2 topics too, in that domain (None: none)."""
         self.fleet_id = fleet_id(instance)
         key_prefix(prefix, self.fleet_id, every)
         self.keys = {name: fleet_key(prefix, instance, name) for name in (*FLEET_TOPICS, *FLEET_QUERIES)}
         timeout = ["--answer-timeout-s", repr(answer_timeout_s)] if answer_timeout_s is not None else []
+        ros2 = ["--ros2", "--ros2-domain-id", str(ros2_domain_id)] if ros2_domain_id is not None else []
         self.publisher = PublisherProcess(
-            [*session_argv, "--zenoh-prefix", prefix, "--fleet", str(instance), *timeout], priority, requests=True)
+            [*session_argv, "--zenoh-prefix", prefix, "--fleet", str(instance), *timeout, *ros2], priority,
+            requests=True)
         self._prefix = prefix
         self._every = every
         self._members: dict[str, VehicleTelemetry] = {}
@@ -399,9 +403,10 @@ class ZenohFleetTelemetry:
     def description(self) -> str:
         return self.publisher.description
 
-    def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float]) -> VehicleTelemetry:
+    def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float], home=None) -> VehicleTelemetry:
         """The telemetry of a new member, keys `<prefix>/<vehicle_id>/*` as the vehicle alone;
-        offset_ned_m: its home in the world frame (m, NED from the world origin). Its close()
+        offset_ned_m: its home in the world frame (m, NED from the world origin); home: its
+        sitl.geo.Home (None: the default home), the origin of its ROS 2 GNSS fix. Its close()
         removes its keys. Raises ValueError (one line) for an id that is no key chunk, is the
         fleet's own or a member's already, or an offset that is not 3 finite numbers."""
         base = key_prefix(self._prefix, vehicle_id, self._every)
@@ -413,7 +418,9 @@ class ZenohFleetTelemetry:
         if len(offset) != 3 or not all(map(math.isfinite, offset)):
             raise ValueError(f"offset {offset_ned_m!r}: expected 3 finite numbers (north, east, down, m)")
         slot = next(self._slots)
-        self.publisher.send(record("join", (vehicle_id, offset), slot), droppable=False)
+        home = Home() if home is None else home
+        self.publisher.send(record("join", (vehicle_id, offset, (home.lat_deg, home.lon_deg, home.alt_m)), slot),
+                            droppable=False)
         member = VehicleTelemetry(self.publisher, slot, base, self._every, lambda: self._leave(vehicle_id, slot),
                                   held=True)
         self._members[vehicle_id] = member

@@ -18,35 +18,11 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.profiles.ardupilot import packets
-from support.fleet import Fleet, table, write
+from support.fleet import Fleet, Member, table, write
 from support.processes import ROOT, port_free
 
 DT_US = 10000
 HOME = "47.397742,8.545594,488.0"
-
-
-class Member:
-    """A raw lock-step driver of one member: HIL_ACTUATOR_CONTROLS out, HIL_STATE_QUATERNION back."""
-
-    def __init__(self, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.connect(("127.0.0.1", port))
-        self.sock.settimeout(20)
-        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.texts: list[str] = []
-        """Every STATUSTEXT received."""
-
-    def send(self, t_us: int, controls) -> None:
-        self.sock.send(mavlink.MAVLink_hil_actuator_controls_message(t_us, [*controls] + [0.0] * 12, 0, 0).pack(self.mav))
-
-    def state(self):
-        """The next HIL_STATE_QUATERNION (raw bytes of its payload, and the message)."""
-        while True:
-            for msg in self.mav.parse_buffer(self.sock.recv(65535)) or []:
-                if msg.get_type() == "STATUSTEXT":
-                    self.texts.append(msg.text)
-                if msg.get_type() == "HIL_STATE_QUATERNION":
-                    return bytes(msg.get_payload()), msg
 
 
 def controls(k: int, i: int) -> list[float]:

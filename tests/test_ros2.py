@@ -7,6 +7,7 @@ endpoints, multicast scouting off), bounded in time, and is killed at the end.
 """
 import json
 import math
+import random
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ import pytest
 import zenoh
 
 from support.driver import DEADLINE_S, DT_US, Driver, f32
+from support.fleet import Fleet, Member, table, write
 from support.processes import free_tcp_port
 from sitl.geo import Home
 from wire import ros2_graph as graph
@@ -319,6 +321,83 @@ def test_a_flown_history_writes_an_mcap_of_its_frames(tmp_path):
         assert frames.quat_to_euler((q.w, q.x, q.y, q.z)) == pytest.approx(tuple(h.euler_rad[k]), abs=1e-12)
         motors = got["/quadsitl/vehicle3/motors"][k][1]
         assert list(motors.velocity) == list(h.rotor_radps[k]) and list(motors.effort) == list(h.volts_v[k])
+
+
+def test_a_fleets_members_publish_in_one_map_beside_the_worlds_one_clock(spawn, tmp_path):
+    """`--fleet --ros2`: each member's topics in its namespace, its pose in map at its offset from
+    the world's origin, /tf naming its body; one /clock, the fleet node's, once a world tick; the
+    nodes' entity ids distinct in the session; a despawned member's node leaves the graph."""
+    k = 180
+    prefix = f"ros2fleet{random.randrange(10 ** 6)}"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    fleet = Fleet(spawn, write(tmp_path, table() + table(offset_m=[1.0, 2.0])), 2, "--instance", str(k),
+                  "--zenoh-prefix", prefix, f"--zenoh-listen={endpoint}", "--zenoh-priority", "normal", "--ros2",
+                  zenoh=True)
+    session = session_to(endpoint)
+    try:
+        _fly_a_ros2_fleet(session, fleet, prefix, k)
+    finally:
+        session.close()
+
+
+def _fly_a_ros2_fleet(session, fleet: Fleet, prefix: str, k: int) -> None:
+    """The test's flight and checks, on `session` (closed by the test whatever happens)."""
+    rmw = Collector(session, "0/**")
+    ids = (k + 1, k + 2)
+    members = [Member(fleet.udp[i]) for i in ids]
+    spaces = [f"/{prefix}/vehicle{i}" for i in ids]
+    offsets_enu = [(0.0, 0.0, 0.0), frames.ned_to_enu((1.0, 2.0, 0.0))]
+    step, positions = 0, {}
+
+    def fly(steps: int) -> None:
+        nonlocal step
+        for _ in range(steps):
+            for i, m in enumerate(members):
+                m.send(step * DT_US, [0.55 + 0.05 * i] * 4)
+            for i, m in enumerate(members):
+                m.state()
+                lp = m.last["LOCAL_POSITION_NED"]
+                positions[(i, (step + 1) * DT_US)] = (lp.x, lp.y, lp.z)
+            step += 1
+    deadline = time.monotonic() + DEADLINE_S
+    while not all(f"{ns}/odom" in by_topic(rmw.samples) for ns in spaces) or "/clock" not in by_topic(rmw.samples):
+        assert time.monotonic() < deadline, "the fleet's ROS 2 topics never came"
+        fly(10)
+    rmw.samples.clear()
+    first = step
+    fly(50)
+    rmw.wait_for(lambda s: all(any(stamp_us(m.header.stamp) == step * DT_US for m, _ in by_topic(s).get(f"{ns}/odom", []))
+                               for ns in spaces), "the last odometry of both")
+    topics = by_topic(rmw.samples)
+    for i, ns in enumerate(spaces):
+        odoms = [m for m, _ in topics[f"{ns}/odom"] if first * DT_US < stamp_us(m.header.stamp) <= step * DT_US]
+        assert len(odoms) == 50
+        for odom in odoms:
+            assert odom.header.frame_id == "map" and odom.child_frame_id == f"vehicle{ids[i]}/base_link"
+            p = odom.pose.pose.position
+            local_enu = frames.ned_to_enu(positions[(i, stamp_us(odom.header.stamp))])
+            assert [p.x, p.y, p.z] == pytest.approx([a + b for a, b in zip(local_enu, offsets_enu[i])], rel=1e-6, abs=1e-6)
+    assert {m.transforms[0].child_frame_id for m, _ in topics["/tf"]} == {f"vehicle{i}/base_link" for i in ids}
+    clocks = topics["/clock"]
+    assert len({graph.parse_attachment(a)[2] for _, a in clocks}) == 1, "one /clock publisher"
+    stamps = [stamp_us(m.clock) for m, _ in clocks]
+    assert stamps == sorted(set(stamps)) and set(range((first + 1) * DT_US, (step + 1) * DT_US, DT_US)) <= set(stamps)
+
+    def graph_tokens() -> list[str]:
+        return [str(r.ok.key_expr) for r in session.liveliness().get("@ros2_lv/0/**", timeout=5.0)]
+    tokens = graph_tokens()
+    clock_publishers = [t for t in tokens if f"/{graph.mangle('/clock')}/" in t]
+    assert len(clock_publishers) == 1 and graph.mangle(f"/{prefix}/fleet{k}") in clock_publishers[0]
+    entities = [tuple(t.split("/")[3:5]) for t in tokens]
+    assert len(entities) == len(set(entities)) == 3 + 2 * len(ROS_TYPES) - 1, "node and entity ids unique"
+    gone = [json.loads(r.ok.payload.to_string()) for r in
+            session.get(f"{prefix}/fleet{k}/despawn", payload=json.dumps({"vehicle_id": str(ids[1])}), timeout=20)]
+    assert gone[0]["ok"], gone
+    deadline = time.monotonic() + DEADLINE_S
+    while any(graph.mangle(spaces[1]) in t for t in graph_tokens()):
+        assert time.monotonic() < deadline, "the despawned member's node stayed"
+        time.sleep(0.1)
+    assert any(graph.mangle(spaces[0]) in t for t in graph_tokens())
 
 
 def test_the_namespace_follows_the_vehicle_and_bad_ros2_options_are_one_line_errors():

@@ -252,7 +252,11 @@ def test_fleet_from_args_null_and_its_option_errors():
     null = telemetry.fleet_from_args(parse("--no-zenoh"), 0)
     assert isinstance(null, telemetry.NullFleetTelemetry) and null.fileno() is None and null.requests() == []
     assert isinstance(null.member("1", (0, 0, 0)), telemetry.NullTelemetry)
-    for argv, message in [(["--ros2"], "--ros2"), (["--no-zenoh", "--ros2"], "--ros2"), (["--vehicle-id", "x"], "--vehicle-id"),
+    listen = ["--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"]
+    for argv, message in [(["--ros2", "--ros2-namespace", "/uav"], "--ros2-namespace"),
+                          (["--no-zenoh", "--ros2"], "--no-zenoh"), (["--vehicle-id", "x"], "--vehicle-id"),
+                          (["--ros2", "--zenoh-prefix", "9sim", *listen], "--zenoh-prefix"),
+                          (["--ros2", "--ros2-domain-id", "300", *listen], "--ros2-domain-id"),
                           (["--zenoh-prefix", "a//b", "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"], "--zenoh-prefix"),
                           (["--zenoh-listen", "tcp/127.0.0.1"], "HOST:PORT"),
                           (["--zenoh-every", "0", "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"], "--zenoh-every")]:

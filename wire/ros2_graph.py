@@ -75,6 +75,14 @@ def check_name(name: str, what: str) -> str:
     return name
 
 
+def default_namespace(prefix: str, name: str, what: str = "the ROS 2 namespace from --zenoh-prefix") -> str:
+    """'/PREFIX/NAME' for a Zenoh key prefix and a last token (vehicle<id>, fleet<K>): the prefix's
+    '/' chunks kept, every other character ROS 2 names refuse replaced by '_'. Raises ValueError
+    naming `what` if that is no valid name (check_name)."""
+    chunks = [re.sub(r"\W", "_", chunk) for chunk in [*prefix.split("/"), name]]
+    return check_name("/" + "/".join(chunks), what)
+
+
 def dds_type_name(ros_type: str) -> str:
     """'nav_msgs/msg/Odometry' -> 'nav_msgs::msg::dds_::Odometry_' (the DDS name ROS 2 gives a type)."""
     package, kind, name = ros_type.split("/")

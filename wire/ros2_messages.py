@@ -2,7 +2,8 @@
 CDR bytes (rosbags' serialiser, little-endian, with the 4-byte encapsulation header).
 
 Frames (REP 103 / REP 105, docs/ros2.md): the world frame WORLD_FRAME ("map") is ENU with its origin
-at the vehicle's home, the model's own world frame; the body frame "<name>/base_link" is FLU
+at the vehicle's home, the model's own world frame (a fleet's world origin for a fleet member,
+whose home lies at its offset from it); the body frame "<name>/base_link" is FLU
 (<name> the last token of the vehicle's namespace, so that fleet members' frames differ). The
 state is the truth (no estimator, no drift), so the odom frame would coincide with map: odometry
 is given in map. IMU and GNSS readings come from sitl.sensors' models (FRD -> FLU here).
@@ -72,11 +73,14 @@ class Builder:
     What several messages of one frame share (stamp, headers, pose) is made once per view: the
     messages of a view are built from the same objects, which are never changed afterwards."""
 
-    def __init__(self, namespace: str):
+    def __init__(self, namespace: str, origin_enu_m: tuple[float, float, float] | None = None):
+        """origin_enu_m: the vehicle's home in map (m, ENU), added to its positions; None: map's
+        origin is the home."""
         import numpy as np
 
         t = typestore().types
         self._t = t
+        self._origin = origin_enu_m
         self.body = vehicle_frame(namespace, "base_link")
         self.gps = vehicle_frame(namespace, "gps")
         self._zero9, self._zero36, self._none = np.zeros(9), np.zeros(36), np.zeros(0)
@@ -107,6 +111,8 @@ class Builder:
         t = self._t
         if what == "pose":
             x, y, z = map(float, sim.pos_enu_m)
+            if self._origin is not None:
+                x, y, z = x + self._origin[0], y + self._origin[1], z + self._origin[2]
             w, qx, qy, qz = map(float, sim.quat_wxyz_enu_flu)
             return t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=x, y=y, z=z),
                                                orientation=self._quat(w, qx, qy, qz))
