@@ -29,6 +29,7 @@ import sys
 import threading
 
 from wire.fleet import FLEET_QUERIES, FLEET_TOPICS, fleet_id, fleet_key
+from wire.ros2_graph import default_namespace
 from wire.zenoh import DEFAULT_PREFIX, TOPICS
 
 from .geo import Home
@@ -393,7 +394,10 @@ class ZenohFleetTelemetry:
             requests=True)
         self._prefix = prefix
         self._every = every
+        self._ros2 = ros2_domain_id is not None
         self._members: dict[str, VehicleTelemetry] = {}
+        self._namespaces: dict[str, str] = {}
+        """With ROS 2: each member's namespace -> its vehicle id."""
         self._slots = itertools.count()
         self._ticks = 0
         self._t_us = 0
@@ -408,12 +412,17 @@ class ZenohFleetTelemetry:
         offset_ned_m: its home in the world frame (m, NED from the world origin); home: its
         sitl.geo.Home (None: the default home), the origin of its ROS 2 GNSS fix. Its close()
         removes its keys. Raises ValueError (one line) for an id that is no key chunk, is the
-        fleet's own or a member's already, or an offset that is not 3 finite numbers."""
+        fleet's own or a member's already (or, with ROS 2, gives another member's namespace), or an
+        offset that is not 3 finite numbers."""
         base = key_prefix(self._prefix, vehicle_id, self._every)
         if vehicle_id == self.fleet_id:
             raise ValueError(f"vehicle id {vehicle_id!r}: the fleet's own keys have it")
         if vehicle_id in self._members:
             raise ValueError(f"vehicle id {vehicle_id!r}: a member has it already")
+        namespace = default_namespace(self._prefix, f"vehicle{vehicle_id}") if self._ros2 else None
+        if namespace in self._namespaces:
+            raise ValueError(f"vehicle id {vehicle_id!r}: its ROS 2 namespace {namespace} is member "
+                             f"{self._namespaces[namespace]}'s already")
         offset = tuple(float(v) for v in offset_ned_m)
         if len(offset) != 3 or not all(map(math.isfinite, offset)):
             raise ValueError(f"offset {offset_ned_m!r}: expected 3 finite numbers (north, east, down, m)")
@@ -421,9 +430,11 @@ class ZenohFleetTelemetry:
         home = Home() if home is None else home
         self.publisher.send(record("join", (vehicle_id, offset, (home.lat_deg, home.lon_deg, home.alt_m)), slot),
                             droppable=False)
-        member = VehicleTelemetry(self.publisher, slot, base, self._every, lambda: self._leave(vehicle_id, slot),
-                                  held=True)
+        member = VehicleTelemetry(self.publisher, slot, base, self._every,
+                                  lambda: self._leave(vehicle_id, slot, namespace), held=True)
         self._members[vehicle_id] = member
+        if namespace is not None:
+            self._namespaces[namespace] = vehicle_id
         return member
 
     def world(self, t_us: int, members: list[tuple[str, int, bool]]) -> None:
@@ -464,6 +475,7 @@ class ZenohFleetTelemetry:
         """Ends the publisher (its members' keys and the fleet's go); a second call does nothing."""
         self.publisher.close()
 
-    def _leave(self, vehicle_id: str, slot: int) -> None:
+    def _leave(self, vehicle_id: str, slot: int, namespace: str | None) -> None:
         del self._members[vehicle_id]
+        self._namespaces.pop(namespace, None)
         self.publisher.send(record("leave", None, slot), droppable=False)

@@ -42,13 +42,14 @@ def jsonable(value):
 
 @pytest.fixture
 def fleet_and_collector():
-    """make(every) -> (ZenohFleetTelemetry of instance 3 with prefix 'test', Collector of test/**)."""
+    """make(every, ros2_domain_id) -> (ZenohFleetTelemetry of instance 3 with prefix 'test',
+    Collector of test/**)."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     made = []
 
-    def make(every=1):
+    def make(every=1, ros2_domain_id=None):
         fleet = ZenohFleetTelemetry([f"--zenoh-listen={endpoint}"], "test", 3, every, priority="normal",
-                                    answer_timeout_s=1.0)
+                                    answer_timeout_s=1.0, ros2_domain_id=ros2_domain_id)
         collector = Collector(endpoint, "test/**")
         made.append((fleet, collector))
         sync(lambda kind, text: fleet.event(kind, text, []), collector)
@@ -167,6 +168,15 @@ def test_bad_member_ids_and_offsets_are_one_line_errors(fleet_and_collector):
                                  ("2", (0, float("nan"), 0), "3 finite numbers"), ("2", (0, 0), "3 finite numbers")]:
         with pytest.raises(ValueError, match=message):
             fleet.member(vid, offset)
+
+
+def test_with_ros2_two_ids_of_one_namespace_are_refused_until_the_first_leaves(fleet_and_collector):
+    fleet, _ = fleet_and_collector(ros2_domain_id=0)
+    first = fleet.member("a-1", (0, 0, 0))
+    with pytest.raises(ValueError, match=r"ROS 2 namespace /test/vehiclea_1 is member a-1's already"):
+        fleet.member("a_1", (0, 0, 0))
+    first.close()
+    fleet.member("a_1", (0, 0, 0))
 
 
 def serve_requests(fleet, answer, count: int) -> list:
