@@ -117,6 +117,10 @@ def test_bounded_wait_steps_on_and_is_logged(tmp_path):
         assert None not in sensors
         times = [s.time_usec for s in sensors]
         assert times == list(range(times[0], times[0] + 30 * DT_US, DT_US))
+        deadline = time.monotonic() + 20.0   # on a loaded machine the 30 may have been sent before the lock
+        while "no HIL_ACTUATOR_CONTROLS for t=" not in sitl.log():
+            assert time.monotonic() < deadline, "no expired wait logged"
+            assert px4.next_sensor(1.0) is not None   # every wait bounded: the vehicle steps on
         px4.close()
         log = sitl.log()
     assert "no HIL_ACTUATOR_CONTROLS for t=" in log and "within 50 ms" in log
