@@ -212,6 +212,8 @@ class FleetPublisher:
                              for name in FLEET_QUERIES]
         self._ros2_domain_id = ros2_domain_id
         self._clock = None
+        self._next_node_id = 0
+        """The entity id of the next ROS 2 node on the session (ids are unique within one)."""
         if ros2_domain_id is not None:
             from .ros2_publisher import Ros2Clock
 
@@ -238,7 +240,7 @@ class FleetPublisher:
         elif kind == "join":
             vehicle_id, offset_ned_m, home = pickle.loads(body)
             member = self._members[slot] = VehiclePublisher(self._session, self._prefix, vehicle_id,
-                                                            self._ros2(vehicle_id, offset_ned_m, home))
+                                                            self._ros2(vehicle_id, offset_ned_m, home, slot))
             self._by_id[vehicle_id] = (member, offset_ned_m)
         elif kind == "leave":
             member = self._members.pop(slot, None)
@@ -248,17 +250,18 @@ class FleetPublisher:
         elif slot in self._members:
             self._members[slot].handle(kind, body)
 
-    def _ros2(self, vehicle_id: str, offset_ned_m, home):
+    def _ros2(self, vehicle_id: str, offset_ned_m, home, slot: int):
         """A joining member's ROS 2 node (without /clock), None without ROS 2; home: its (lat, lon,
-        alt) for the GNSS model."""
+        alt) for the GNSS model; its IMU and GNSS models seeded with its slot (the members' spawn
+        order: 0 for the first, as a vehicle alone), so that no two members draw the same noise."""
         if self._ros2_domain_id is None:
             return None
         from .geo import Home
         from .ros2_publisher import Ros2Publisher
 
         node = Ros2Publisher(self._session, default_namespace(self._prefix, f"vehicle{vehicle_id}"),
-                             self._ros2_domain_id, Home(*home), origin_enu_m=frames.ned_to_enu(offset_ned_m),
-                             clock=False, node_id=self._next_node_id)
+                             self._ros2_domain_id, Home(*home), sensor_seed=slot,
+                             origin_enu_m=frames.ned_to_enu(offset_ned_m), clock=False, node_id=self._next_node_id)
         self._next_node_id = node.next_id
         return node
 
