@@ -167,8 +167,8 @@ class ArduPilotLink:
         """The frame is done: its state goes to the address that asked for it."""
         addr, self._to = self._to, None
         self._answer = answer.encode(answer.state_values(self.core.sim))
+        self._answered_s = self.clock()   # before it goes: a repeat sent CROSSING_S after it came is answered
         self._send(addr)
-        self._answered_s = self.clock()
 
     def _start(self, rate_hz: int, why: str) -> None:
         """The profile's vehicle at dt = 1 / rate_hz, reset to its initial state at t = 0."""
