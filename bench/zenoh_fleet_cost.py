@@ -8,7 +8,10 @@ all alike:
 - null: NullFleetTelemetry (--no-zenoh): the loop's calls alone;
 - zenoh, nobody subscribed: sitl.zenoh_telemetry.ZenohFleetTelemetry, one publisher process;
 - fleet-state subscriber: a subscriber to <prefix>/fleet0/state;
-- all-states subscriber: a subscriber to <prefix>/*/state (every member's own and the fleet's).
+- all-states subscriber: a subscriber to <prefix>/*/state (every member's own and the fleet's);
+- ros2, nobody subscribed: the same fleet with ROS 2 on (`--ros2`, docs/ros2.md), every member a
+  node of the publisher process;
+- ros2, all-odom subscriber: a subscriber to every member's odometry on rmw_zenoh's keys.
 The subscribers are bench/lockstep.py's counting subscriber, at idle priority. Printed per kind:
 the telemetry's time per member and frame (mean over all frames; the CPU time of the loop's
 thread, so that on a busy machine the other processes' time slices are not counted), that time
@@ -35,20 +38,24 @@ from vehicle import Params, Simulation, hover_voltage_v
 from wire.fleet import fleet_key, grid_offsets_ne
 
 PREFIX = "bench"
-KINDS = {"null": None, "zenoh, nobody subscribed": "", "fleet-state subscriber": fleet_key(PREFIX, 0, "state"),
-         "all-states subscriber": f"{PREFIX}/*/state"}
+KINDS = {"null": (None, False), "zenoh, nobody subscribed": ("", False),
+         "fleet-state subscriber": (fleet_key(PREFIX, 0, "state"), False),
+         "all-states subscriber": (f"{PREFIX}/*/state", False),
+         "ros2, nobody subscribed": ("", True), "ros2, all-odom subscriber": (f"0/{PREFIX}/*/odom/**", True)}
+"""Each kind: (the subscriber's key, None for no Zenoh, '' for no subscriber; ROS 2 on)."""
 
 
 class Kind:
     """One kind's fleet, its members and its subscriber, and what it measured."""
 
-    def __init__(self, topic: str | None, members: int):
+    def __init__(self, topic: str | None, members: int, ros2: bool = False):
         self.subscriber = None
         if topic is None:
             self.fleet = NullFleetTelemetry()
         else:
             endpoint = f"tcp/127.0.0.1:{lockstep.free_tcp_port()}"
-            self.fleet = ZenohFleetTelemetry([f"--zenoh-listen={endpoint}"], PREFIX, 0)
+            self.fleet = ZenohFleetTelemetry([f"--zenoh-listen={endpoint}"], PREFIX, 0,
+                                             ros2_domain_id=0 if ros2 else None)
             if topic:
                 self.subscriber = subprocess.Popen(
                     [sys.executable, os.path.join(os.path.dirname(__file__), "lockstep.py"), "--count", topic,
@@ -119,7 +126,7 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=10)
     args = ap.parse_args()
     period_s = 1.0 / args.rate_hz
-    kinds = {name: Kind(topic, args.members) for name, topic in KINDS.items()}
+    kinds = {name: Kind(topic, args.members, ros2) for name, (topic, ros2) in KINDS.items()}
     for kind in kinds.values():
         kind.await_subscriber(period_s)
     publisher_s = dict.fromkeys(kinds, 0.0)
@@ -148,7 +155,7 @@ def main() -> int:
         dropped = getattr(kind.fleet, "publisher", None)
         received = ""
         if counts[name] is not None:
-            per_tick = 1 if name == "fleet-state subscriber" else args.members + 1
+            per_tick = {"fleet-state subscriber": 1, "ros2, all-odom subscriber": args.members}.get(name, args.members + 1)
             received = f", samples received {counts[name]:,} of about {kind.ticks * per_tick:,} sent"
         print(f"  {name:<26} {kind.telemetry_s / kind.frames * 1e6:5.2f} us a member a frame, "
               f"{(kind.telemetry_s - null.telemetry_s * kind.frames / null.frames) / kind.frames * 1e6:+5.2f} on null's, "
