@@ -65,8 +65,8 @@ class FleetTelemetry(Protocol):
     def member(self, vehicle_id: str, offset_ned_m: tuple[float, float, float], home=None) -> Telemetry:
         """A new member's Telemetry, its keys and samples exactly as the vehicle alone; offset_ned_m:
         its home from the world origin (m, NED); home: its sitl.geo.Home (its ROS 2 GNSS fix's
-        origin; None: the default home). Its close() means despawned: its keys go. Raises ValueError (one line) for an id
-        that cannot be a key chunk or is taken."""
+        origin; None: the default home). Its close() means despawned: its keys go. Raises
+        ValueError (one line) for an id that cannot be a key chunk or is taken."""
 
     def world(self, t_us: int, members: list[tuple[str, int, bool]]) -> None:
         """Once a world tick at world time t_us: (vehicle id, missed ticks so far, frozen) of every
@@ -223,7 +223,7 @@ def fleet_ros2_domain(args: argparse.Namespace, instance: int) -> int | None:
     from wire.fleet import fleet_id
     from wire.ros2_graph import default_namespace, domain_id
 
-    default_namespace(args.zenoh_prefix, fleet_id(instance))   # every member's: /PREFIX/vehicle<id>
+    default_namespace(args.zenoh_prefix, fleet_id(instance))   # checks the PREFIX of every /PREFIX/vehicle<id>
     return domain_id(args.ros2_domain_id, os.environ)
 
 
