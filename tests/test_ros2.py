@@ -325,8 +325,9 @@ def test_a_flown_history_writes_an_mcap_of_its_frames(tmp_path):
 
 def test_a_fleets_members_publish_in_one_map_beside_the_worlds_one_clock(spawn, tmp_path):
     """`--fleet --ros2`: each member's topics in its namespace, its pose in map at its offset from
-    the world's origin, /tf naming its body; one /clock, the fleet node's, once a world tick; the
-    nodes' entity ids distinct in the session; a despawned member's node leaves the graph."""
+    the world's origin, /tf naming its body, its own sensor noise; one /clock, the fleet node's,
+    once a world tick; the nodes' entity ids distinct in the session; a despawned member's node
+    leaves the graph."""
     k = 180
     prefix = f"ros2fleet{random.randrange(10 ** 6)}"
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
@@ -352,8 +353,8 @@ def _fly_a_ros2_fleet(session, fleet: Fleet, prefix: str, k: int) -> None:
     def fly(steps: int) -> None:
         nonlocal step
         for _ in range(steps):
-            for i, m in enumerate(members):
-                m.send(step * DT_US, [0.55 + 0.05 * i] * 4)
+            for m in members:
+                m.send(step * DT_US, [0.55] * 4)   # a vertical climb: rates exactly zero
             for i, m in enumerate(members):
                 m.state()
                 lp = m.last["LOCAL_POSITION_NED"]
@@ -378,6 +379,17 @@ def _fly_a_ros2_fleet(session, fleet: Fleet, prefix: str, k: int) -> None:
             local_enu = frames.ned_to_enu(positions[(i, stamp_us(odom.header.stamp))])
             assert [p.x, p.y, p.z] == pytest.approx([a + b for a, b in zip(local_enu, offsets_enu[i])], rel=1e-6, abs=1e-6)
     assert {m.transforms[0].child_frame_id for m, _ in topics["/tf"]} == {f"vehicle{i}/base_link" for i in ids}
+    # the same flight, true rates zero: each gyro reading is the member's own noise and bias; with
+    # one seed for both, one member's would be the other's sequence, shifted by the frames between
+    # their first readings
+    for ns in spaces:
+        assert all((m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z) == (0.0, 0.0, 0.0)
+                   for m, _ in topics[f"{ns}/odom"])
+    gyros = [[(m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z) for m, _ in topics[f"{ns}/imu"]]
+             for ns in spaces]
+    assert min(map(len, gyros)) >= 40
+    assert not [d for d in range(-5, 6) if gyros[0][max(0, d):][:30] == gyros[1][max(0, -d):][:30]], \
+        "the members draw one noise sequence"
     clocks = topics["/clock"]
     assert len({graph.parse_attachment(a)[2] for _, a in clocks}) == 1, "one /clock publisher"
     stamps = [stamp_us(m.clock) for m, _ in clocks]
